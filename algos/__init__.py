@@ -1,0 +1,31 @@
+"""Algorithms behind one interface (`algos.base.Algorithm`), found by registry name.
+
+Imports are lazy so that `harness list` and the CLI's input checks do not import torch models.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any
+
+# name -> (module, class, settings overrides that make this variant). SLBO, SLBO-MSE and MB-TRPO
+# are one algorithm with three settings, as in the paper.
+REGISTRY: dict[str, tuple[str, str, dict[str, Any]]] = {
+    "random": ("algos.random_policy", "RandomPolicy", {}),
+    "trpo": ("algos.trpo", "TRPO", {}),
+    "sac": ("algos.sac", "SAC", {}),
+}
+
+
+def names() -> list[str]:
+    return list(REGISTRY)
+
+
+def get(name: str) -> tuple[type, Any]:
+    """The algorithm class and its default settings for registry `name`."""
+    if name not in REGISTRY:
+        raise KeyError(f"unknown algorithm {name!r}; valid: {', '.join(names())}")
+    module, cls_name, overrides = REGISTRY[name]
+    cls = getattr(importlib.import_module(module), cls_name)
+    return cls, dataclasses.replace(cls.Settings(), **overrides)

@@ -1,0 +1,102 @@
+"""The one interface between the harness and an algorithm.
+
+The harness owns the budget, evaluation, logging, checkpoints and parallelism; an algorithm owns
+only learning. The harness builds an algorithm from (task, settings, seed, device), advances it by
+chunks of real environment samples with `learn`, asks it to act with `act`, drains its
+per-iteration diagnostics, and saves/restores it through `state_dict` / `load_state_dict`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from abc import ABC, abstractmethod
+from typing import Any, Callable, ClassVar, Protocol
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+# (obs, action, next_obs) -> (B,) tensors; actions are the policy's normalised actions in [-1, 1].
+RewardFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+TerminationFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+class Task(Protocol):
+    """What an algorithm may know about a task (the harness's task registry provides it)."""
+
+    name: str
+    obs_dim: int
+    act_dim: int
+    horizon: int
+    # None where the task has no reward function of observations (dm_control suite tasks).
+    reward_fn: RewardFn | None
+    termination_fn: TerminationFn | None
+
+    def make_env(self) -> gym.Env:
+        """A fresh copy of the task: Box(-1, 1) actions, truncated (not terminated) at `horizon`."""
+        ...
+
+
+class AlgorithmError(ValueError):
+    """An algorithm cannot run with the given task or settings (a user error, not a crash)."""
+
+
+def field(default: Any, help: str, **kwargs: Any) -> Any:
+    """A settings field with its meaning attached (shown by `harness list` and `--set` errors)."""
+    if isinstance(default, (list, dict, set)):
+        return dataclasses.field(default_factory=lambda: type(default)(default), metadata={"help": help}, **kwargs)
+    return dataclasses.field(default=default, metadata={"help": help}, **kwargs)
+
+
+@dataclasses.dataclass
+class Settings:
+    """Base of every algorithm's typed settings; subclasses add fields made with `field`."""
+
+
+class Algorithm(ABC):
+    """A learning algorithm as the harness sees it.
+
+    `learn(n)` consumes exactly `n` real environment steps (the harness's budget is exact); an
+    algorithm that updates every k samples keeps its partial batch between calls.
+    """
+
+    name: ClassVar[str]
+    Settings: ClassVar[type[Settings]]
+    needs_reward_fn: ClassVar[bool] = False
+
+    def __init__(self, task: Task, settings: Settings, seed: int, device: str = "cpu") -> None:
+        if self.needs_reward_fn and task.reward_fn is None:
+            raise AlgorithmError(
+                f"{self.name} needs a reward function of observations, which task {task.name!r} "
+                "does not have (dm_control suite tasks have none); use an rllab-style task"
+            )
+        self.task = task
+        self.settings = settings
+        self.seed = seed
+        self.device = torch.device(device)
+        self.samples = 0  # real environment steps consumed so far
+        self._diagnostics: list[dict[str, Any]] = []
+
+    @abstractmethod
+    def learn(self, n_samples: int) -> None:
+        """Advance learning by exactly `n_samples` real environment steps."""
+
+    @abstractmethod
+    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """Normalised action(s) in [-1, 1] for one observation (obs_dim,) or a batch (B, obs_dim)."""
+
+    def log(self, **row: Any) -> None:
+        """Record one diagnostics row (one inner iteration / update); the harness adds identity."""
+        self._diagnostics.append({"samples": self.samples, **row})
+
+    def pop_diagnostics(self) -> list[dict[str, Any]]:
+        rows, self._diagnostics = self._diagnostics, []
+        return rows
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue learning: tensors, numbers, lists, dicts (no objects)."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        ...
