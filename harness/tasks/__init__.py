@@ -4,12 +4,15 @@ termination functions of (obs, action, next_obs), and the observation layout."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable
 
 import gymnasium as gym
 
 from algos.base import RewardFn, TerminationFn
-from harness.tasks import toy
+from harness.tasks import rewards, toy
+from harness.tasks.dmc import DMC_TASKS, make_dmc
+from harness.tasks.rllab import ENVS, PHYSICS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,6 +26,12 @@ class TaskSpec:
     termination_fn: TerminationFn | None
     obs_layout: dict[str, tuple[int, int]]  # what each slice [start, stop) of the observation is
     description: str = ""
+    control_dt: float | None = None
+    differences: str = ""  # from rllab, for the README's task table
+
+    @property
+    def has_reward_fn(self) -> bool:
+        return self.reward_fn is not None
 
     def make_env(self) -> gym.Env:
         return gym.make(self.env_id, max_episode_steps=self.horizon)
@@ -47,6 +56,36 @@ _register(
     ),
     "harness.tasks.toy:PointEnv",
 )
+
+
+_ENV_IDS = {
+    "swimmer": "Swimmer", "halfcheetah": "HalfCheetah", "hopper": "Hopper",
+    "walker2d": "Walker2d", "ant": "Ant", "humanoid": "Humanoid",
+}
+for _name, _cls in ENVS.items():
+    _layout = rewards.layout(_name)
+    _obs_dim = _layout["com_velocity"][1]
+    _nq, _nv = rewards.SIZES[_name]
+    _register(
+        TaskSpec(
+            name=_name, env_id=f"slbo/{_ENV_IDS[_name]}-v0", obs_dim=_obs_dim,
+            act_dim={"swimmer": 2, "halfcheetah": 6, "hopper": 3, "walker2d": 6, "ant": 8, "humanoid": 17}[_name],
+            horizon=500, reward_fn=rewards.REWARDS[_name], termination_fn=rewards.TERMINATIONS[_name],
+            obs_layout=_layout, description=f"rllab-style {_ENV_IDS[_name]}",
+            control_dt=PHYSICS[_name].control_dt, differences=PHYSICS[_name].differences,
+        ),
+        f"{_cls.__module__}:{_cls.__name__}",
+    )
+
+for _name, (_obs_dim, _act_dim) in DMC_TASKS.items():
+    _register(
+        TaskSpec(
+            name=_name, env_id=f"slbo/dmc-{_name}-v0", obs_dim=_obs_dim, act_dim=_act_dim, horizon=500,
+            reward_fn=None, termination_fn=None, obs_layout={"flattened": (0, _obs_dim)},
+            description=f"dm_control suite {_name} (no reward function of observations)",
+        ),
+        functools.partial(make_dmc, _name),
+    )
 
 
 def names() -> list[str]:

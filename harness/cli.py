@@ -1,0 +1,165 @@
+"""`harness`: run seed × task × algorithm grids and inspect their results."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import typing
+from pathlib import Path
+
+import click
+
+import algos
+from harness import results, tasks
+from harness.grid import GridError, build_grid, parse_count, parse_overrides
+
+
+def fail(message: str) -> typing.NoReturn:
+    """Bad input: one line on stderr, exit code 2, nothing touched."""
+    click.echo(f"harness: error: {message}", err=True)
+    sys.exit(2)
+
+
+def _csv_list(text: str | None) -> list[str]:
+    return [x.strip() for x in (text or "").split(",") if x.strip()]
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+def main() -> None:
+    """Model-based and model-free RL side by side on the SLBO paper's tasks."""
+
+
+@main.command("list")
+def list_cmd() -> None:
+    """Print the registered tasks and algorithms (with their settings)."""
+    click.echo("tasks:")
+    click.echo(f"  {'name':<14} {'obs':>4} {'act':>4} {'dt':>6} {'horizon':>7}  {'reward fn':<9}  gymnasium id")
+    for name in tasks.names():
+        t = tasks.get_task(name)
+        dt = f"{t.control_dt:.3f}" if t.control_dt else "-"
+        fn = "yes" if t.reward_fn is not None else "no"
+        click.echo(f"  {name:<14} {t.obs_dim:>4} {t.act_dim:>4} {dt:>6} {t.horizon:>7}  {fn:<9}  {t.env_id}")
+    click.echo("algorithms:")
+    for name in algos.names():
+        try:
+            _, settings = algos.get(name)
+        except ImportError as e:
+            click.echo(f"  {name:<10} (not importable: {e})")
+            continue
+        fields = dataclasses.fields(settings)
+        click.echo(f"  {name}" + ("" if fields else "  (no settings)"))
+        for f in fields:
+            click.echo(f"      {f.name} = {getattr(settings, f.name)!r}  {f.metadata.get('help', '')}")
+
+
+def _seed_list(seeds: str | None, seed_list: str | None) -> list[int]:
+    if seed_list:
+        try:
+            values = [int(s) for s in _csv_list(seed_list)]
+        except ValueError:
+            fail(f"--seed-list {seed_list!r} must be comma-separated integers, e.g. 0,3,7")
+        if any(v < 0 for v in values) or not values:
+            fail(f"--seed-list {seed_list!r} must hold non-negative integers")
+        return values
+    try:
+        n = int(seeds)
+    except ValueError:
+        fail(f"--seeds {seeds!r} must be a positive integer (seeds 0..N-1)")
+    if n <= 0:
+        fail(f"--seeds must be positive, got {n}")
+    return list(range(n))
+
+
+@main.command("run")
+@click.option("--algos", "algo_text", required=True, help="Comma-separated algorithms, e.g. slbo,sac (see `harness list`).")
+@click.option("--envs", "env_text", default=",".join(tasks.PAPER_TASKS), show_default=True, help="Comma-separated tasks.")
+@click.option("--seeds", default="1", show_default=True, help="Number of seeds N: runs seeds 0..N-1.")
+@click.option("--seed-list", default=None, help="Explicit seeds instead of --seeds, e.g. 0,3,7.")
+@click.option("--steps", default="1M", show_default=True, help="Real-sample budget per run: 1M, 200k, 50000.")
+@click.option("--workers", type=int, default=os.cpu_count() or 1, show_default=True, help="Parallel runs.")
+@click.option("--threads", type=int, default=1, show_default=True, help="Torch threads per worker.")
+@click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present.")
+@click.option("--out", default="results", show_default=True, type=click.Path(file_okay=False), help="Output directory.")
+@click.option("--set", "sets", multiple=True, metavar="ALGO.FIELD=V[,V...]",
+              help="Override a setting; several comma-separated values sweep it as another grid axis.")
+@click.option("--eval-every", default="10k", show_default=True, help="Evaluate every this many real samples.")
+@click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode).")
+@click.option("--backend", type=click.Choice(["process", "serial"]), default="process", show_default=True,
+              help="process: spawned process pool; serial: in this process (for debugging).")
+@click.option("--dry-run", is_flag=True, help="Print the grid and what would be skipped; run nothing.")
+@click.option("--force", is_flag=True, help="Also replace finished runs made with other settings (old ones are kept aside).")
+def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, device, out, sets, eval_every,
+            eval_episodes, backend, dry_run, force) -> None:
+    """Run a grid of algorithms × tasks × seeds (× swept settings); finished runs are skipped."""
+    from harness import executor
+
+    if workers <= 0:
+        fail(f"--workers must be positive, got {workers}")
+    if threads <= 0:
+        fail(f"--threads must be positive, got {threads}")
+    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
+        fail(f"--device {device!r} is not valid; accepted: cpu, cuda, cuda:N")
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            fail(f"--device {device}: no CUDA device is available here; use --device cpu")
+    algo_names, env_names = _csv_list(algo_text), _csv_list(env_text)
+    if not algo_names:
+        fail("--algos is empty; valid: " + ", ".join(algos.names()))
+    try:
+        budget = parse_count(steps, "--steps")
+        every = parse_count(eval_every, "--eval-every")
+        overrides = parse_overrides(sets, algo_names) if sets else {}
+        specs = build_grid(algo_names, env_names, _seed_list(seeds, seed_list), budget, overrides, every,
+                           eval_episodes, device, threads)
+    except GridError as e:
+        fail(str(e))
+    out_path = Path(out)
+    todo, done, conflicts = executor.plan(specs, out_path)
+    if dry_run:
+        marks = {s.run_name: "skip (finished)" for s in done}
+        marks.update({s.run_name: "CONFLICT (finished with other settings)" for s, _ in conflicts})
+        for s in specs:
+            click.echo(f"{marks.get(s.run_name, 'run'):<40} {out_path / s.run_name}")
+        click.echo(f"{len(specs)} runs: {len(todo)} to run, {len(done)} finished, {len(conflicts)} conflicting")
+        return
+    if conflicts and not force:
+        first = conflicts[0][0].run_name
+        fail(f"{len(conflicts)} finished run(s) in {out} were made with other settings (e.g. {first}); "
+             "use another --out, or --force to replace them (the old runs are kept aside)")
+    try:
+        outcome = executor.run_grid(specs, out_path, workers=workers, threads=threads, backend=backend,
+                                    force=force, echo=click.echo)
+    except KeyboardInterrupt:
+        click.echo("interrupted; rerun the same command to resume", err=True)
+        sys.exit(130)
+    if outcome["failed"]:
+        click.echo(f"{len(outcome['failed'])} run(s) failed: " + ", ".join(outcome["failed"]), err=True)
+        click.echo("see each run's status.json and run.log; rerun the same command to retry them", err=True)
+        sys.exit(1)
+
+
+@main.command("status")
+@click.argument("directory", type=click.Path())
+def status_cmd(directory: str) -> None:
+    """One row per run: state, steps, last return, wall time."""
+    runs = results.find_runs(Path(directory))
+    if not runs:
+        fail(f"no runs found in {directory} (a run directory holds {results.CONFIG})")
+    rows = []
+    for run in runs:
+        st = results.read_status(run) or {}
+        ret = st.get("last_return")
+        wall = st.get("wall_time")
+        rows.append((str(run.relative_to(directory)), st.get("state", "unknown"), str(st.get("steps", 0)),
+                     f"{ret:.1f}" if ret is not None else "-", f"{wall:.0f}s" if wall else "-",
+                     (st.get("error") or "")[:60]))
+    widths = [max(len(r[i]) for r in rows + [("run", "state", "steps", "return", "wall", "error")]) for i in range(6)]
+    for r in [("run", "state", "steps", "return", "wall", "error")] + rows:
+        click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+
+
+if __name__ == "__main__":
+    main()

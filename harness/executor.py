@@ -1,0 +1,190 @@
+"""Run a grid: skip what is done, run the rest on a process pool (or serially), survive crashes.
+
+- A finished run with the same result hash is skipped; failed, interrupted or unfinished runs are
+  redone; a finished run whose hash differs is never overwritten without `force` (and then its
+  directory is kept beside the new one as `seed<N>.replaced-<time>`).
+- Workers are spawned (forking after torch has run can hang), limited to `threads` threads, ignore
+  SIGINT, and receive plain data for the module-level `runner.execute_run`.
+- One hard crash (segfault, os._exit, kill -9) breaks the whole pool: the runs in flight are
+  resubmitted on a fresh pool; a run in flight at two crashes is marked failed.
+- Ctrl-C cancels pending runs, stops the workers and marks their runs interrupted.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from harness import results
+from harness.grid import RunSpec, relative_cost
+
+
+def _worker_init(threads: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+
+
+def plan(specs: list[RunSpec], out: Path) -> tuple[list[RunSpec], list[RunSpec], list[tuple[RunSpec, str]]]:
+    """Split the grid into (to run, finished and skipped, finished with a different hash)."""
+    todo, done, conflicts = [], [], []
+    for spec in specs:
+        status = results.read_status(out / spec.run_name)
+        if status and status.get("state") == "finished":
+            if status.get("hash") == spec.result_hash():
+                done.append(spec)
+            else:
+                conflicts.append((spec, status.get("hash", "?")))
+        else:
+            todo.append(spec)
+    return todo, done, conflicts
+
+
+def set_aside(run_dir: Path) -> Path:
+    """Keep a finished run that --force replaces: rename it, never delete it."""
+    target = run_dir.with_name(f"{run_dir.name}.replaced-{time.strftime('%Y%m%d-%H%M%S')}")
+    run_dir.rename(target)
+    return target
+
+
+class Progress:
+    """Runs done / running / failed, samples/s and ETA, read from the runs' status files."""
+
+    def __init__(self, specs: list[RunSpec], out: Path, echo: Callable[[str], None], every: float = 10.0):
+        self.specs, self.out, self.echo, self.every = specs, out, echo, every
+        self.total = sum(s.budget for s in specs)
+        self.start = time.time()
+        self.last = self.start
+        self.finished: dict[str, dict[str, Any]] = {}
+
+    def record(self, summary: dict[str, Any]) -> None:
+        self.finished[summary["run"]] = summary
+        if summary["state"] == "finished":
+            self.echo(f"finished {summary['run']}: return {summary['last_return']:.1f} "
+                      f"in {summary['wall_time']:.0f}s")
+        else:
+            self.echo(f"{summary['state']} {summary['run']}: {summary.get('error')}")
+
+    def tick(self, running: int, force: bool = False) -> None:
+        now = time.time()
+        if not force and now - self.last < self.every:
+            return
+        self.last = now
+        steps = 0
+        for s in self.specs:
+            done = self.finished.get(s.run_name)
+            if done and done["state"] == "finished":
+                steps += s.budget
+            elif not done:
+                steps += (results.read_status(self.out / s.run_name) or {}).get("steps", 0) or 0
+        rate = steps / max(now - self.start, 1e-9)
+        eta = (self.total - steps) / rate if rate > 0 else float("inf")
+        failed = sum(d["state"] != "finished" for d in self.finished.values())
+        ok = len(self.finished) - failed
+        eta_text = f"{eta / 60:.1f} min" if eta != float("inf") else "?"
+        self.echo(f"[{ok}/{len(self.specs)} done, {running} running, {failed} failed] "
+                  f"{rate:,.0f} samples/s, ETA {eta_text}")
+
+
+def run_serial(specs: list[RunSpec], out: Path, progress: Progress) -> None:
+    from harness.runner import execute_run
+
+    for spec in specs:
+        progress.record(execute_run(spec.to_dict(), str(out), in_worker=False))
+
+
+def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progress: Progress,
+             make_executor: Callable[[], cf.Executor] | None = None) -> None:
+    from harness.runner import execute_run
+
+    def new_pool() -> cf.Executor:
+        if make_executor:
+            return make_executor()
+        return cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                      initializer=_worker_init, initargs=(threads,))
+
+    pending = list(specs)
+    crashes: dict[str, int] = {}
+    while pending:
+        pool_started = time.time()
+        pool = new_pool()
+        futures = {pool.submit(execute_run, s.to_dict(), str(out)): s for s in pending}
+        pending = []
+        try:
+            not_done = set(futures)
+            while not_done:
+                done, not_done = cf.wait(not_done, timeout=1.0, return_when=cf.FIRST_COMPLETED)
+                for f in done:
+                    spec = futures[f]
+                    try:
+                        progress.record(f.result())
+                    except cf.process.BrokenProcessPool:
+                        pending.append(spec)
+                    except Exception as e:  # noqa: BLE001 - e.g. a result that did not unpickle
+                        results.write_status(out / spec.run_name, "failed", error=f"{type(e).__name__}: {e}")
+                        progress.record({"run": spec.run_name, "state": "failed", "error": str(e)})
+                running = sum(1 for f in not_done if f.running())
+                progress.tick(running)
+        except KeyboardInterrupt:
+            _stop(pool)
+            for f, spec in futures.items():
+                if not f.done():
+                    status = results.read_status(out / spec.run_name)
+                    if status and status.get("state") == "running":
+                        results.write_status(out / spec.run_name, "interrupted", error="interrupted (Ctrl-C)")
+            raise
+        pool.shutdown(wait=True, cancel_futures=True)
+        # After a hard crash, every run still in flight was lost; only those that had started
+        # are suspects (the others were merely pending).
+        retry = []
+        for spec in pending:
+            status = results.read_status(out / spec.run_name)
+            if not status or status.get("state") != "running" or status.get("started", 0) < pool_started:
+                retry.append(spec)
+                continue
+            crashes[spec.run_name] = crashes.get(spec.run_name, 0) + 1
+            if crashes[spec.run_name] >= 2:
+                error = "worker process died hard (segfault, os._exit or kill) twice while running this run"
+                results.write_status(out / spec.run_name, "failed", error=error)
+                progress.record({"run": spec.run_name, "state": "failed", "error": error})
+            else:
+                retry.append(spec)
+        if retry:
+            progress.echo(f"a worker died; rebuilding the pool for {len(retry)} run(s)")
+        pending = retry
+
+
+def _stop(pool: cf.Executor) -> None:
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in list(getattr(pool, "_processes", {}).values()):  # the pool has no public kill
+        proc.terminate()
+
+
+def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1, backend: str = "process",
+             force: bool = False, echo: Callable[[str], None] = print) -> dict[str, Any]:
+    out = Path(out)
+    todo, done, conflicts = plan(specs, out)
+    if force:
+        for spec, _ in conflicts:
+            echo(f"--force: keeping the old {spec.run_name} as {set_aside(out / spec.run_name).name}")
+        todo += [s for s, _ in conflicts]
+    elif conflicts:
+        raise FileExistsError(conflicts)
+    todo.sort(key=relative_cost, reverse=True)  # longest runs first
+    if done:
+        echo(f"skipping {len(done)} finished run(s)")
+    progress = Progress(todo, out, echo)
+    if todo:
+        echo(f"running {len(todo)} run(s) on {workers if backend != 'serial' else 1} worker(s)")
+        if backend == "serial":
+            run_serial(todo, out, progress)
+        else:
+            run_pool(todo, out, workers, threads, progress)
+        progress.tick(0, force=True)
+    failed = [r for r, s in progress.finished.items() if s["state"] != "finished"]
+    return {"ran": len(todo), "skipped": len(done), "failed": failed}

@@ -1,0 +1,239 @@
+"""A grid of runs: what the user asked for, checked and expanded into run specifications.
+
+A run is a pure function of (algorithm, its settings, task, seed, budget, evaluation protocol).
+`RunSpec` holds exactly that as plain data (it is what a worker process receives), names the
+run's directory by its grid coordinates, and hashes what determines the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import re
+import typing
+from typing import Any
+
+import algos
+from harness import tasks
+
+
+class GridError(ValueError):
+    """Bad user input; the CLI prints it as one line and exits with code 2."""
+
+
+_SUFFIXES = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
+
+
+def parse_count(text: str, what: str = "value") -> int:
+    """'1M' -> 1_000_000, '200k' -> 200_000, '1e5' -> 100_000, '4000' -> 4000."""
+    s = str(text).strip().lower().replace("_", "")
+    try:
+        if s and s[-1] in _SUFFIXES:
+            value = float(s[:-1]) * _SUFFIXES[s[-1]]
+        else:
+            value = float(s)
+    except ValueError:
+        raise GridError(f"{what} {text!r} is not a number (accepted: 4000, 200k, 1M, 1e5)") from None
+    if value != int(value):
+        raise GridError(f"{what} {text!r} is not a whole number")
+    return int(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    algo: str
+    task: str
+    seed: int
+    budget: int  # real environment samples
+    overrides: tuple[tuple[str, Any], ...]  # settings fields changed from the registry's defaults
+    eval_every: int
+    eval_episodes: int
+    device: str = "cpu"
+    threads: int = 1
+
+    @property
+    def variant(self) -> str:
+        """The overrides as 'field=value,...' ('' for the registry's defaults)."""
+        return ",".join(f"{k}={_format(v)}" for k, v in self.overrides)
+
+    @property
+    def run_name(self) -> str:
+        """Directory of this run below the output folder: task/algo[@variant]/seed<N>."""
+        algo = self.algo + (f"@{_safe(self.variant)}" if self.overrides else "")
+        return f"{self.task}/{algo}/seed{self.seed}"
+
+    def settings(self):
+        cls, defaults = algos.get(self.algo)
+        values = dict(self.overrides)
+        # Settings that depend on the budget (e.g. when the entropy bonus switches off) follow it
+        # unless set explicitly.
+        if "total_samples" in {f.name for f in dataclasses.fields(defaults)} and "total_samples" not in values:
+            values["total_samples"] = self.budget
+        return cls, dataclasses.replace(defaults, **values)
+
+    def result_key(self) -> dict[str, Any]:
+        """What determines the result (not threads: CPU results do not depend on them here)."""
+        _, settings = self.settings()
+        return {
+            "algo": self.algo, "task": self.task, "seed": self.seed, "budget": self.budget,
+            "settings": dataclasses.asdict(settings), "eval_every": self.eval_every,
+            "eval_episodes": self.eval_episodes, "device": self.device,
+        }
+
+    def result_hash(self) -> str:
+        blob = json.dumps(self.result_key(), sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["overrides"] = [list(kv) for kv in self.overrides]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "RunSpec":
+        return cls(**{**d, "overrides": tuple((k, _freeze(v)) for k, v in d["overrides"])})
+
+
+def _freeze(v: Any) -> Any:
+    return tuple(_freeze(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+
+def _format(v: Any) -> str:
+    if isinstance(v, (list, tuple)):
+        return "[" + "-".join(_format(x) for x in v) + "]"
+    return str(v)
+
+
+def _safe(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.=,\[\]+-]", "_", text)
+
+
+# --- settings overrides -----------------------------------------------------------------------
+
+
+def _split_values(text: str) -> list[str]:
+    """Split a sweep on commas outside brackets: '1,2,4' -> 3 values, '[32,32],[64,64]' -> 2."""
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        depth += ch == "["
+        depth -= ch == "]"
+        if ch == "," and depth == 0:
+            out.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    out.append(cur)
+    return [v.strip() for v in out]
+
+
+def _convert(text: str, hint: Any, where: str) -> Any:
+    origin = typing.get_origin(hint)
+    try:
+        if hint is bool:
+            if text.lower() in ("true", "1", "yes", "on"):
+                return True
+            if text.lower() in ("false", "0", "no", "off"):
+                return False
+            raise ValueError
+        if hint is int:
+            return parse_count(text, where)
+        if hint is float:
+            return float(text)
+        if hint is str:
+            return text
+        if origin in (list, tuple):
+            (item,) = set(typing.get_args(hint)) or {str}
+            inner = text.strip()
+            if not (inner.startswith("[") and inner.endswith("]")):
+                raise ValueError
+            return tuple(_convert(x, item, where) for x in _split_values(inner[1:-1]) if x)
+        if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+            args = [a for a in typing.get_args(hint) if a is not type(None)]
+            if text.lower() == "none":
+                return None
+            return _convert(text, args[0], where)
+    except (ValueError, GridError):
+        pass
+    else:
+        return text
+    name = getattr(hint, "__name__", str(hint))
+    raise GridError(f"{where}: {text!r} is not a valid {name}")
+
+
+def parse_overrides(items: tuple[str, ...], algo_names: list[str]) -> dict[str, dict[str, list[Any]]]:
+    """['slbo.multi_step=1,2'] -> {'slbo': {'multi_step': [1, 2]}}, checked against the settings."""
+    out: dict[str, dict[str, list[Any]]] = {}
+    for item in items:
+        m = re.fullmatch(r"([A-Za-z0-9_-]+)\.([A-Za-z_][A-Za-z0-9_]*)=(.+)", item.strip())
+        if not m:
+            raise GridError(f"--set {item!r} is malformed; expected ALGO.FIELD=VALUE[,VALUE...]")
+        algo, field_name, raw = m.groups()
+        if algo not in algo_names:
+            raise GridError(f"--set {item!r} names algorithm {algo!r}, which is not in --algos ({', '.join(algo_names)})")
+        cls, defaults = algos.get(algo)
+        hints = typing.get_type_hints(type(defaults))
+        fields = [f.name for f in dataclasses.fields(defaults)]
+        if field_name not in fields:
+            raise GridError(f"--set {item!r}: {algo} has no setting {field_name!r}; valid: {', '.join(fields) or '(none)'}")
+        values = [_convert(v, hints[field_name], f"--set {algo}.{field_name}") for v in _split_values(raw)]
+        out.setdefault(algo, {})[field_name] = values
+    return out
+
+
+# --- the grid -----------------------------------------------------------------------------------
+
+
+def build_grid(
+    algo_names: list[str], task_names: list[str], seeds: list[int], budget: int,
+    overrides: dict[str, dict[str, list[Any]]], eval_every: int, eval_episodes: int,
+    device: str = "cpu", threads: int = 1,
+) -> list[RunSpec]:
+    """Check the request and expand it: algorithm × each override combination × task × seed."""
+    for a in algo_names:
+        if a not in algos.names():
+            raise GridError(f"unknown algorithm {a!r}; valid: {', '.join(algos.names())}")
+    for t in task_names:
+        if t not in tasks.names():
+            raise GridError(f"unknown task {t!r}; valid: {', '.join(tasks.names())}")
+    if budget <= 0:
+        raise GridError(f"--steps must be positive, got {budget}")
+    if not seeds:
+        raise GridError("no seeds: --seeds must be positive")
+    if eval_every <= 0:
+        raise GridError(f"--eval-every must be positive, got {eval_every}")
+    if eval_every > budget:
+        raise GridError(f"--eval-every {eval_every} is above the budget --steps {budget}")
+    if eval_episodes <= 0:
+        raise GridError(f"--eval-episodes must be positive, got {eval_episodes}")
+    specs = []
+    for a in algo_names:
+        cls, _ = algos.get(a)
+        sweep = overrides.get(a, {})
+        for t in task_names:
+            task = tasks.get_task(t)
+            if getattr(cls, "needs_reward_fn", False) and task.reward_fn is None:
+                raise GridError(
+                    f"{a} cannot run on {t}: it needs a reward function of observations, which "
+                    f"{t} does not have; tasks with one: "
+                    + ", ".join(n for n in tasks.names() if tasks.get_task(n).reward_fn is not None)
+                )
+        for combo in itertools.product(*sweep.values()):
+            chosen = tuple(sorted(zip(sweep.keys(), (_freeze(v) for v in combo))))
+            for t in task_names:
+                for s in seeds:
+                    specs.append(RunSpec(a, t, s, budget, chosen, eval_every, eval_episodes, device, threads))
+    # Validate the settings once per spec shape now, not in a worker minutes later.
+    for spec in {(s.algo, s.overrides): s for s in specs}.values():
+        try:
+            spec.settings()
+        except (TypeError, ValueError) as e:
+            raise GridError(f"{spec.algo} settings {spec.variant!r} are invalid: {e}") from None
+    return specs
+
+
+def relative_cost(spec: RunSpec) -> float:
+    """Rough cost for scheduling the longest runs first."""
+    cls, _ = algos.get(spec.algo)
+    return spec.budget * getattr(cls, "relative_cost", 1.0) * (1 + tasks.get_task(spec.task).obs_dim / 100)

@@ -1,0 +1,102 @@
+"""The results layout: one directory per run, named by its grid coordinates.
+
+    <out>/<task>/<algo>[@<variant>]/seed<N>/
+        config.json       resolved settings, versions, code revision, result hash
+        status.json       state (running | finished | failed | interrupted), steps, last return
+        eval.csv          one tidy row per evaluation
+        diagnostics.csv   one row per algorithm iteration (losses, KL, model error, ...)
+        run.log           the worker's output
+
+status.json and config.json are written atomically (temp file + rename); CSV rows are appended
+and flushed as they come.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, Iterable
+
+STATUS = "status.json"
+CONFIG = "config.json"
+EVAL_CSV = "eval.csv"
+DIAGNOSTICS_CSV = "diagnostics.csv"
+LOG = "run.log"
+
+EVAL_COLUMNS = [
+    "algo", "task", "seed", "variant", "steps", "wall_time",
+    "return_mean", "return_std", "det_return_mean", "det_return_std", "episodes",
+]
+
+
+def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2, sort_keys=True, default=str)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def read_status(run_dir: Path) -> dict[str, Any] | None:
+    return read_json(run_dir / STATUS)
+
+
+def write_status(run_dir: Path, state: str, **fields: Any) -> None:
+    old = read_status(run_dir) or {}
+    write_json_atomic(run_dir / STATUS, {**old, **fields, "state": state, "updated": time.time()})
+
+
+class CsvAppender:
+    """Append dict rows to a CSV, flushing each; a row with new keys rewrites the header."""
+
+    def __init__(self, path: Path, columns: list[str] | None = None) -> None:
+        self.path = path
+        self.columns = list(columns) if columns else []
+        self.rows_written = 0
+        if columns:
+            self._rewrite([])
+
+    def _rewrite(self, rows: list[dict[str, Any]]) -> None:
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=self.columns, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, self.path)
+
+    def append(self, rows: Iterable[dict[str, Any]]) -> None:
+        rows = list(rows)
+        if not rows:
+            return
+        new = [k for r in rows for k in r if k not in self.columns]
+        if new or not self.path.exists():
+            old = read_csv(self.path) if self.path.exists() else []
+            self.columns += list(dict.fromkeys(new))
+            self._rewrite(old)
+        with open(self.path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=self.columns, extrasaction="ignore")
+            w.writerows(rows)
+            f.flush()
+        self.rows_written += len(rows)
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def find_runs(out: Path) -> list[Path]:
+    """Every run directory (one holding a config.json) below `out`, sorted."""
+    return sorted(p.parent for p in Path(out).glob(f"**/{CONFIG}"))

@@ -1,0 +1,195 @@
+"""One run: build the algorithm, spend its budget in chunks, evaluate, and record everything.
+
+`execute_run` is the module-level function a worker process receives (plain data in, plain data
+out). Evaluation is the harness's and the same for every algorithm: at step 0 and every
+`eval_every` real samples, `eval_episodes` episodes on a separately seeded copy of the task, once
+with sampled actions and once with the mean action.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import platform
+import subprocess
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness import results
+from harness.grid import RunSpec
+
+# Evaluation episodes start from the same states at every evaluation of every algorithm with
+# this seed, so curves differ by the policy, not by the luck of the start states.
+EVAL_SEED_OFFSET = 1_000_003
+
+
+class RunFailed(RuntimeError):
+    """A run stopped for a reason of its own (e.g. NaN losses), recorded as its failure."""
+
+
+def limit_threads(threads: int) -> None:
+    import torch
+
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    torch.set_num_threads(threads)
+    with contextlib.suppress(RuntimeError):  # only settable once per process
+        torch.set_num_interop_threads(1)
+
+
+def evaluate(algo, task, seed: int, episodes: int, deterministic: bool) -> np.ndarray:
+    """Returns of `episodes` episodes, stepped together so the policy acts on a batch."""
+    envs = [task.make_env() for _ in range(episodes)]
+    obs = np.stack([env.reset(seed=seed * EVAL_SEED_OFFSET % 2**31 + i)[0] for i, env in enumerate(envs)])
+    returns = np.zeros(episodes)
+    alive = np.ones(episodes, dtype=bool)
+    while alive.any():
+        idx = np.flatnonzero(alive)
+        actions = np.asarray(algo.act(obs[idx], deterministic=deterministic))
+        for j, i in enumerate(idx):
+            o, r, terminated, truncated, _ = envs[i].step(actions[j])
+            obs[i] = o
+            returns[i] += r
+            if terminated or truncated:
+                alive[i] = False
+    for env in envs:
+        env.close()
+    return returns
+
+
+def code_revision() -> str:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5)
+        return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "") if rev.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("torch", "numpy", "gymnasium", "mujoco", "dm-control", "slbo-bench"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def _check_finite(rows: list[dict[str, Any]], algo) -> None:
+    for row in rows:
+        for k, v in row.items():
+            if isinstance(v, float) and not np.isfinite(v):
+                raise RunFailed(f"diagnostic {k!r} became {v} at {algo.samples} samples")
+
+
+@contextlib.contextmanager
+def _output_to(log_path: Path, capture_fds: bool):
+    """Send this run's output to its log: Python-level always; OS-level (MuJoCo's C code) in workers."""
+    with open(log_path, "a", buffering=1) as log:
+        saved = None
+        if capture_fds:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            saved = os.dup(1), os.dup(2)
+            os.dup2(log.fileno(), 1)
+            os.dup2(log.fileno(), 2)
+        try:
+            with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+                yield log
+        finally:
+            if saved:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os.dup2(saved[0], 1)
+                os.dup2(saved[1], 2)
+                os.close(saved[0])
+                os.close(saved[1])
+
+
+def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True) -> dict[str, Any]:
+    """Run one grid point to completion (or failure); returns its summary."""
+    spec = RunSpec.from_dict(spec_dict)
+    run_dir = Path(out) / spec.run_name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    start = time.time()
+    results.write_status(run_dir, "running", pid=os.getpid(), host=platform.node(), steps=0,
+                         started=start, hash=spec.result_hash(), error=None)
+    with _output_to(run_dir / results.LOG, capture_fds=in_worker) as log:
+        try:
+            summary = _train_and_evaluate(spec, run_dir, start, log)
+        except BaseException as e:  # noqa: BLE001 - every failure is recorded, then re-raised if fatal
+            state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
+            reason = str(e) if isinstance(e, RunFailed) else f"{type(e).__name__}: {e}"
+            traceback.print_exc(file=log)
+            results.write_status(run_dir, state, error=reason, traceback=traceback.format_exc(),
+                                 wall_time=time.time() - start)
+            if isinstance(e, (KeyboardInterrupt, SystemExit)):
+                raise
+            return {"run": spec.run_name, "state": state, "error": reason, "wall_time": time.time() - start}
+    return summary
+
+
+def _train_and_evaluate(spec: RunSpec, run_dir: Path, start: float, log) -> dict[str, Any]:
+    import torch
+
+    from harness.tasks import get_task
+
+    limit_threads(spec.threads)
+    torch.manual_seed(spec.seed)
+    np.random.seed(spec.seed)
+    task = get_task(spec.task)
+    cls, settings = spec.settings()
+    results.write_json_atomic(run_dir / results.CONFIG, {
+        "spec": spec.to_dict(), "variant": spec.variant, "hash": spec.result_hash(),
+        "settings": dataclasses.asdict(settings), "versions": versions(), "code_revision": code_revision(),
+    })
+    algo = cls(task, settings, seed=spec.seed, device=spec.device)
+    identity = {"algo": spec.algo, "task": spec.task, "seed": spec.seed, "variant": spec.variant}
+    evals = results.CsvAppender(run_dir / results.EVAL_CSV, results.EVAL_COLUMNS)
+    diagnostics = results.CsvAppender(run_dir / results.DIAGNOSTICS_CSV, [*identity, "samples"])
+    print(f"run {spec.run_name}: {spec.algo} on {spec.task}, seed {spec.seed}, {spec.budget} samples", file=log)
+
+    def evaluate_now() -> float:
+        stochastic = evaluate(algo, task, spec.seed, spec.eval_episodes, deterministic=False)
+        deterministic = evaluate(algo, task, spec.seed, spec.eval_episodes, deterministic=True)
+        if not (np.isfinite(stochastic).all() and np.isfinite(deterministic).all()):
+            raise RunFailed(f"evaluation return is not finite at {algo.samples} samples")
+        evals.append([{
+            **identity, "steps": algo.samples, "wall_time": round(time.time() - start, 3),
+            "return_mean": stochastic.mean(), "return_std": stochastic.std(),
+            "det_return_mean": deterministic.mean(), "det_return_std": deterministic.std(),
+            "episodes": spec.eval_episodes,
+        }])
+        results.write_status(run_dir, "running", steps=algo.samples, last_return=float(stochastic.mean()),
+                             last_det_return=float(deterministic.mean()))
+        print(f"  {algo.samples:>9d} samples  return {stochastic.mean():9.2f}  "
+              f"(mean action {deterministic.mean():9.2f})  {time.time() - start:7.1f}s", file=log)
+        return float(stochastic.mean())
+
+    last = evaluate_now()
+    while algo.samples < spec.budget:
+        before = algo.samples
+        chunk = min(spec.eval_every - algo.samples % spec.eval_every, spec.budget - algo.samples)
+        algo.learn(chunk)
+        if algo.samples != before + chunk:
+            raise RunFailed(f"{spec.algo}.learn({chunk}) consumed {algo.samples - before} samples")
+        rows = algo.pop_diagnostics()
+        _check_finite(rows, algo)
+        diagnostics.append({**identity, **row} for row in rows)
+        last = evaluate_now()
+    wall = time.time() - start
+    results.write_status(run_dir, "finished", steps=algo.samples, last_return=last, wall_time=wall,
+                         samples_per_second=algo.samples / wall)
+    return {"run": spec.run_name, "state": "finished", "last_return": last, "wall_time": wall,
+            "steps": algo.samples}

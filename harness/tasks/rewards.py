@@ -1,0 +1,95 @@
+"""Batched reward and termination functions of (obs, action, next_obs) for the rllab-style tasks.
+
+Model-based algorithms compute rewards and dones of imagined transitions with these. They read
+the observation layout (`layout`), the same quantities that `harness.tasks.rllab` reads from the
+simulator; tests check that both agree on random transitions of every task. Shapes: obs and
+next_obs (B, obs_dim), action (B, act_dim) normalised -> (B,).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import torch
+
+# (nq, nv) of gymnasium's models; the observation is qpos, qvel, [rotation 9], COM pos 3, COM vel 3.
+SIZES = {
+    "swimmer": (5, 5), "halfcheetah": (9, 9), "hopper": (6, 6),
+    "walker2d": (9, 9), "ant": (15, 14), "humanoid": (24, 23),
+}
+
+
+def layout(task: str) -> dict[str, tuple[int, int]]:
+    nq, nv = SIZES[task]
+    parts = {"qpos": (0, nq), "qvel": (nq, nq + nv)}
+    end = nq + nv
+    if task == "ant":
+        parts["torso_rotation"] = (end, end + 9)
+        end += 9
+    parts["com_position"] = (end, end + 3)
+    parts["com_velocity"] = (end + 3, end + 6)
+    return parts
+
+
+@dataclasses.dataclass(frozen=True)
+class LocomotionReward:
+    """v_x + alive − ctrl_cost·Σ a² − lateral_cost·(v_y² + v_z²), v = COM velocity in next_obs."""
+
+    alive: float
+    ctrl_cost: float
+    clip_action: bool = False  # HalfCheetah's control cost uses clip(a, −1, 1)
+    lateral_cost: float = 0.0
+
+    def __call__(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        v = next_obs[..., -3:]
+        a = action.clamp(-1.0, 1.0) if self.clip_action else action
+        reward = v[..., 0] + self.alive - self.ctrl_cost * (a * a).sum(-1)
+        if self.lateral_cost:
+            reward = reward - self.lateral_cost * (v[..., 1] ** 2 + v[..., 2] ** 2)
+        return reward
+
+
+REWARDS: dict[str, LocomotionReward] = {
+    "swimmer": LocomotionReward(alive=0.0, ctrl_cost=0.005),
+    "halfcheetah": LocomotionReward(alive=0.0, ctrl_cost=0.05, clip_action=True),
+    "hopper": LocomotionReward(alive=1.0, ctrl_cost=0.005),
+    "walker2d": LocomotionReward(alive=1.0, ctrl_cost=0.001),
+    "ant": LocomotionReward(alive=0.05, ctrl_cost=0.005),
+    "humanoid": LocomotionReward(alive=0.2, ctrl_cost=5e-4, lateral_cost=5e-3),
+}
+
+
+def never(obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+    return torch.zeros(next_obs.shape[:-1], dtype=torch.bool, device=next_obs.device)
+
+
+def hopper_done(obs, action, next_obs):
+    nq, nv = SIZES["hopper"]
+    state = next_obs[..., : nq + nv]
+    height, pitch = next_obs[..., 1], next_obs[..., 2]
+    healthy = (
+        torch.isfinite(state).all(-1) & (state[..., 3:].abs() < 100).all(-1) & (height > 0.7) & (pitch.abs() < 0.2)
+    )
+    return ~healthy
+
+
+def walker2d_done(obs, action, next_obs):
+    height, pitch = next_obs[..., 1], next_obs[..., 2]
+    return ~((height > 0.8) & (height < 2.0) & (pitch > -1.0) & (pitch < 1.0))
+
+
+def ant_done(obs, action, next_obs):
+    z = next_obs[..., 2]
+    return ~(torch.isfinite(next_obs).all(-1) & (z >= 0.2) & (z <= 1.0))
+
+
+def humanoid_done(obs, action, next_obs):
+    z = next_obs[..., 2]
+    return (z < 0.8) | (z > 2.0)
+
+
+TERMINATIONS: dict[str, Callable] = {
+    "swimmer": never, "halfcheetah": never, "hopper": hopper_done,
+    "walker2d": walker2d_done, "ant": ant_done, "humanoid": humanoid_done,
+}
