@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import os
 from typing import Any
 
 # name -> (module, class, settings overrides that make this variant). SLBO, SLBO-MSE and MB-TRPO
@@ -16,6 +17,19 @@ REGISTRY: dict[str, tuple[str, str, dict[str, Any]]] = {
     "trpo": ("algos.trpo", "TRPO", {}),
     "sac": ("algos.sac", "SAC", {}),
 }
+
+
+
+
+def register(name: str, module: str, cls_name: str, overrides: dict[str, Any] | None = None) -> None:
+    """Add an algorithm (e.g. from a plugin module named in $HARNESS_PLUGINS)."""
+    REGISTRY[name] = (module, cls_name, dict(overrides or {}))
+
+
+# Comma-separated modules imported at start-up that may call `register`; worker processes inherit
+# the variable, so plugin algorithms run on the process pool too.
+for _plugin in filter(None, os.environ.get("HARNESS_PLUGINS", "").split(",")):
+    importlib.import_module(_plugin.strip())
 
 
 def names() -> list[str]:

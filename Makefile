@@ -1,0 +1,34 @@
+# Every target works from a fresh clone: the ones that need the environment build it first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: setup test test-slow demo bench figure1 clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	# torch is pinned in pyproject (2.13.0, the CPU build); an unpinned torch pulls CUDA.
+	$(BIN)/pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+setup: $(STAMP)  ## virtual environment with the package and test extras
+
+test: $(STAMP)  ## the test suite CI runs (long learning checks skipped)
+	$(BIN)/python -m pytest -m "not slow" -q
+
+test-slow: $(STAMP)  ## the long learning checks too
+	$(BIN)/python -m pytest -q
+
+# The main job: a small grid on both cores in a few minutes.
+demo: $(STAMP)
+	$(BIN)/harness run --algos random,trpo,sac --envs point,swimmer --seeds 2 --steps 20k \
+		--eval-every 5k --eval-episodes 5 --workers 2 --out results/demo
+	$(BIN)/harness status results/demo
+
+bench: $(STAMP)  ## benchmark scripts (not tests): env steps/s
+	$(BIN)/python benchmarks/bench_envs.py
+
+clean:
+	rm -rf $(VENV) *.egg-info .pytest_cache

@@ -1,0 +1,27 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+# Plugin algorithms that fail on purpose; set before `algos` is imported, inherited by workers.
+os.environ["HARNESS_PLUGINS"] = "plugin_algos"
+os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")]))
+sys.path.insert(0, str(TESTS))
+
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture
+def harness_cli():
+    """Run the real `harness` command in a subprocess; returns CompletedProcess."""
+
+    def run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True, text=True,
+                              timeout=timeout)
+
+    return run

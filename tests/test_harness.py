@@ -1,0 +1,127 @@
+"""`harness run` end to end on a toy grid: both backends, determinism, resume, failures, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from harness.cli import main
+from harness.grid import GridError, parse_count, parse_overrides
+
+TOY = ["--envs", "point", "--steps", "1000", "--eval-every", "500", "--eval-episodes", "2"]
+
+
+def _eval_rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as f:
+        return [{k: v for k, v in row.items() if k != "wall_time"} for row in csv.DictReader(f)]
+
+
+def _status(out: Path, run: str) -> dict:
+    return json.loads((out / run / "status.json").read_text())
+
+
+@pytest.mark.parametrize("backend", ["process", "serial"])
+def test_toy_grid_end_to_end(harness_cli, tmp_path, backend):
+    r = harness_cli("run", "--algos", "random", *TOY, "--seeds", "2", "--workers", "2", "--backend", backend,
+                    "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    for seed in (0, 1):
+        run = tmp_path / f"point/random/seed{seed}"
+        assert _status(tmp_path, f"point/random/seed{seed}")["state"] == "finished"
+        rows = _eval_rows(run / "eval.csv")
+        assert [int(row["steps"]) for row in rows] == [0, 500, 1000]
+        assert {row["algo"] for row in rows} == {"random"} and {row["seed"] for row in rows} == {str(seed)}
+        config = json.loads((run / "config.json").read_text())
+        assert {"settings", "versions", "code_revision", "hash"} <= set(config)
+        assert (run / "diagnostics.csv").exists() and (run / "run.log").exists()
+    status = harness_cli("status", str(tmp_path))
+    assert status.returncode == 0 and status.stdout.count("finished") == 2
+
+
+def test_same_seed_gives_identical_csv_and_resume_skips(harness_cli, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        assert harness_cli("run", "--algos", "random", *TOY, "--seeds", "1", "--out", str(out)).returncode == 0
+    assert _eval_rows(a / "point/random/seed0/eval.csv") == _eval_rows(b / "point/random/seed0/eval.csv")
+    before = (a / "point/random/seed0/eval.csv").stat().st_mtime_ns
+    again = harness_cli("run", "--algos", "random", *TOY, "--seeds", "2", "--out", str(a))
+    assert again.returncode == 0
+    assert "skipping 1 finished" in again.stdout and "running 1 run" in again.stdout
+    assert (a / "point/random/seed0/eval.csv").stat().st_mtime_ns == before
+
+
+def test_failures_are_isolated(harness_cli, tmp_path):
+    r = harness_cli("run", "--algos", "random,failing", *TOY, "--seeds", "1", "--workers", "2",
+                    "--set", "failing.failure=raise,exit,nan", "--out", str(tmp_path))
+    assert r.returncode == 1
+    assert _status(tmp_path, "point/random/seed0")["state"] == "finished"
+    raised = _status(tmp_path, "point/failing@failure=raise/seed0")
+    assert raised["state"] == "failed" and "injected failure" in raised["error"] and raised["traceback"]
+    died = _status(tmp_path, "point/failing@failure=exit/seed0")
+    assert died["state"] == "failed" and "died hard" in died["error"]
+    nan = _status(tmp_path, "point/failing@failure=nan/seed0")
+    assert nan["state"] == "failed" and "'loss' became nan" in nan["error"]
+    # Rerunning retries the failed runs only.
+    again = harness_cli("run", "--algos", "random,failing", *TOY, "--seeds", "1", "--workers", "2",
+                        "--set", "failing.failure=raise,exit,nan", "--out", str(tmp_path))
+    assert "skipping 1 finished" in again.stdout and "running 3 run" in again.stdout
+
+
+def test_changed_settings_are_not_overwritten_without_force(tmp_path):
+    runner = CliRunner()
+    base = ["run", "--algos", "random", *TOY, "--seeds", "1", "--backend", "serial", "--out", str(tmp_path)]
+    assert runner.invoke(main, base).exit_code == 0
+    changed = [a if a != "2" else "3" for a in base]  # --eval-episodes 3: a different result
+    r = runner.invoke(main, changed)
+    assert r.exit_code == 2 and "other settings" in r.output and "--force" in r.output
+    r = runner.invoke(main, changed + ["--force"])
+    assert r.exit_code == 0
+    kept = list((tmp_path / "point/random").glob("seed0.replaced-*"))
+    assert len(kept) == 1 and (kept[0] / "eval.csv").exists()
+
+
+BAD_INPUTS = [
+    (["--algos", "sloob", "--envs", "point"], "unknown algorithm 'sloob'; valid: random"),
+    (["--algos", "random", "--envs", "cheetah"], "unknown task 'cheetah'; valid: point"),
+    (["--algos", "random", "--envs", "point", "--set", "random.x"], "malformed"),
+    (["--algos", "failing", "--envs", "point", "--set", "failing.nope=1"], "no setting 'nope'; valid: fail_at"),
+    (["--algos", "failing", "--envs", "point", "--set", "failing.fail_at=abc"], "not a valid int"),
+    (["--algos", "random", "--envs", "point", "--set", "failing.fail_at=1"], "not in --algos"),
+    (["--algos", "random", "--envs", "point", "--steps", "0"], "--steps must be positive"),
+    (["--algos", "random", "--envs", "point", "--steps", "-5k"], "--steps must be positive"),
+    (["--algos", "random", "--envs", "point", "--seeds", "0"], "--seeds must be positive"),
+    (["--algos", "random", "--envs", "point", "--steps", "1k", "--eval-every", "2k"], "above the budget"),
+    (["--algos", "needs-reward-fn", "--envs", "cheetah-run"], "needs a reward function"),
+]
+
+
+@pytest.mark.parametrize("args,message", BAD_INPUTS)
+def test_bad_input_is_one_line_exit_2(tmp_path, args, message):
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["run", *args, "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("harness: error:") and message in lines[0], r.output
+    assert not out.exists()
+
+
+def test_status_of_empty_directory_fails(tmp_path):
+    r = CliRunner().invoke(main, ["status", str(tmp_path)])
+    assert r.exit_code == 2 and "no runs found" in r.output
+
+
+def test_parse_count_and_sweeps():
+    assert parse_count("1M") == 1_000_000 and parse_count("200k") == 200_000 and parse_count("1e5") == 100_000
+    with pytest.raises(GridError):
+        parse_count("ten")
+    assert parse_overrides(("failing.fail_at=1k,2k",), ["failing"]) == {"failing": {"fail_at": [1000, 2000]}}
+
+
+def test_dry_run_runs_nothing(tmp_path):
+    r = CliRunner().invoke(main, ["run", "--algos", "random", *TOY, "--seeds", "3", "--dry-run", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0 and "3 runs: 3 to run" in r.output
+    assert not (tmp_path / "o").exists()
