@@ -1,0 +1,120 @@
+"""The learned dynamics model of SLBO and its multi-step loss.
+
+f(s, a): [normalised s, clip(a, -1, 1)] -> 500 ReLU -> 500 ReLU -> normalised state difference,
+ŝ' = s + Δ·σ_Δ + μ_Δ. Near-zero initial output weights, so it starts by predicting the mean
+difference. Deterministic, one network (no ensemble).
+
+Multi-step loss over windows of H consecutive real transitions: ŝ_0 = s_0, ŝ_{i+1} = f(ŝ_i, a_i);
+error_i compares the predicted difference ŝ_{i+1} − ŝ_i with the true one s'_i − s_i in units of
+σ_Δ; where a real transition ended an episode, the next ŝ is reset to the real state. Loss = mean
+over windows of (1/H)·Σ_i criterion(error_i).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+from algos.common.normaliser import RunningNormaliser
+from algos.nets import mlp
+
+Criterion = Literal["l2", "squared", "l1"]
+
+
+def criterion_of(error: torch.Tensor, criterion: Criterion) -> torch.Tensor:
+    """Per-sample loss of an error (..., d) in σ_Δ units.
+
+    l2: the ℓ2 norm, as the root-mean-square over dimensions (the reference code's form: ‖e‖/√d);
+    squared: the squared ℓ2 norm, as the mean square over dimensions (SLBO-MSE);
+    l1: mean absolute error over dimensions.
+    """
+    if criterion == "l2":
+        return error.pow(2).mean(-1).add(1e-12).sqrt()
+    if criterion == "squared":
+        return error.pow(2).mean(-1)
+    if criterion == "l1":
+        return error.abs().mean(-1)
+    raise ValueError(f"unknown model loss {criterion!r}; valid: l2, squared, l1")
+
+
+class DynamicsModel(nn.Module):
+    def __init__(self, state_normaliser: RunningNormaliser, act_dim: int, hidden: tuple[int, ...] = (500, 500)):
+        super().__init__()
+        self.state_normaliser = state_normaliser  # shared with policy and value function
+        self.diff_normaliser = RunningNormaliser(state_normaliser.dim)  # of s' − s; owned here
+        self.net = mlp([state_normaliser.dim + act_dim, *hidden, state_normaliser.dim], nn.ReLU, output_scale=1e-3)
+
+    def normalised_difference(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([self.state_normaliser(obs), actions.clamp(-1.0, 1.0)], dim=-1)
+        return self.net(x)
+
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Predicted next state (raw units)."""
+        return obs + self.diff_normaliser.unnormalise(self.normalised_difference(obs, actions))
+
+    def multi_step_loss(self, obs: torch.Tensor, actions: torch.Tensor, next_obs: torch.Tensor,
+                        ends: torch.Tensor, criterion: Criterion = "l2") -> torch.Tensor:
+        """Windows (B, H, ·): obs, actions, next_obs, and `ends` (B, H) where a real episode ended."""
+        horizon = obs.shape[1]
+        mean, std = self.diff_normaliser.mean.to(obs.dtype), self.diff_normaliser.std.to(obs.dtype)
+        s_hat = obs[:, 0]
+        total = obs.new_zeros(obs.shape[0])
+        for i in range(horizon):
+            delta_n = self.normalised_difference(s_hat, actions[:, i])
+            true_n = (next_obs[:, i] - obs[:, i] - mean) / std
+            total = total + criterion_of(delta_n - true_n, criterion)
+            if i + 1 < horizon:
+                predicted = s_hat + delta_n * std + mean
+                s_hat = torch.where(ends[:, i : i + 1], obs[:, i + 1], predicted)
+        return (total / horizon).mean()
+
+    def numpy_snapshot(self) -> "NumpyDynamics":
+        return NumpyDynamics(self)
+
+
+class NumpyDynamics:
+    """Frozen copy for imagined rollouts, numpy arrays in and out. Batch-8 steps are
+    latency-bound: the 500x500 layer is a raw `addmm` (MKL; ~2.5x faster than numpy's OpenBLAS
+    at this size), everything else is numpy, and no autograd or module dispatch is involved."""
+
+    def __init__(self, model: DynamicsModel) -> None:
+        self.obs_mean, self.obs_std = model.state_normaliser.numpy()
+        self.diff_mean, self.diff_std = model.diff_normaliser.numpy()
+        linears = [m for m in model.net if isinstance(m, nn.Linear)]
+        self.weights = [m.weight.detach().T.contiguous().float() for m in linears]
+        self.biases = [m.bias.detach().clone().float() for m in linears]
+
+    def __call__(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        x = np.concatenate([(obs - self.obs_mean) / self.obs_std, np.clip(actions, -1.0, 1.0)], axis=-1)
+        with torch.inference_mode():
+            h = torch.from_numpy(x)
+            for w, b in zip(self.weights[:-1], self.biases[:-1]):
+                h = torch.addmm(b, h, w).relu_()
+            delta_n = torch.addmm(self.biases[-1], h, self.weights[-1]).numpy()
+        return obs + delta_n * self.diff_std + self.diff_mean
+
+
+class ModelTrainer:
+    """Adam (lr 1e-3) with an L2 weight penalty (1e-5) and gradient-norm clipping (2.0)."""
+
+    def __init__(self, model: DynamicsModel, lr: float = 1e-3, weight_decay: float = 1e-5, grad_clip: float = 2.0,
+                 criterion: Criterion = "l2") -> None:
+        self.model = model
+        self.criterion = criterion
+        self.grad_clip = grad_clip
+        self.optimiser = torch.optim.Adam(model.net.parameters(), lr=lr, weight_decay=weight_decay)
+
+    def step(self, windows: tuple[torch.Tensor, ...]) -> float:
+        loss = self.model.multi_step_loss(*windows, criterion=self.criterion)
+        self.optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.model.net.parameters(), self.grad_clip)
+        self.optimiser.step()
+        return loss.item()
+
+    @torch.no_grad()
+    def loss(self, windows: tuple[torch.Tensor, ...]) -> float:
+        return self.model.multi_step_loss(*windows, criterion=self.criterion).item()

@@ -1,0 +1,226 @@
+"""SLBO (Luo et al. 2019, Algorithm 2) and its two relatives, one algorithm with three settings.
+
+Per stage: collect `samples_per_stage` real steps with the current policy + OU noise, add them to
+the dataset, update the normalisers; then `n_inner` times: `n_model` Adam steps on the multi-step
+model loss, then `n_policy` TRPO updates, each on fresh imagined samples.
+
+    slbo      n_inner 20, n_model 100,  n_policy 40,  ℓ2-norm model loss
+    slbo-mse  n_inner 20, n_model 100,  n_policy 40,  squared ℓ2 (MSE) model loss
+    mb-trpo   n_inner 1,  n_model 2000, n_policy 200, ℓ2-norm model loss
+
+The TRPO pieces (policy, value function, update) are the model-free TRPO's, fed imagined data.
+Checkpoints: `state_dict` holds networks, optimisers, normalisers, the dataset, reset states, RNGs
+and the partial stage; a restored run restarts its current real episode with a reset.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from algos.base import Algorithm, AlgorithmError, Task, field
+from algos.common.normaliser import RunningNormaliser
+from algos.common.policy import GaussianPolicy
+from algos.common.trpo_step import trpo_update
+from algos.common.value import ValueFitter, ValueFunction
+from algos.dataset import OUNoise, TransitionDataset
+from algos.dynamics import DynamicsModel, ModelTrainer
+from algos.imagination import imagine
+from algos.trpo import TRPOSettings
+
+
+@dataclasses.dataclass
+class SLBOSettings(TRPOSettings):
+    # The TRPO table (inherited) applies to the policy updates on imagined data.
+    samples_per_update: int = field(4000, "imagined samples per TRPO update (imagined_rollouts x imagined_horizon)")
+    entropy_coef: float = field(0.005, "entropy bonus coefficient (the paper: 0.005, 0 from stage 50 of 100)")
+    entropy_kind: str = field("limited", "entropy bonus: bounded 'limited' (reference code) or 'plain' Gaussian")
+    samples_per_stage: int = field(10_000, "real samples collected per stage")
+    n_inner: int = field(20, "inner iterations per stage (model steps, then policy steps)")
+    n_model: int = field(100, "Adam steps on the model loss per inner iteration")
+    n_policy: int = field(40, "TRPO updates on imagined data per inner iteration")
+    multi_step: int = field(2, "H of the multi-step model loss (windows of H consecutive transitions)")
+    model_loss: str = field("l2", "model loss criterion: l2 (norm, SLBO), squared (MSE, SLBO-MSE) or l1")
+    model_batch: int = field(256, "transitions per model Adam step (model_batch / H windows)")
+    model_hidden: list[int] = field([500, 500], "dynamics model hidden sizes (ReLU)")
+    model_lr: float = field(1e-3, "Adam learning rate of the model")
+    model_weight_decay: float = field(1e-5, "L2 weight penalty of the model")
+    model_grad_clip: float = field(2.0, "gradient-norm clip of the model")
+    dataset_size: int = field(200_000, "real transitions kept (FIFO)")
+    imagined_rollouts: int = field(8, "imagined rollouts per TRPO update")
+    imagined_horizon: int = field(500, "steps per imagined rollout")
+    ou_theta: float = field(0.15, "OU exploration noise mean reversion (collection only)")
+    ou_sigma: float = field(0.3, "OU exploration noise scale (collection only)")
+
+
+class SLBO(Algorithm):
+    name = "slbo"
+    Settings = SLBOSettings
+    needs_reward_fn = True
+    relative_cost = 20.0  # per real sample, vs model-free TRPO: for scheduling the longest runs first
+
+    def __init__(self, task: Task, settings: SLBOSettings, seed: int, device: str = "cpu") -> None:
+        super().__init__(task, settings, seed, device)
+        s = settings
+        if s.imagined_rollouts * s.imagined_horizon != s.samples_per_update:
+            raise AlgorithmError(
+                f"samples_per_update ({s.samples_per_update}) must equal imagined_rollouts x imagined_horizon "
+                f"({s.imagined_rollouts} x {s.imagined_horizon})"
+            )
+        if s.multi_step < 1 or s.model_batch < s.multi_step:
+            raise AlgorithmError(f"multi_step must be >= 1 and <= model_batch, got {s.multi_step}")
+        if s.model_loss not in ("l2", "squared", "l1"):
+            raise AlgorithmError(f"model_loss must be l2, squared or l1, not {s.model_loss!r}")
+        if self.device.type != "cpu":
+            raise AlgorithmError("SLBO runs on the CPU (batch-8 imagined steps are latency-bound)")
+        self.config = s.trpo_config()
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.normaliser = RunningNormaliser(task.obs_dim)  # one state normaliser: policy, value, model
+            self.policy = GaussianPolicy(self.normaliser, task.act_dim, tuple(s.policy_hidden), s.init_log_std)
+            self.value_fn = ValueFunction(self.normaliser, tuple(s.value_hidden))
+            self.model = DynamicsModel(self.normaliser, task.act_dim, tuple(s.model_hidden))
+        self.value_fitter = ValueFitter(self.value_fn, lr=s.value_lr)
+        self.model_trainer = ModelTrainer(self.model, s.model_lr, s.model_weight_decay, s.model_grad_clip,
+                                          s.model_loss)  # type: ignore[arg-type]
+        self.dataset = TransitionDataset(s.dataset_size, task.obs_dim, task.act_dim)
+        self.reset_states: list[np.ndarray] = []  # real initial states, where imagined rollouts start
+        self.fit_generator = torch.Generator().manual_seed(seed)
+        self.collect_rng = np.random.default_rng([seed, 0])
+        self.act_rng = np.random.default_rng([seed, 1])
+        self.model_rng = np.random.default_rng([seed, 2])
+        self.imagine_rng = np.random.default_rng([seed, 3])
+        self.noise = OUNoise(task.act_dim, self.collect_rng, s.ou_theta, s.ou_sigma)
+        self.env = task.make_env()
+        self.env.action_space.seed(seed)
+        self._first_reset_seed: int | None = seed
+        self._obs: np.ndarray | None = None
+        self._actor = self.policy.numpy_actor()
+        self._stage: dict[str, list] = {k: [] for k in ("obs", "actions", "next_obs", "terminals", "timeouts")}
+        self.stages_done = 0
+
+    # --- learning -------------------------------------------------------------------------
+    def learn(self, n_samples: int) -> None:
+        stage, env = self._stage, self.env
+        for _ in range(n_samples):
+            if self._obs is None:
+                self._obs, _ = env.reset(seed=self._first_reset_seed)
+                self._first_reset_seed = None
+                self.reset_states.append(self._obs.astype(np.float32))
+                self.noise.reset()
+            action = np.clip(self._actor.sample(self._obs, self.collect_rng) + self.noise(), -1.0, 1.0)
+            next_obs, _, terminated, truncated, _ = env.step(action)
+            stage["obs"].append(self._obs)
+            stage["actions"].append(action)
+            stage["next_obs"].append(next_obs)
+            stage["terminals"].append(terminated)
+            stage["timeouts"].append(truncated and not terminated)
+            self.samples += 1
+            self._obs = None if (terminated or truncated) else next_obs
+            if len(stage["obs"]) == self.settings.samples_per_stage:
+                self._run_stage()
+
+    def entropy_coef(self) -> float:
+        s = self.settings
+        return s.entropy_coef if self.samples <= s.entropy_off_fraction * s.total_samples else 0.0
+
+    def _run_stage(self) -> None:
+        s = self.settings
+        new = {k: np.asarray(v, dtype=np.float32 if k in ("obs", "actions", "next_obs") else bool)
+               for k, v in self._stage.items()}
+        if self._obs is not None:  # the stage ends mid-episode; the dataset marks a cut there
+            new["timeouts"][-1] = True
+        self._stage = {k: [] for k in self._stage}
+        self.dataset.add(new["obs"], new["actions"], new["next_obs"], new["terminals"], new["timeouts"])
+        self.normaliser.update(new["obs"])
+        self.model.diff_normaliser.update(new["next_obs"] - new["obs"])
+        H = s.multi_step
+        recent = self.dataset.recent_windows(s.samples_per_stage, H)
+        unseen_loss = self.model_trainer.loss(recent)  # the new data, before the model trains on it
+        reset_states = np.stack(self.reset_states[-10_000:])
+        entropy_coef = self.entropy_coef()
+        for inner in range(s.n_inner):
+            t0 = time.perf_counter()
+            losses = [self.model_trainer.step(self.dataset.sample_windows(s.model_batch // H, H, self.model_rng))
+                      for _ in range(s.n_model)]
+            t_model = time.perf_counter() - t0
+            model = self.model.numpy_snapshot()
+            t_imagine = t_trpo = 0.0
+            updates = []
+            for _ in range(s.n_policy):
+                t1 = time.perf_counter()
+                batch = imagine(self.policy.numpy_actor(), model, reset_states, self.task.reward_fn,
+                                self.task.termination_fn, s.imagined_rollouts, s.imagined_horizon, self.imagine_rng)
+                t2 = time.perf_counter()
+                updates.append(trpo_update(self.policy, self.value_fn, self.value_fitter, batch, self.config,
+                                           entropy_coef, self.fit_generator)
+                               | {"imagined_return": batch.rewards.sum().item() / s.imagined_rollouts})
+                t_imagine += t2 - t1
+                t_trpo += time.perf_counter() - t2
+            last = updates[-1]
+            self.log(
+                stage=self.stages_done, inner=inner,
+                model_loss_train=float(np.mean(losses)),
+                model_loss_recent=self.model_trainer.loss(recent),
+                model_loss_unseen=unseen_loss,
+                kl=float(np.mean([u["kl"] for u in updates])),
+                entropy=last["entropy"], policy_std=last["policy_std"],
+                surrogate_improvement=float(np.mean([u["surrogate_improvement"] for u in updates])),
+                steps_accepted=float(np.mean([u["step_accepted"] for u in updates])),
+                value_loss=last["value_loss"],
+                imagined_return=float(np.mean([u["imagined_return"] for u in updates])),
+                entropy_coef=entropy_coef,
+                seconds_model=t_model, seconds_imagine=t_imagine, seconds_trpo=t_trpo,
+            )
+        self._actor = self.policy.numpy_actor()
+        self.stages_done += 1
+
+    # --- acting ---------------------------------------------------------------------------
+    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        action = self._actor.mean(obs) if deterministic else self._actor.sample(obs, self.act_rng)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    # --- checkpoints ----------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return copy.deepcopy({
+            "samples": self.samples, "stages_done": self.stages_done,
+            "normaliser": self.normaliser.state_dict(), "policy": self.policy.state_dict(),
+            "value_fn": self.value_fn.state_dict(), "value_fitter": self.value_fitter.state_dict(),
+            "model": self.model.state_dict(), "model_optimiser": self.model_trainer.optimiser.state_dict(),
+            "dataset": self.dataset.state_dict(), "reset_states": torch.from_numpy(np.stack(self.reset_states))
+            if self.reset_states else torch.zeros(0, self.task.obs_dim),
+            "stage": {k: torch.as_tensor(np.asarray(v)) for k, v in self._stage.items()},
+            "mid_episode": self._obs is not None, "first_reset_seed": self._first_reset_seed,
+            "fit_generator": self.fit_generator.get_state(), "noise": torch.from_numpy(self.noise.x.copy()),
+            **{name: getattr(self, name).bit_generator.state
+               for name in ("collect_rng", "act_rng", "model_rng", "imagine_rng")},
+            "env_rng": self.env.unwrapped.np_random.bit_generator.state,
+        })
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.samples, self.stages_done = int(state["samples"]), int(state["stages_done"])
+        self.normaliser.load_state_dict(state["normaliser"])
+        self.policy.load_state_dict(state["policy"])
+        self.value_fn.load_state_dict(state["value_fn"])
+        self.value_fitter.load_state_dict(state["value_fitter"])
+        self.model.load_state_dict(state["model"])
+        self.model_trainer.optimiser.load_state_dict(state["model_optimiser"])
+        self.dataset.load_state_dict(state["dataset"])
+        self.reset_states = list(state["reset_states"].numpy())
+        self._stage = {k: list(v.numpy()) for k, v in state["stage"].items()}
+        if state["mid_episode"] and self._stage["timeouts"]:
+            self._stage["timeouts"][-1] = True  # the real episode is cut here by the restart
+        self._first_reset_seed = state["first_reset_seed"]
+        self.fit_generator.set_state(state["fit_generator"])
+        self.noise.x[:] = state["noise"].numpy()
+        for name in ("collect_rng", "act_rng", "model_rng", "imagine_rng"):
+            getattr(self, name).bit_generator.state = state[name]
+        self.env.unwrapped.np_random.bit_generator.state = state["env_rng"]
+        self._obs = None
+        self._actor = self.policy.numpy_actor()

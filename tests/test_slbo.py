@@ -1,0 +1,185 @@
+"""SLBO's parts: dynamics model, multi-step loss, dataset windows, imagined rollouts, the stage loop."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import algos
+from algos.base import AlgorithmError
+from algos.common.normaliser import RunningNormaliser
+from algos.common.policy import GaussianPolicy
+from algos.dataset import OUNoise, TransitionDataset
+from algos.dynamics import DynamicsModel, ModelTrainer, criterion_of
+from algos.imagination import imagine
+from harness.tasks import get_task
+
+
+def _model(obs_dim=3, act_dim=2, hidden=(64, 64), seed=0):
+    torch.manual_seed(seed)
+    return DynamicsModel(RunningNormaliser(obs_dim), act_dim, hidden)
+
+
+def test_criteria_on_a_known_error():
+    e = torch.tensor([[3.0, 4.0]])
+    assert criterion_of(e, "l2").item() == pytest.approx(math.sqrt(12.5))  # ‖e‖ / √d
+    assert criterion_of(e, "squared").item() == pytest.approx(12.5)
+    assert criterion_of(e, "l1").item() == pytest.approx(3.5)
+    # The norm grows linearly with the error, its square quadratically: outliers weigh less in ℓ2.
+    assert criterion_of(2 * e, "l2").item() == pytest.approx(2 * criterion_of(e, "l2").item())
+    assert criterion_of(2 * e, "squared").item() == pytest.approx(4 * criterion_of(e, "squared").item())
+
+
+def test_h1_multi_step_loss_is_the_one_step_loss():
+    model = _model()
+    obs, act, nxt = torch.randn(16, 1, 3), torch.randn(16, 1, 2), torch.randn(16, 1, 3)
+    model.diff_normaliser.update((nxt - obs)[:, 0])
+    ends = torch.zeros(16, 1, dtype=torch.bool)
+    loss = model.multi_step_loss(obs, act, nxt, ends, "l2")
+    pred = model.normalised_difference(obs[:, 0], act[:, 0])
+    true = model.diff_normaliser(nxt[:, 0] - obs[:, 0])
+    torch.testing.assert_close(loss, criterion_of(pred - true, "l2").mean())
+
+
+def test_multi_step_rollout_resets_to_the_real_state_at_an_episode_end():
+    model = _model()
+    obs, act, nxt = torch.randn(4, 2, 3), torch.randn(4, 2, 2), torch.randn(4, 2, 3)
+    ends = torch.tensor([[True, False]] * 4)
+    with_reset = model.multi_step_loss(obs, act, nxt, ends, "squared")
+    # With the reset, step 2 starts from the real obs[:, 1]: the same as two independent H=1 losses.
+    one = [model.multi_step_loss(obs[:, i : i + 1], act[:, i : i + 1], nxt[:, i : i + 1], ends[:, i : i + 1], "squared")
+           for i in range(2)]
+    torch.testing.assert_close(with_reset, (one[0] + one[1]) / 2)
+    without = model.multi_step_loss(obs, act, nxt, torch.zeros_like(ends), "squared")
+    assert not torch.isclose(with_reset, without)
+
+
+def test_model_learns_a_linear_system():
+    rng = np.random.default_rng(0)
+    A = np.array([[0.9, 0.1, 0.0], [0.0, 0.95, 0.1], [-0.1, 0.0, 0.9]], np.float32)
+    B = np.array([[0.1, 0.0], [0.0, 0.1], [0.05, 0.05]], np.float32)
+    data = TransitionDataset(5000, 3, 2)
+    s = rng.standard_normal(3).astype(np.float32)
+    rows = []
+    for t in range(5000):
+        a = rng.uniform(-1, 1, 2).astype(np.float32)
+        s2 = A @ s + B @ a
+        rows.append((s, a, s2, False, t % 100 == 99))
+        s = s2 if t % 100 != 99 else rng.standard_normal(3).astype(np.float32)
+    obs, act, nxt, term, tout = (np.array(x) for x in zip(*rows))
+    data.add(obs, act, nxt, term, tout)
+    model = _model()
+    model.state_normaliser.update(obs)
+    model.diff_normaliser.update(nxt - obs)
+    trainer = ModelTrainer(model, criterion="l2")
+    for _ in range(1500):
+        trainer.step(data.sample_windows(64, 2, rng))
+    with torch.no_grad():
+        pred = model(torch.from_numpy(obs[:1000]), torch.from_numpy(act[:1000])).numpy()
+    # The relative error of the predicted change must be small (an untrained model's is ~1).
+    rel = np.linalg.norm(pred - nxt[:1000]) / np.linalg.norm(nxt[:1000] - obs[:1000])
+    assert rel < 0.1, rel
+
+
+def test_dataset_is_fifo_and_windows_stay_in_order():
+    data = TransitionDataset(10, 1, 1)
+    for start in (0, 6, 12):  # 18 rows into 10 slots: rows 8..17 remain
+        x = np.arange(start, start + 6, dtype=np.float32)[:, None]
+        data.add(x, x, x + 0.5, np.zeros(6, bool), np.zeros(6, bool))
+    assert data.size == 10
+    obs = data.windows(np.arange(0, 9), 2)[0][:, :, 0].numpy()
+    np.testing.assert_array_equal(obs[:, 0], np.arange(8, 17))
+    np.testing.assert_array_equal(obs[:, 1], np.arange(9, 18))
+    restored = TransitionDataset(10, 1, 1)
+    restored.load_state_dict(data.state_dict())
+    np.testing.assert_array_equal(restored.windows(np.arange(9), 2)[0].numpy(), data.windows(np.arange(9), 2)[0].numpy())
+
+
+def test_ou_noise_is_mean_reverting_and_correlated():
+    noise = OUNoise(1, np.random.default_rng(0))
+    xs = np.array([noise()[0] for _ in range(20000)])
+    assert abs(xs.mean()) < 0.1
+    assert np.corrcoef(xs[:-1], xs[1:])[0, 1] > 0.7  # θ = 0.15: lag-1 correlation ≈ 0.85
+    assert xs.std() == pytest.approx(0.3 / math.sqrt(1 - 0.85**2), rel=0.15)
+
+
+@pytest.mark.parametrize("task_name", ["hopper", "halfcheetah"])
+def test_imagined_rewards_and_dones_are_the_tasks(task_name):
+    task = get_task(task_name)
+    torch.manual_seed(0)
+    norm = RunningNormaliser(task.obs_dim)
+    env = task.make_env()
+    starts = np.stack([env.reset(seed=i)[0] for i in range(20)]).astype(np.float32)
+    norm.update(starts + np.random.default_rng(1).standard_normal(starts.shape))  # unit-scale statistics
+    model = DynamicsModel(norm, task.act_dim, (32, 32))
+    model.diff_normaliser.update(np.random.default_rng(0).standard_normal((100, task.obs_dim)) * 0.1)
+    policy = GaussianPolicy(norm, task.act_dim)
+    batch = imagine(policy.numpy_actor(), model.numpy_snapshot(), starts, task.reward_fn, task.termination_fn,
+                    4, 50, np.random.default_rng(0))
+    assert batch.obs.shape == (200, task.obs_dim)
+    torch.testing.assert_close(batch.rewards, task.reward_fn(batch.obs, batch.actions.clamp(-1, 1), batch.next_obs).float())
+    np.testing.assert_array_equal(batch.terminals.numpy(),
+                                  task.termination_fn(batch.obs, batch.actions, batch.next_obs).numpy())
+    with torch.no_grad():
+        torch.testing.assert_close(batch.next_obs, model(batch.obs, batch.actions), atol=1e-4, rtol=1e-4)
+    # A rollout continues from its own prediction, or restarts from a real reset state after a terminal.
+    ends = (batch.terminals | batch.timeouts).numpy()
+    for i in range(199):
+        if not ends[i]:
+            torch.testing.assert_close(batch.obs[i + 1], batch.next_obs[i])
+        elif batch.terminals[i]:
+            assert (np.abs(starts - batch.obs[i + 1].numpy()).max(1) < 1e-6).any()
+    assert batch.timeouts.numpy()[49::50].sum() + batch.terminals.numpy()[49::50].sum() == 4
+
+
+def test_variants_have_the_papers_settings():
+    _, slbo = algos.get("slbo")
+    _, mse = algos.get("slbo-mse")
+    _, mb = algos.get("mb-trpo")
+    assert (slbo.n_inner, slbo.n_model, slbo.n_policy, slbo.model_loss, slbo.multi_step) == (20, 100, 40, "l2", 2)
+    assert mse.model_loss == "squared" and mse.n_inner == 20
+    assert (mb.n_inner, mb.n_model, mb.n_policy) == (1, 2000, 200)
+    assert slbo.entropy_coef == 0.005 and slbo.entropy_off_fraction == 0.5 and slbo.samples_per_stage == 10_000
+
+
+def test_refuses_a_task_without_reward_function():
+    cls, settings = algos.get("slbo")
+    with pytest.raises(AlgorithmError, match="needs a reward function"):
+        cls(get_task("cheetah-run"), settings, seed=0)
+
+
+def _small(settings, **kw):
+    return dataclasses.replace(settings, samples_per_stage=500, n_inner=2, n_model=20, n_policy=3,
+                               imagined_rollouts=4, imagined_horizon=50, samples_per_update=200,
+                               model_hidden=[64, 64], total_samples=1000, **kw)
+
+
+def test_state_dict_round_trip_continues_identically():
+    cls, settings = algos.get("slbo")
+    task = get_task("point")
+    a = cls(task, _small(settings), seed=1)
+    a.learn(500)  # one stage, ending on an episode boundary (horizon 50)
+    b = cls(task, _small(settings), seed=99)
+    b.load_state_dict(a.state_dict())
+    a.learn(500)
+    b.learn(500)
+    obs = np.random.default_rng(0).standard_normal((5, 2)).astype(np.float32)
+    np.testing.assert_array_equal(a.act(obs, True), b.act(obs, True))
+
+
+def test_slbo_learns_point():
+    cls, settings = algos.get("slbo")
+    task = get_task("point")
+    s = dataclasses.replace(settings, samples_per_stage=1000, n_inner=5, n_model=50, n_policy=10,
+                            imagined_rollouts=8, imagined_horizon=50, samples_per_update=400,
+                            model_hidden=[64, 64], total_samples=5000)
+    algo = cls(task, s, seed=0)
+    algo.learn(5000)
+    from harness.runner import evaluate
+    returns = evaluate(algo, task, seed=0, episodes=10, deterministic=True)
+    # Random play scores about -40 over 50 steps and driving to the origin about -5: -15 needs learning.
+    assert returns.mean() > -15, returns.mean()
