@@ -141,6 +141,127 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
         sys.exit(1)
 
 
+@main.command("figure")
+@click.argument("name")
+@click.option("--budget", default=None, help="Scale the budget down (e.g. 100k); the title says so.")
+@click.option("--seeds", type=int, default=None, help="Fewer seeds than the paper's 10; the title says so.")
+@click.option("--envs", "env_text", default=None, help="Only these of the figure's tasks.")
+@click.option("--out", default="results", show_default=True, help="Experiments land in OUT/NAME.")
+@click.option("--workers", type=int, default=os.cpu_count() or 1, show_default=True)
+@click.option("--eval-every", default=None, help="Default: budget / 20, at most 10k.")
+@click.option("--eval-episodes", type=int, default=10, show_default=True)
+@click.option("--band", type=click.Choice(["std", "se", "ci95"]), default="std", show_default=True)
+@click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
+@click.option("--draw-only", is_flag=True, help="Draw from the runs that exist; run nothing.")
+@click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour.")
+def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_episodes, band, mode, draw_only, yes) -> None:
+    """Run the missing runs of a paper figure, then draw it (PNG + PDF in OUT/NAME)."""
+    from harness import analysis, executor, figures, plots
+
+    if name not in figures.FIGURES:
+        fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
+    spec = figures.FIGURES[name]
+    try:
+        steps = parse_count(budget, "--budget") if budget else spec.budget
+        n_seeds = seeds if seeds is not None else spec.seeds
+        if steps <= 0 or n_seeds <= 0:
+            fail("--budget and --seeds must be positive")
+        task_names = tuple(_csv_list(env_text)) or spec.tasks
+        unknown = [t for t in task_names if t not in spec.tasks]
+        if unknown:
+            fail(f"{name} has no task {unknown[0]!r}; its tasks: {', '.join(spec.tasks)}")
+        every = parse_count(eval_every, "--eval-every") if eval_every else max(min(10_000, steps // 20), 1)
+        curve_runs, ref_runs = figures.runs_for(spec, steps, n_seeds, every, eval_episodes, task_names)
+    except GridError as e:
+        fail(str(e))
+    folder = Path(out) / name
+    scaled = steps != spec.budget or n_seeds != spec.seeds or task_names != spec.tasks
+    title = spec.title + (f" (scaled down: {steps:,} samples, {n_seeds} seeds; paper: {spec.budget:,}, "
+                          f"{spec.seeds})" if scaled else "")
+    if not draw_only:
+        todo = [s for group, sub in ((curve_runs, folder), (ref_runs, folder / "reference"))
+                for s in executor.plan(group, sub)[0]]
+        hours = figures.estimate_seconds(todo) / 3600
+        click.echo(f"{name}: {len(curve_runs) + len(ref_runs)} runs, {len(todo)} to run; estimated "
+                   f"{hours:.1f} core-hours, about {hours / max(workers, 1):.1f} h on {workers} worker(s)")
+        if hours / max(workers, 1) > 1 and not yes and not click.confirm("start?", default=False):
+            sys.exit(1)
+        failed = []
+        for group, sub in ((curve_runs, folder), (ref_runs, folder / "reference")):
+            if not group:
+                continue
+            if executor.plan(group, sub)[2]:
+                fail(f"finished runs in {sub} were made with other settings; use another --out")
+            failed += executor.run_grid(group, sub, workers=workers, echo=click.echo)["failed"]
+        if failed:
+            click.echo(f"{len(failed)} run(s) failed; the figure shows the others", err=True)
+    try:
+        df = analysis.load_evals([folder])
+    except analysis.NoResults as e:
+        fail(str(e))
+    df = df[~df["run_dir"].str.contains("/reference/")]
+    names = {figures.data_label(c): figures.curve_label(c) for c in spec.curves}
+    df = df[df["label"].isin(names)].assign(label=lambda d: d["label"].map(names))
+    reference = None
+    if spec.reference and (folder / "reference").is_dir():
+        ref = analysis.load_evals([folder / "reference"])
+        column = analysis.MODES[mode]
+        final = ref.sort_values("steps").groupby(analysis.RUN_KEYS).tail(1)
+        reference = final.groupby("task")[column].mean().to_dict()
+    curves = [(figures.curve_label(c), c.algo) for c in spec.curves]
+    paths = plots.draw(df, list(task_names), curves, title, folder / name, band, mode, reference,
+                       spec.reference.name if spec.reference else "")
+    for p in paths:
+        click.echo(f"wrote {p}")
+
+
+@main.command("compare")
+@click.argument("directories", nargs=-1, required=True)
+@click.option("--at", "at_text", default=None, help="Budgets to compare at, e.g. 100k,200k (default: the last common one).")
+@click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
+@click.option("--reference", default="trpo", show_default=True, help="Algorithm whose score is 1 in normalised scores.")
+@click.option("--reach", "reach_items", multiple=True, metavar="TASK=RETURN",
+              help="Samples needed to reach RETURN on TASK (default: the reference's final mean return).")
+@click.option("--out", default=None, help="Where to write compare_*.csv and compare.md (default: the first directory).")
+def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None:
+    """Compare algorithms across result directories: per-task returns, IQM, P(improvement)."""
+    from harness import compare
+
+    try:
+        budgets = [parse_count(b, "--at") for b in _csv_list(at_text)] or None
+        reach = None
+        if reach_items:
+            reach = {}
+            for item in reach_items:
+                task, _, value = item.partition("=")
+                try:
+                    reach[task] = float(value)
+                except ValueError:
+                    fail(f"--reach {item!r} must be TASK=RETURN, e.g. halfcheetah=1000")
+        tables = compare.compare(list(directories), budgets, mode, reference, reach)
+    except (GridError, compare.NoResults) as e:
+        fail(str(e))
+    click.echo(compare.format_terminal(tables))
+    for p in compare.write(tables, Path(out or directories[0])):
+        click.echo(f"wrote {p}")
+
+
+@main.command("collect")
+@click.argument("directory")
+@click.option("--output", default=None, help="CSV path (default: DIRECTORY/evaluations.csv).")
+def collect_cmd(directory, output) -> None:
+    """One tidy CSV of every evaluation row below DIRECTORY."""
+    from harness import analysis
+
+    try:
+        df = analysis.load_evals([directory])
+    except analysis.NoResults as e:
+        fail(str(e))
+    path = Path(output or Path(directory) / "evaluations.csv")
+    df.drop(columns=["label"]).to_csv(path, index=False)
+    click.echo(f"wrote {path}: {len(df)} rows from {df.groupby(analysis.RUN_KEYS).ngroups} runs")
+
+
 @main.command("status")
 @click.argument("directory", type=click.Path())
 def status_cmd(directory: str) -> None:

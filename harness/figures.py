@@ -1,0 +1,93 @@
+"""The paper's figures as data: which tasks, curves, budget and seeds; the runs they need.
+
+`harness figure NAME` turns a spec into a grid (through the same resumable runner as
+`harness run`), runs what is missing, and draws it into the experiment's folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from harness.grid import RunSpec, build_grid
+from harness.tasks import PAPER_TASKS
+
+
+@dataclasses.dataclass(frozen=True)
+class Curve:
+    algo: str
+    overrides: tuple[tuple[str, Any], ...] = ()
+    name: str = ""  # legend label; default: algo [variant]
+
+
+@dataclasses.dataclass(frozen=True)
+class FigureSpec:
+    name: str
+    title: str
+    tasks: tuple[str, ...]
+    curves: tuple[Curve, ...]
+    budget: int
+    seeds: int
+    reference: Curve | None = None  # dotted line: its mean final return
+    reference_factor: int = 8  # the reference runs for reference_factor × budget (TRPO after 8M)
+
+
+_TRPO_8M = Curve("trpo", name="TRPO (8x budget)")
+FIGURES: dict[str, FigureSpec] = {
+    "figure1": FigureSpec(
+        "figure1", "Figure 1: SLBO vs baselines", tuple(PAPER_TASKS),
+        (Curve("slbo"), Curve("slbo-mse"), Curve("mb-trpo"), Curve("trpo"), Curve("sac")),
+        1_000_000, 10, reference=_TRPO_8M,
+    ),
+    "multistep": FigureSpec(
+        "multistep", "Multi-step model loss ablation (H)", ("ant", "walker2d", "humanoid"),
+        tuple(Curve("slbo", (("multi_step", h),), f"SLBO H={h}") for h in (1, 2, 4, 8)),
+        1_000_000, 10,
+    ),
+    "entropy": FigureSpec(
+        "entropy", "Entropy bonus ablation (λ)", ("ant", "walker2d"),
+        tuple(Curve("slbo", (("entropy_coef", c),), f"SLBO λ={c}") for c in (0.0, 0.001, 0.003, 0.005)),
+        1_000_000, 10,
+    ),
+    "longrun": FigureSpec(
+        "longrun", "Long runs (4M samples)", tuple(PAPER_TASKS),
+        (Curve("slbo"), Curve("sac"), Curve("trpo")), 4_000_000, 10, reference=_TRPO_8M, reference_factor=2,
+    ),
+}
+
+# Rough seconds per real sample on one core of the development machine, for the cost estimate
+# printed before a figure starts (see the README for how they were measured).
+SECONDS_PER_SAMPLE = {"random": 2e-5, "trpo": 4e-4, "sac": 4e-3, "slbo": 0.02, "slbo-mse": 0.02, "mb-trpo": 0.02}
+
+
+def runs_for(spec: FigureSpec, budget: int, seeds: int, eval_every: int, eval_episodes: int,
+             tasks: tuple[str, ...] | None = None) -> tuple[list[RunSpec], list[RunSpec]]:
+    """(the curves' runs, the reference line's runs) of a possibly scaled-down figure."""
+    tasks = tasks or spec.tasks
+    curve_runs = []
+    for curve in spec.curves:
+        overrides = {curve.algo: {k: [v] for k, v in curve.overrides}}
+        curve_runs += build_grid([curve.algo], list(tasks), list(range(seeds)), budget, overrides,
+                                 eval_every, eval_episodes)
+    ref_runs = []
+    if spec.reference:
+        ref_budget = budget * spec.reference_factor
+        ref_runs = build_grid([spec.reference.algo], list(tasks), list(range(seeds)), ref_budget, {},
+                              min(eval_every * spec.reference_factor, ref_budget), eval_episodes)
+    return curve_runs, ref_runs
+
+
+def data_label(curve: Curve) -> str:
+    """The label its runs carry in the results (algo [variant])."""
+    from harness.analysis import label
+
+    return label(curve.algo, RunSpec(curve.algo, "", 0, 1, tuple(sorted(curve.overrides)), 1, 1).variant)
+
+
+def curve_label(curve: Curve) -> str:
+    """Its name in the legend."""
+    return curve.name or data_label(curve)
+
+
+def estimate_seconds(specs: list[RunSpec]) -> float:
+    return sum(s.budget * SECONDS_PER_SAMPLE.get(s.algo, 1e-3) for s in specs)

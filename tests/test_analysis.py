@@ -1,0 +1,120 @@
+"""Figures, statistics and `harness compare` / `collect` on synthetic results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from harness import analysis, plots
+from harness.cli import main
+from harness.results import EVAL_COLUMNS
+
+
+def write_run(root: Path, task: str, algo: str, seed: int, steps, returns, variant: str = "") -> None:
+    run = root / task / (algo + (f"@{variant}" if variant else "")) / f"seed{seed}"
+    run.mkdir(parents=True)
+    rows = [{"algo": algo, "task": task, "seed": seed, "variant": variant, "steps": s, "wall_time": 1.0 + s / 100,
+             "return_mean": r, "return_std": 1.0, "det_return_mean": r + 1, "det_return_std": 1.0, "episodes": 5}
+            for s, r in zip(steps, returns)]
+    pd.DataFrame(rows, columns=EVAL_COLUMNS).to_csv(run / "eval.csv", index=False)
+
+
+@pytest.fixture
+def synthetic(tmp_path):
+    root = tmp_path / "a"
+    for seed in range(3):
+        for task in ("swimmer", "halfcheetah"):
+            write_run(root, task, "random", seed, [0, 5000, 10000], [0.0 + seed, 0.5, 1.0 - seed])
+            write_run(root, task, "trpo", seed, [0, 4000, 8000, 12000], [0, 10 + seed, 20, 30 + seed])
+            # SAC evaluates at other steps and one seed stopped early (unequal length).
+            steps = [0, 3000, 6000, 9000] if seed == 2 else [0, 3000, 6000, 9000, 12000]
+            write_run(root, task, "sac", seed, steps, [0, 15, 30, 45, 60][: len(steps)])
+    return root
+
+
+def test_draw_unequal_runs_makes_png_and_pdf(synthetic, tmp_path):
+    df = analysis.load_evals([synthetic])
+    for band in ("std", "se", "ci95"):
+        paths = plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "test",
+                           tmp_path / f"fig_{band}", band_kind=band, reference={"swimmer": 40.0}, reference_label="ref")
+        assert [p.suffix for p in paths] == [".png", ".pdf"]
+        assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_interpolation_onto_a_common_grid(synthetic):
+    df = analysis.load_evals([synthetic])
+    grid = analysis.on_grid(df[df["task"] == "swimmer"], "return_mean", np.array([0.0, 2000.0, 6000.0, 12000.0]))
+    trpo0 = grid[(grid["label"] == "trpo") & (grid["seed"] == 0)]["value"].to_numpy()
+    np.testing.assert_allclose(trpo0, [0, 5, 15, 30])  # linear between evaluations
+    sac2 = grid[(grid["label"] == "sac") & (grid["seed"] == 2)]["value"].to_numpy()
+    assert np.isnan(sac2[-1])  # beyond the steps this run reached: not extrapolated
+
+
+def test_iqm_and_bootstrap_by_hand():
+    assert analysis.iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert analysis.iqm([1, 2, 3, 100]) == pytest.approx(2.5)  # the outlier is trimmed
+    # One task, two runs {0, 1}: bootstrap IQM (= mean for n=2) is 0, 0.5 or 1 with prob 1/4, 1/2, 1/4.
+    assert analysis.stratified_bootstrap_ci([np.array([0.0, 1.0])]) == (0.0, 1.0)
+    assert analysis.stratified_bootstrap_ci([np.full(4, 3.0), np.full(4, 3.0)]) == (3.0, 3.0)
+
+
+def test_probability_of_improvement():
+    lo, hi = [np.zeros(5), np.zeros(5)], [np.ones(5), np.ones(5)]
+    assert analysis.probability_of_improvement(hi, lo) == 1.0
+    assert analysis.probability_of_improvement(lo, hi) == 0.0
+    assert analysis.probability_of_improvement(lo, lo) == 0.5
+
+
+def test_compare_merges_two_directories(synthetic, tmp_path):
+    other = tmp_path / "b"
+    for seed in range(3):
+        for task in ("swimmer", "halfcheetah"):
+            write_run(other, task, "slbo", seed, [0, 6000, 12000], [0, 40, 80 + seed])
+    r = CliRunner().invoke(main, ["compare", str(synthetic), str(other), "--out", str(tmp_path / "cmp")])
+    assert r.exit_code == 0, r.output
+    returns = pd.read_csv(tmp_path / "cmp" / "compare_returns.csv")
+    assert set(returns["algorithm"]) == {"random", "trpo", "sac", "slbo"}
+    assert returns["budget"].unique().tolist() == [9000]  # the last step every run reached
+    agg = pd.read_csv(tmp_path / "cmp" / "compare_aggregate.csv").set_index("algorithm")
+    assert agg.loc["slbo", "iqm"] > agg.loc["trpo", "iqm"] > agg.loc["random", "iqm"]
+    improvement = pd.read_csv(tmp_path / "cmp" / "compare_improvement.csv")
+    p = improvement[(improvement["algorithm"] == "slbo") & (improvement["versus"] == "random")]["p_improvement"]
+    assert p.item() == 1.0
+    assert (tmp_path / "cmp" / "compare.md").read_text().count("|") > 10
+
+
+def test_collect_writes_one_tidy_csv(synthetic):
+    r = CliRunner().invoke(main, ["collect", str(synthetic)])
+    assert r.exit_code == 0, r.output
+    df = pd.read_csv(synthetic / "evaluations.csv")
+    assert df.groupby(["task", "algo", "seed"]).ngroups == 18
+
+
+@pytest.mark.parametrize("args,message", [
+    (["compare", "{empty}"], "no results in"),
+    (["compare", "{synthetic}", "--at", "1M"], "was not reached by any run"),
+    (["collect", "{empty}"], "no results in"),
+    (["figure", "figure2"], "unknown figure 'figure2'; valid: figure1"),
+])
+def test_bad_input_exits_2(synthetic, tmp_path, args, message):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    args = [a.format(empty=empty, synthetic=synthetic) for a in args]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 2, r.output
+    assert message in r.output and len(r.output.strip().splitlines()) == 1
+
+
+def test_figure_draw_only_from_existing_runs(tmp_path):
+    folder = tmp_path / "figure1"
+    for seed in range(2):
+        for algo in ("slbo", "trpo", "sac"):
+            write_run(folder, "swimmer", algo, seed, [0, 500, 1000], [0, seed + 1, 3])
+    r = CliRunner().invoke(main, ["figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "1000",
+                                  "--seeds", "2", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    assert (folder / "figure1.png").stat().st_size > 1000 and (folder / "figure1.pdf").exists()
