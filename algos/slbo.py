@@ -9,8 +9,8 @@ model loss, then `n_policy` TRPO updates, each on fresh imagined samples.
     mb-trpo   n_inner 1,  n_model 2000, n_policy 200, ℓ2-norm model loss
 
 The TRPO pieces (policy, value function, update) are the model-free TRPO's, fed imagined data.
-Checkpoints: `state_dict` holds networks, optimisers, normalisers, the dataset, reset states, RNGs
-and the partial stage; a restored run restarts its current real episode with a reset.
+Checkpoints: `state_dict` holds networks, optimisers, normalisers, the dataset, reset states, RNGs,
+the partial stage and the real env mid-episode, so a restored run continues exactly.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from algos.common.trpo_step import trpo_update
 from algos.common.value import ValueFitter, ValueFunction
 from algos.dataset import OUNoise, TransitionDataset
 from algos.dynamics import DynamicsModel, ModelTrainer
+from algos.env_state import get_env_state, set_env_state
 from algos.imagination import imagine
 from algos.trpo import TRPOSettings
 
@@ -196,11 +197,12 @@ class SLBO(Algorithm):
             "dataset": self.dataset.state_dict(), "reset_states": torch.from_numpy(np.stack(self.reset_states))
             if self.reset_states else torch.zeros(0, self.task.obs_dim),
             "stage": {k: torch.as_tensor(np.asarray(v)) for k, v in self._stage.items()},
-            "mid_episode": self._obs is not None, "first_reset_seed": self._first_reset_seed,
+            "obs": None if self._obs is None else torch.from_numpy(np.asarray(self._obs).copy()),
+            "first_reset_seed": self._first_reset_seed,
             "fit_generator": self.fit_generator.get_state(), "noise": torch.from_numpy(self.noise.x.copy()),
             **{name: getattr(self, name).bit_generator.state
                for name in ("collect_rng", "act_rng", "model_rng", "imagine_rng")},
-            "env_rng": self.env.unwrapped.np_random.bit_generator.state,
+            "env": get_env_state(self.env),
         })
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -214,13 +216,11 @@ class SLBO(Algorithm):
         self.dataset.load_state_dict(state["dataset"])
         self.reset_states = list(state["reset_states"].numpy())
         self._stage = {k: list(v.numpy()) for k, v in state["stage"].items()}
-        if state["mid_episode"] and self._stage["timeouts"]:
-            self._stage["timeouts"][-1] = True  # the real episode is cut here by the restart
         self._first_reset_seed = state["first_reset_seed"]
         self.fit_generator.set_state(state["fit_generator"])
         self.noise.x[:] = state["noise"].numpy()
         for name in ("collect_rng", "act_rng", "model_rng", "imagine_rng"):
             getattr(self, name).bit_generator.state = state[name]
-        self.env.unwrapped.np_random.bit_generator.state = state["env_rng"]
-        self._obs = None
+        set_env_state(self.env, state["env"])
+        self._obs = None if state["obs"] is None else state["obs"].numpy()
         self._actor = self.policy.numpy_actor()

@@ -135,6 +135,8 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
     except KeyboardInterrupt:
         click.echo("interrupted; rerun the same command to resume", err=True)
         sys.exit(130)
+    if outcome["busy"]:
+        click.echo(f"{len(outcome['busy'])} run(s) were running in another process and were left to it", err=True)
     if outcome["failed"]:
         click.echo(f"{len(outcome['failed'])} run(s) failed: " + ", ".join(outcome["failed"]), err=True)
         click.echo("see each run's status.json and run.log; rerun the same command to retry them", err=True)

@@ -64,9 +64,13 @@ class Progress:
 
     def record(self, summary: dict[str, Any]) -> None:
         self.finished[summary["run"]] = summary
-        if summary["state"] == "finished":
+        if summary["state"] == "finished" and summary.get("already"):
+            self.echo(f"finished {summary['run']} (by another process)")
+        elif summary["state"] == "finished":
             self.echo(f"finished {summary['run']}: return {summary['last_return']:.1f} "
                       f"in {summary['wall_time']:.0f}s")
+        elif summary["state"] == "busy":
+            self.echo(f"skipped {summary['run']}: running in another process")
         else:
             self.echo(f"{summary['state']} {summary['run']}: {summary.get('error')}")
 
@@ -84,7 +88,7 @@ class Progress:
                 steps += (results.read_status(self.out / s.run_name) or {}).get("steps", 0) or 0
         rate = steps / max(now - self.start, 1e-9)
         eta = (self.total - steps) / rate if rate > 0 else float("inf")
-        failed = sum(d["state"] != "finished" for d in self.finished.values())
+        failed = sum(d["state"] not in ("finished", "busy") for d in self.finished.values())
         ok = len(self.finished) - failed
         eta_text = f"{eta / 60:.1f} min" if eta != float("inf") else "?"
         self.echo(f"[{ok}/{len(self.specs)} done, {running} running, {failed} failed] "
@@ -186,5 +190,6 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
         else:
             run_pool(todo, out, workers, threads, progress)
         progress.tick(0, force=True)
-    failed = [r for r, s in progress.finished.items() if s["state"] != "finished"]
-    return {"ran": len(todo), "skipped": len(done), "failed": failed}
+    failed = [r for r, s in progress.finished.items() if s["state"] not in ("finished", "busy")]
+    busy = [r for r, s in progress.finished.items() if s["state"] == "busy"]
+    return {"ran": len(todo), "skipped": len(done), "failed": failed, "busy": busy}

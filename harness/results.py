@@ -3,6 +3,7 @@
     <out>/<task>/<algo>[@<variant>]/seed<N>/
         config.json       resolved settings, versions, code revision, result hash
         status.json       state (running | finished | failed | interrupted), steps, last return
+        checkpoint.pt     while unfinished: everything needed to continue (removed when finished)
         eval.csv          one tidy row per evaluation
         diagnostics.csv   one row per algorithm iteration (losses, KL, model error, ...)
         run.log           the worker's output
@@ -25,6 +26,8 @@ CONFIG = "config.json"
 EVAL_CSV = "eval.csv"
 DIAGNOSTICS_CSV = "diagnostics.csv"
 LOG = "run.log"
+CHECKPOINT = "checkpoint.pt"
+LOCK = ".lock"
 
 EVAL_COLUMNS = [
     "algo", "task", "seed", "variant", "steps", "wall_time",
@@ -65,8 +68,15 @@ class CsvAppender:
         self.path = path
         self.columns = list(columns) if columns else []
         self.rows_written = 0
-        if columns:
-            self._rewrite([])
+
+    def keep_first(self, n_rows: int) -> None:
+        """Resuming from a checkpoint: drop rows written after it."""
+        rows = read_csv(self.path)[:n_rows] if self.path.exists() else []
+        if rows and not self.columns:
+            self.columns = list(rows[0])
+        if self.columns:
+            self._rewrite(rows)
+        self.rows_written = len(rows)
 
     def _rewrite(self, rows: list[dict[str, Any]]) -> None:
         tmp = self.path.with_name(f".{self.path.name}.tmp")
@@ -90,6 +100,36 @@ class CsvAppender:
             w.writerows(rows)
             f.flush()
         self.rows_written += len(rows)
+
+
+class RunLock:
+    """An exclusive lock on a run directory (flock): two `harness run` processes never run one run
+    at once, and a process that dies releases it (the kernel drops the lock with the process)."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / LOCK
+        self.file = None
+
+    def acquire(self) -> bool:
+        import fcntl
+
+        self.file = open(self.path, "a+")
+        try:
+            fcntl.flock(self.file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.file.close()
+            self.file = None
+            return False
+        self.file.seek(0)
+        self.file.truncate()
+        self.file.write(f"{os.getpid()}\n")
+        self.file.flush()
+        return True
+
+    def release(self) -> None:
+        if self.file is not None:
+            self.file.close()  # closing drops the flock
+            self.file = None
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

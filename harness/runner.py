@@ -118,16 +118,32 @@ def _output_to(log_path: Path, capture_fds: bool):
 
 
 def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True) -> dict[str, Any]:
-    """Run one grid point to completion (or failure); returns its summary."""
+    """Run one grid point to completion (or failure), resuming from its checkpoint if it has one;
+    returns its summary. A run another process holds is left alone (state 'busy')."""
     spec = RunSpec.from_dict(spec_dict)
     run_dir = Path(out) / spec.run_name
     run_dir.mkdir(parents=True, exist_ok=True)
+    lock = results.RunLock(run_dir)
+    if not lock.acquire():
+        return {"run": spec.run_name, "state": "busy", "error": "running in another process"}
+    try:
+        status = results.read_status(run_dir)
+        if status and status.get("state") == "finished" and status.get("hash") == spec.result_hash():
+            # Another `harness run` finished it between our plan and our lock.
+            return {"run": spec.run_name, "state": "finished", "last_return": status.get("last_return", float("nan")),
+                    "wall_time": status.get("wall_time", 0.0), "steps": status.get("steps"), "already": True}
+        return _execute_locked(spec, run_dir, in_worker)
+    finally:
+        lock.release()
+
+
+def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool) -> dict[str, Any]:
     start = time.time()
     results.write_status(run_dir, "running", pid=os.getpid(), host=platform.node(), steps=0,
-                         started=start, hash=spec.result_hash(), error=None)
+                         started=start, hash=spec.result_hash(), error=None, traceback=None)
     with _output_to(run_dir / results.LOG, capture_fds=in_worker) as log:
         try:
-            summary = _train_and_evaluate(spec, run_dir, start, log)
+            summary = _train_and_evaluate(spec, run_dir, log)
         except BaseException as e:  # noqa: BLE001 - every failure is recorded, then re-raised if fatal
             state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
             reason = str(e) if isinstance(e, RunFailed) else f"{type(e).__name__}: {e}"
@@ -140,7 +156,50 @@ def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True) -> 
     return summary
 
 
-def _train_and_evaluate(spec: RunSpec, run_dir: Path, start: float, log) -> dict[str, Any]:
+def _non_finite(state: Any, path: str = "") -> str | None:
+    """The first floating-point tensor in a state dict holding NaN/inf, by its key path."""
+    import torch
+
+    if isinstance(state, torch.Tensor):
+        return path if state.is_floating_point() and not torch.isfinite(state).all() else None
+    if isinstance(state, dict):
+        items = state.items()
+    elif isinstance(state, (list, tuple)):
+        items = enumerate(state)
+    else:
+        return None
+    for k, v in items:
+        found = _non_finite(v, f"{path}.{k}" if path else str(k))
+        if found:
+            return found
+    return None
+
+
+def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
+    """Atomically: write beside, then rename over the old checkpoint."""
+    import torch
+
+    tmp = run_dir / f".{results.CHECKPOINT}.tmp"
+    torch.save(state, tmp)
+    os.replace(tmp, run_dir / results.CHECKPOINT)
+
+
+def load_checkpoint(run_dir: Path, result_hash: str) -> dict[str, Any] | None:
+    """The run's checkpoint if it is one of this very run; loaded without executing pickled code."""
+    import torch
+
+    path = run_dir / results.CHECKPOINT
+    if not path.exists():
+        return None
+    try:
+        ckpt = torch.load(path, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - a corrupt checkpoint means starting over, said in the log
+        print(f"ignoring unreadable checkpoint {path}: {e}")
+        return None
+    return ckpt if ckpt.get("hash") == result_hash else None
+
+
+def _train_and_evaluate(spec: RunSpec, run_dir: Path, log) -> dict[str, Any]:
     import torch
 
     from harness.tasks import get_task
@@ -158,7 +217,18 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, start: float, log) -> dict
     identity = {"algo": spec.algo, "task": spec.task, "seed": spec.seed, "variant": spec.variant}
     evals = results.CsvAppender(run_dir / results.EVAL_CSV, results.EVAL_COLUMNS)
     diagnostics = results.CsvAppender(run_dir / results.DIAGNOSTICS_CSV, [*identity, "samples"])
-    print(f"run {spec.run_name}: {spec.algo} on {spec.task}, seed {spec.seed}, {spec.budget} samples", file=log)
+    ckpt = load_checkpoint(run_dir, spec.result_hash())
+    if ckpt:
+        algo.load_state_dict(ckpt["algo"])
+        evals.keep_first(ckpt["eval_rows"])
+        diagnostics.keep_first(ckpt["diagnostics_rows"])
+        start = time.time() - ckpt["wall_time"]
+        print(f"run {spec.run_name}: resumed from its checkpoint at {algo.samples} samples", file=log)
+    else:
+        evals.keep_first(0)
+        diagnostics.keep_first(0)
+        start = time.time()
+        print(f"run {spec.run_name}: {spec.algo} on {spec.task}, seed {spec.seed}, {spec.budget} samples", file=log)
 
     def evaluate_now() -> float:
         stochastic = evaluate(algo, task, spec.seed, spec.eval_episodes, deterministic=False)
@@ -177,7 +247,15 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, start: float, log) -> dict
               f"(mean action {deterministic.mean():9.2f})  {time.time() - start:7.1f}s", file=log)
         return float(stochastic.mean())
 
-    last = evaluate_now()
+    def checkpoint() -> None:
+        state = algo.state_dict()
+        bad = _non_finite(state)
+        if bad:
+            raise RunFailed(f"parameter or state {bad!r} is NaN/inf at {algo.samples} samples")
+        save_checkpoint(run_dir, {"hash": spec.result_hash(), "algo": state, "eval_rows": evals.rows_written,
+                                  "diagnostics_rows": diagnostics.rows_written, "wall_time": time.time() - start})
+
+    last = evaluate_now() if not ckpt else float("nan")
     while algo.samples < spec.budget:
         before = algo.samples
         chunk = min(spec.eval_every - algo.samples % spec.eval_every, spec.budget - algo.samples)
@@ -188,8 +266,11 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, start: float, log) -> dict
         _check_finite(rows, algo)
         diagnostics.append({**identity, **row} for row in rows)
         last = evaluate_now()
+        if algo.samples < spec.budget:
+            checkpoint()
     wall = time.time() - start
     results.write_status(run_dir, "finished", steps=algo.samples, last_return=last, wall_time=wall,
                          samples_per_second=algo.samples / wall)
+    (run_dir / results.CHECKPOINT).unlink(missing_ok=True)  # a finished run needs none (SAC's is GBs)
     return {"run": spec.run_name, "state": "finished", "last_return": last, "wall_time": wall,
             "steps": algo.samples}

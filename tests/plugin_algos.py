@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import os
 
+import torch
+
 import algos
 from algos.base import field
 from algos.random_policy import RandomPolicy, RandomSettings
@@ -13,7 +15,8 @@ from algos.random_policy import RandomPolicy, RandomSettings
 @dataclasses.dataclass
 class FailingSettings(RandomSettings):
     fail_at: int = field(500, "real samples after which the failure happens")
-    failure: str = field("raise", "raise | exit (os._exit, a hard worker death) | nan (a NaN diagnostic)")
+    failure: str = field("raise", "raise | exit (os._exit, a hard worker death) | nan (a NaN diagnostic) | "
+                         "nanparam (a NaN parameter)")
 
 
 class FailingPolicy(RandomPolicy):
@@ -28,7 +31,16 @@ class FailingPolicy(RandomPolicy):
             if self.settings.failure == "nan":
                 self.log(loss=float("nan"))
                 return
+            if self.settings.failure == "nanparam":
+                return
             raise RuntimeError("injected failure")
+
+
+    def state_dict(self):
+        state = super().state_dict()
+        if self.settings.failure == "nanparam" and self.samples >= self.settings.fail_at:
+            state["weights"] = torch.tensor([1.0, float("nan")])
+        return state
 
 
 algos.register("failing", __name__, "FailingPolicy")

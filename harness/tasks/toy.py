@@ -28,6 +28,12 @@ class PointEnv(gym.Env):
         self._x = self.np_random.uniform(-1.0, 1.0, size=2)
         return self._x.copy(), {}
 
+    def get_state(self) -> list[float]:
+        return self._x.tolist()
+
+    def set_state(self, state: list[float]) -> None:
+        self._x = np.array(state, dtype=np.float64)
+
     def step(self, action):
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         self._x = self._x + 0.1 * action

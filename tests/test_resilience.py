@@ -1,0 +1,103 @@
+"""Nothing lost on the way: kill and resume, concurrent `harness run`s, NaN runs fail clearly."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import algos
+
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "harness.cli", *args]
+
+
+def _eval_rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as f:
+        return [{k: v for k, v in row.items() if k != "wall_time"} for row in csv.DictReader(f)]
+
+
+def _small(algo: str) -> list[str]:
+    if algo == "slbo":
+        sets = ["samples_per_stage=500", "n_inner=2", "n_model=10", "n_policy=2", "imagined_rollouts=4",
+                "imagined_horizon=50", "samples_per_update=200", "model_hidden=[32,32]"]
+    elif algo == "trpo":
+        sets = ["samples_per_update=250"]
+    elif algo == "sac":
+        sets = ["learning_starts=200", "batch_size=32"]
+    else:
+        sets = []
+    return [a for s in sets for a in ("--set", f"{algo}.{s}")]
+
+
+def _importable(name: str) -> bool:
+    try:
+        algos.get(name)
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("algo", [a for a in ("slbo", "trpo", "sac") if _importable(a)])
+def test_killed_run_resumes_to_the_same_csv(tmp_path, algo):
+    args = ["run", "--algos", algo, "--envs", "point", "--steps", "3000", "--eval-every", "500",
+            "--eval-episodes", "2", "--backend", "serial", *_small(algo)]
+    ref, killed = tmp_path / "ref", tmp_path / "killed"
+    assert subprocess.run(_cli(*args, "--out", str(ref)), capture_output=True).returncode == 0
+    proc = subprocess.Popen(_cli(*args, "--out", str(killed)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    run_dir = None
+    while time.time() < deadline:
+        found = list(killed.glob(f"point/{algo}*/seed0/checkpoint.pt"))
+        if found and len(_eval_rows(found[0].parent / "eval.csv")) >= 3:
+            run_dir = found[0].parent
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert run_dir is not None, "no checkpoint appeared"
+    status = json.loads((run_dir / "status.json").read_text())
+    assert status["state"] == "running"  # killed mid-way: nobody wrote "finished"
+    resumed = subprocess.run(_cli(*args, "--out", str(killed)), capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resumed from its checkpoint" in (run_dir / "run.log").read_text()
+    (ref_dir,) = ref.glob(f"point/{algo}*/seed0")
+    assert _eval_rows(run_dir / "eval.csv") == _eval_rows(ref_dir / "eval.csv")
+    assert not (run_dir / "checkpoint.pt").exists()
+
+
+def test_two_concurrent_runs_share_a_directory(tmp_path):
+    args = _cli("run", "--algos", "random", "--envs", "swimmer", "--seeds", "4", "--steps", "3000",
+                "--eval-every", "1000", "--eval-episodes", "2", "--workers", "1", "--out", str(tmp_path))
+    a = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    b = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out_a, out_b = a.communicate(timeout=300)[0], b.communicate(timeout=300)[0]
+    assert a.returncode == 0 and b.returncode == 0
+    for seed in range(4):
+        run = tmp_path / f"swimmer/random/seed{seed}"
+        assert json.loads((run / "status.json").read_text())["state"] == "finished"
+        # Each run was executed exactly once: one start line in its log, one row per evaluation.
+        assert (run / "run.log").read_text().count("run swimmer/random") == 1
+        assert [r["steps"] for r in _eval_rows(run / "eval.csv")] == ["0", "1000", "2000", "3000"]
+    executed = [line for line in (out_a + out_b).splitlines()
+                if line.startswith("finished ") and "another process" not in line]
+    assert len(executed) == 4
+
+
+def test_nan_parameters_fail_with_a_reason(tmp_path):
+    r = subprocess.run(_cli("run", "--algos", "failing", "--envs", "point", "--steps", "2000", "--eval-every", "500",
+                            "--eval-episodes", "1", "--set", "failing.failure=nanparam", "--out", str(tmp_path)),
+                       capture_output=True, text=True)
+    assert r.returncode == 1
+    status = json.loads((tmp_path / "point/failing@failure=nanparam/seed0/status.json").read_text())
+    assert status["state"] == "failed" and "'weights' is NaN/inf" in status["error"]
