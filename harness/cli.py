@@ -85,12 +85,14 @@ def _seed_list(seeds: str | None, seed_list: str | None) -> list[int]:
               help="Override a setting; several comma-separated values sweep it as another grid axis.")
 @click.option("--eval-every", default="10k", show_default=True, help="Evaluate every this many real samples.")
 @click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode).")
-@click.option("--backend", type=click.Choice(["process", "serial"]), default="process", show_default=True,
-              help="process: spawned process pool; serial: in this process (for debugging).")
+@click.option("--executor", "backend", type=click.Choice(["process", "serial", "dask"]), default="process",
+              show_default=True, help="process: spawned process pool; serial: in this process (debugging); "
+              "dask: a Dask cluster (local on 127.0.0.1, or --address).")
+@click.option("--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT.")
 @click.option("--dry-run", is_flag=True, help="Print the grid and what would be skipped; run nothing.")
 @click.option("--force", is_flag=True, help="Also replace finished runs made with other settings (old ones are kept aside).")
 def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, device, out, sets, eval_every,
-            eval_episodes, backend, dry_run, force) -> None:
+            eval_episodes, backend, address, dry_run, force) -> None:
     """Run a grid of algorithms × tasks × seeds (× swept settings); finished runs are skipped."""
     from harness import executor
 
@@ -98,6 +100,13 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
         fail(f"--workers must be positive, got {workers}")
     if threads <= 0:
         fail(f"--threads must be positive, got {threads}")
+    if address and backend != "dask":
+        fail("--address needs --executor dask")
+    if backend == "dask":
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            fail("--executor dask needs the optional Dask extra: pip install -e '.[dask]'")
     if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
         fail(f"--device {device!r} is not valid; accepted: cpu, cuda, cuda:N")
     if device.startswith("cuda"):
@@ -131,7 +140,7 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
              "use another --out, or --force to replace them (the old runs are kept aside)")
     try:
         outcome = executor.run_grid(specs, out_path, workers=workers, threads=threads, backend=backend,
-                                    force=force, echo=click.echo)
+                                    force=force, echo=click.echo, address=address)
     except KeyboardInterrupt:
         click.echo("interrupted; rerun the same command to resume", err=True)
         sys.exit(130)

@@ -124,7 +124,7 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
             while not_done:
                 done, not_done = cf.wait(not_done, timeout=1.0, return_when=cf.FIRST_COMPLETED)
                 for f in done:
-                    spec = futures[f]
+                    spec = futures.pop(f)  # dropped at once: Dask recomputes results still referenced
                     try:
                         progress.record(f.result())
                     except cf.process.BrokenProcessPool:
@@ -135,14 +135,19 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
                 running = sum(1 for f in not_done if f.running())
                 progress.tick(running)
         except KeyboardInterrupt:
-            _stop(pool)
+            if make_executor:  # a cluster's executor: cancel our futures, its owner closes it
+                for f in futures:
+                    f.cancel()
+            else:
+                _stop(pool)
             for f, spec in futures.items():
                 if not f.done():
                     status = results.read_status(out / spec.run_name)
                     if status and status.get("state") == "running":
                         results.write_status(out / spec.run_name, "interrupted", error="interrupted (Ctrl-C)")
             raise
-        pool.shutdown(wait=True, cancel_futures=True)
+        if not make_executor:
+            pool.shutdown(wait=True, cancel_futures=True)
         # After a hard crash, every run still in flight was lost; only those that had started
         # are suspects (the others were merely pending).
         retry = []
@@ -169,8 +174,33 @@ def _stop(pool: cf.Executor) -> None:
         proc.terminate()
 
 
+def dask_executor(workers: int, threads: int, address: str | None) -> tuple[cf.Executor, Callable[[], None]]:
+    """A concurrent.futures executor on a Dask cluster: an existing scheduler at `address`, or a
+    local cluster of `workers` single-threaded worker processes bound to 127.0.0.1."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    # A run whose worker dies (segfault, os._exit, OOM) is failed at once and its rerun resumes
+    # from the checkpoint, rather than killing three more workers first (Dask's default).
+    dask.config.set({"distributed.scheduler.allowed-failures": 0})
+    if address:
+        client = Client(address)
+        close = client.close
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, env={v: str(threads) for v in
+                                                            ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
+        client = Client(cluster)
+
+        def close() -> None:
+            client.close()
+            cluster.close()
+    # pure=False: Dask merges identical calls by default; every run must execute.
+    return client.get_executor(pure=False), close
+
+
 def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1, backend: str = "process",
-             force: bool = False, echo: Callable[[str], None] = print) -> dict[str, Any]:
+             force: bool = False, echo: Callable[[str], None] = print, address: str | None = None) -> dict[str, Any]:
     out = Path(out)
     todo, done, conflicts = plan(specs, out)
     if force:
@@ -187,6 +217,12 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
         echo(f"running {len(todo)} run(s) on {workers if backend != 'serial' else 1} worker(s)")
         if backend == "serial":
             run_serial(todo, out, progress)
+        elif backend == "dask":
+            pool, close = dask_executor(workers, threads, address)
+            try:
+                run_pool(todo, out, workers, threads, progress, make_executor=lambda: pool)
+            finally:
+                close()
         else:
             run_pool(todo, out, workers, threads, progress)
         progress.tick(0, force=True)

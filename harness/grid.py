@@ -172,6 +172,8 @@ def parse_overrides(items: tuple[str, ...], algo_names: list[str]) -> dict[str, 
         algo, field_name, raw = m.groups()
         if algo not in algo_names:
             raise GridError(f"--set {item!r} names algorithm {algo!r}, which is not in --algos ({', '.join(algo_names)})")
+        if algo not in algos.names():
+            raise GridError(f"unknown algorithm {algo!r}; valid: {', '.join(algos.names())}")
         cls, defaults = algos.get(algo)
         hints = typing.get_type_hints(type(defaults))
         fields = [f.name for f in dataclasses.fields(defaults)]

@@ -49,8 +49,9 @@ def _importable(name: str) -> bool:
 
 @pytest.mark.parametrize("algo", [a for a in ("slbo", "trpo", "sac") if _importable(a)])
 def test_killed_run_resumes_to_the_same_csv(tmp_path, algo):
-    args = ["run", "--algos", algo, "--envs", "point", "--steps", "3000", "--eval-every", "500",
-            "--eval-episodes", "2", "--backend", "serial", *_small(algo)]
+    # Evaluations (and checkpoints) every 475 samples fall mid-episode (the horizon is 50).
+    args = ["run", "--algos", algo, "--envs", "point", "--steps", "2850", "--eval-every", "475",
+            "--eval-episodes", "2", "--executor", "serial", *_small(algo)]
     ref, killed = tmp_path / "ref", tmp_path / "killed"
     assert subprocess.run(_cli(*args, "--out", str(ref)), capture_output=True).returncode == 0
     proc = subprocess.Popen(_cli(*args, "--out", str(killed)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -101,3 +102,18 @@ def test_nan_parameters_fail_with_a_reason(tmp_path):
     assert r.returncode == 1
     status = json.loads((tmp_path / "point/failing@failure=nanparam/seed0/status.json").read_text())
     assert status["state"] == "failed" and "'weights' is NaN/inf" in status["error"]
+
+
+def test_dask_backend_runs_the_toy_grid_on_a_local_cluster(tmp_path):
+    pytest.importorskip("distributed")
+    r = subprocess.run(_cli("run", "--algos", "random,failing", "--set", "failing.failure=raise", "--envs", "point",
+                            "--seeds", "2", "--steps", "1000", "--eval-every", "500", "--eval-episodes", "2",
+                            "--executor", "dask", "--workers", "2", "--out", str(tmp_path)),
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1  # the failing runs fail; the others finish
+    for seed in (0, 1):
+        assert json.loads((tmp_path / f"point/random/seed{seed}/status.json").read_text())["state"] == "finished"
+        failed = json.loads((tmp_path / f"point/failing@failure=raise/seed{seed}/status.json").read_text())
+        assert failed["state"] == "failed" and "injected failure" in failed["error"]
+    rows = _eval_rows(tmp_path / "point/random/seed0/eval.csv")
+    assert [r["steps"] for r in rows] == ["0", "500", "1000"]

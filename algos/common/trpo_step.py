@@ -1,0 +1,286 @@
+"""One TRPO update on a batch of transitions from anywhere (the real task for model-free TRPO,
+imagined rollouts of a learned model for SLBO / MB-TRPO).
+
+Policy step (Schulman et al. 2015, the paper's TRPO table): maximise the surrogate
+    L(theta) = mean_t[ pi_theta(a_t|s_t) / pi_old(a_t|s_t) * A_t ] + lambda_ent * H(pi_theta)
+subject to mean_t KL(pi_old || pi_theta) <= max_kl, by a natural-gradient step: solve
+(F + damping I) x = grad L with 10 conjugate-gradient iterations (F = Hessian of the mean KL
+at theta_old), scale x to the trust-region boundary, sqrt(2 max_kl / x^T (F + damping I) x), and
+backtrack by halving up to 10 times until KL <= 1.5 max_kl and L did not decrease; if no trial
+passes, the old parameters are kept. Then the value function is fitted to GAE targets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, NamedTuple
+
+import torch
+from torch import nn
+
+from algos.common import tanh_mlp
+from algos.common.gae import gae_advantages
+from algos.common.policy import EntropyKind, GaussianPolicy
+from algos.common.value import ValueFitter, ValueFunction
+
+
+class TransitionBatch(NamedTuple):
+    """Time-ordered transitions (N, ...); consecutive rows belong to one trajectory piece until
+    an episode end. `terminals`: s' is a true terminal (no bootstrap). `timeouts`: the piece was
+    cut after this step without a terminal (time limit, end of an imagined rollout): bootstrap
+    V(s'). The last row of the batch is always treated as an end."""
+
+    obs: torch.Tensor  # (N, obs_dim) raw (unnormalised) states
+    actions: torch.Tensor  # (N, act_dim) the sampled actions (before any clipping)
+    rewards: torch.Tensor  # (N,)
+    next_obs: torch.Tensor  # (N, obs_dim)
+    terminals: torch.Tensor  # (N,) bool
+    timeouts: torch.Tensor  # (N,) bool
+
+
+@dataclasses.dataclass
+class TRPOConfig:
+    """The paper's TRPO table."""
+
+    max_kl: float = 0.01
+    cg_iters: int = 10
+    cg_damping: float = 0.1
+    max_backtracks: int = 10
+    accept_kl_ratio: float = 1.5
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    normalise_advantages: bool = True
+    value_epochs: int = 5
+    value_batch_size: int = 64
+    entropy_kind: EntropyKind = "plain"
+
+
+# --- flat-parameter helpers -----------------------------------------------------------------
+def policy_params(policy: GaussianPolicy) -> list[nn.Parameter]:
+    return [*policy.mean_net.parameters(), policy.log_std]
+
+
+def flat_params(params: list[nn.Parameter]) -> torch.Tensor:
+    return torch.cat([p.detach().reshape(-1) for p in params])
+
+
+@torch.no_grad()
+def set_flat_params(params: list[nn.Parameter], flat: torch.Tensor) -> None:
+    offset = 0
+    for p in params:
+        n = p.numel()
+        p.copy_(flat[offset : offset + n].view_as(p))
+        offset += n
+
+
+def flat_grad(output: torch.Tensor, params: list[nn.Parameter], **kwargs) -> torch.Tensor:
+    return torch.cat([g.reshape(-1) for g in torch.autograd.grad(output, params, **kwargs)])
+
+
+# --- the pieces of the policy step ----------------------------------------------------------
+def mean_kl(old_mean: torch.Tensor, old_log_std: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Mean over the batch of sum over action dims of KL(N_old || N_new) for diagonal Gaussians."""
+    var_ratio = torch.exp(2 * (old_log_std - log_std))  # sigma_old^2 / sigma_new^2
+    per_dim = (log_std - old_log_std) + 0.5 * (var_ratio + (old_mean - mean) ** 2 * torch.exp(-2 * log_std) - 1)
+    return per_dim.sum(-1).mean()
+
+
+def conjugate_gradient(
+    matvec: Callable[[torch.Tensor], torch.Tensor], b: torch.Tensor, iters: int = 10, residual_tol: float = 1e-10
+) -> torch.Tensor:
+    """Approximately solve A x = b for symmetric positive-definite A given only x -> A x."""
+    x = torch.zeros_like(b)
+    r = b.clone()
+    p = b.clone()
+    r_dot = r.dot(r)
+    for _ in range(iters):
+        if r_dot <= residual_tol:
+            break
+        ap = matvec(p)
+        alpha = r_dot / p.dot(ap)
+        x += alpha * p
+        r -= alpha * ap
+        new_r_dot = r.dot(r)
+        p = r + (new_r_dot / r_dot) * p
+        r_dot = new_r_dot
+    return x
+
+
+class LineSearchResult(NamedTuple):
+    accepted: bool
+    backtracks: int  # halvings before acceptance (max_backtracks when rejected)
+    surrogate: float  # at the final parameters
+    kl: float
+
+
+def backtracking_line_search(
+    params: list[nn.Parameter],
+    old_flat: torch.Tensor,
+    full_step: torch.Tensor,
+    evaluate: Callable[[], tuple[float, float]],
+    old_surrogate: float,
+    max_kl: float,
+    max_backtracks: int = 10,
+    accept_kl_ratio: float = 1.5,
+) -> LineSearchResult:
+    """Try old + full_step * 0.5^k for k = 0..max_backtracks-1; keep the first trial whose
+    (surrogate, kl) = evaluate() has kl <= accept_kl_ratio * max_kl and surrogate >= old; else
+    restore the old parameters."""
+    for k in range(max_backtracks):
+        set_flat_params(params, old_flat + full_step * (0.5**k))
+        surrogate, kl = evaluate()
+        if math.isfinite(surrogate) and kl <= accept_kl_ratio * max_kl and surrogate >= old_surrogate:
+            return LineSearchResult(True, k, surrogate, kl)
+    set_flat_params(params, old_flat)
+    return LineSearchResult(False, max_backtracks, old_surrogate, 0.0)
+
+
+def make_fisher_vector_product(
+    policy: GaussianPolicy, obs_n: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """v -> (F + damping I) v, F = Hessian of the mean KL(pi_old || pi) at pi = pi_old.
+
+    For a Gaussian with state-independent log-std the Hessian at the old policy is the Fisher
+    matrix in closed form (the terms with second derivatives of the mean vanish there, because
+    they multiply mean - old_mean = 0):
+        F = [ (1/N) J^T diag(1/sigma^2) J     0   ]      J = d mean(s_t) / d mean-net weights
+            [            0                   2 I  ]      (rows for the log-std)
+    so one product is a forward-mode and a reverse-mode pass through the mean network
+    (`tanh_mlp.jvp` / `tanh_mlp.vjp`), no double backward.
+    """
+    linears = tanh_mlp.linear_layers(policy.mean_net)
+    weights = [lin.weight.detach() for lin in linears]
+    biases = [lin.bias.detach() for lin in linears]
+    with torch.no_grad():
+        inputs, _ = tanh_mlp.forward(weights, biases, obs_n)
+        precision = torch.exp(-2 * policy.log_std.detach()) / obs_n.shape[0]  # 1 / (N sigma^2)
+    n_mean = sum(p.numel() for p in policy.mean_net.parameters())
+
+    @torch.no_grad()
+    def fisher_vector_product(v: torch.Tensor) -> torch.Tensor:
+        out = torch.empty_like(v)
+        tangent_w, tangent_b = tanh_mlp.split_flat(v[:n_mean], linears)
+        grad_w, grad_b = tanh_mlp.split_flat(out[:n_mean], linears)
+        jv = tanh_mlp.jvp(weights, inputs, tangent_w, tangent_b)
+        tanh_mlp.vjp(weights, inputs, jv * precision, grad_w, grad_b)
+        out[n_mean:] = 2.0 * v[n_mean:]
+        return out.add_(v, alpha=damping)
+
+    return fisher_vector_product
+
+
+def policy_step(
+    policy: GaussianPolicy,
+    obs_n: torch.Tensor,
+    actions: torch.Tensor,
+    advantages: torch.Tensor,
+    config: TRPOConfig,
+    entropy_coef: float = 0.0,
+) -> dict[str, float]:
+    """The natural-gradient step with line search on already-normalised observations."""
+    params = policy_params(policy)
+    old_flat = flat_params(params)
+
+    mean = policy.mean_normalised(obs_n)
+    log_std = policy.log_std
+    # clone: detach() would alias the parameter that the line search overwrites in place
+    old_mean, old_log_std = mean.detach(), log_std.detach().clone()
+    old_log_prob = policy.log_prob(old_mean, actions, old_log_std)
+
+    def surrogate(mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+        ratio = torch.exp(policy.log_prob(mean, actions, log_std) - old_log_prob)
+        return (ratio * advantages).mean() + entropy_coef * policy.entropy(config.entropy_kind)
+
+    surr = surrogate(mean, log_std)
+    old_surrogate = surr.item()
+    grad = flat_grad(surr, params)
+
+    fisher_vector_product = make_fisher_vector_product(policy, obs_n, config.cg_damping)
+    step_dir = conjugate_gradient(fisher_vector_product, grad, config.cg_iters)
+    shs = step_dir.dot(fisher_vector_product(step_dir)).item()  # x^T (F + damping I) x
+    expected = grad.dot(step_dir).item()
+    if not (math.isfinite(shs) and shs > 0 and expected > 0):
+        # No ascent direction (e.g. zero advantages and no entropy bonus): keep the old policy.
+        result = LineSearchResult(False, 0, old_surrogate, 0.0)
+        step_size = 0.0
+    else:
+        step_size = math.sqrt(2 * config.max_kl / shs)
+
+        @torch.no_grad()
+        def evaluate() -> tuple[float, float]:
+            new_mean = policy.mean_normalised(obs_n)
+            surr_new = surrogate(new_mean, policy.log_std).item()
+            return surr_new, mean_kl(old_mean, old_log_std, new_mean, policy.log_std).item()
+
+        result = backtracking_line_search(
+            params, old_flat, step_dir * step_size, evaluate, old_surrogate,
+            config.max_kl, config.max_backtracks, config.accept_kl_ratio,
+        )
+    with torch.no_grad():
+        entropy = policy.entropy("plain").item()
+    return {
+        "kl": result.kl,
+        "entropy": entropy,
+        "surrogate_improvement": result.surrogate - old_surrogate,
+        "expected_improvement": expected * step_size,
+        "step_accepted": float(result.accepted),
+        "backtracks": float(result.backtracks),
+        "policy_std": policy.log_std.detach().exp().mean().item(),
+    }
+
+
+def trpo_update(
+    policy: GaussianPolicy,
+    value_fn: ValueFunction,
+    value_fitter: ValueFitter,
+    batch: TransitionBatch,
+    config: TRPOConfig | None = None,
+    entropy_coef: float = 0.0,
+    generator: torch.Generator | None = None,
+) -> dict[str, float]:
+    """GAE with the current value function, one policy step, then the value fit.
+
+    The policy and value function must share one normaliser; it is read, never updated, here.
+    `generator` drives the value fit's minibatch shuffling. Returns diagnostics: kl, entropy,
+    surrogate_improvement, expected_improvement, step_accepted, backtracks, policy_std,
+    value_loss_before / value_loss (mean squared error on the batch before / after the fit),
+    explained_variance (of the value function before the fit), mean_reward, entropy_coef.
+    """
+    config = config or TRPOConfig()
+    # A learned model's rollouts may carry autograd history; nothing here differentiates it.
+    batch = TransitionBatch(*(t.detach() for t in batch))
+    n = batch.obs.shape[0]
+    with torch.no_grad():
+        # One normalisation and one value forward for s and s' together (latency-bound sizes).
+        both_n = policy.normaliser(torch.cat([batch.obs, batch.next_obs]).float())
+        both_values = value_fn.value_normalised(both_n)
+    obs_n = both_n[:n]
+    values, next_values = both_values[:n].numpy(), both_values[n:].numpy()
+    terminals = batch.terminals.bool().numpy()
+    advantages = gae_advantages(
+        batch.rewards.numpy(), values, next_values, terminals, terminals | batch.timeouts.bool().numpy(),
+        config.gamma, config.gae_lambda,
+    )
+    targets = torch.from_numpy(advantages + values).float()
+    adv = torch.from_numpy(advantages).float()
+    if config.normalise_advantages:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+
+    diagnostics = policy_step(policy, obs_n, batch.actions.float(), adv, config, entropy_coef)
+
+    values_t = both_values[:n]
+    value_loss_before = (values_t - targets).pow(2).mean().item()
+    value_fitter.fit(obs_n, targets, config.value_epochs, config.value_batch_size, generator)
+    with torch.no_grad():
+        new_values = value_fn.value_normalised(obs_n)
+        value_loss = (new_values - targets).pow(2).mean().item()
+        explained = 1.0 - (targets - values_t).var().item() / max(targets.var().item(), 1e-12)
+    diagnostics.update(
+        value_loss_before=value_loss_before,
+        value_loss=value_loss,
+        explained_variance=explained,
+        mean_reward=batch.rewards.float().mean().item(),
+        entropy_coef=entropy_coef,
+    )
+    return diagnostics

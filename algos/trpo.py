@@ -1,0 +1,208 @@
+"""Model-free TRPO (Schulman et al. 2015) with the SLBO paper's settings: every 4000 real samples,
+one TRPO update (GAE, natural-gradient step under a KL trust region, value fit).
+
+Data collection runs one env without interruption: an episode may span updates (the batch's last
+transition is then bootstrapped like a time-out) and `learn` calls (the partial batch is kept).
+Actions are sampled from the Gaussian policy, stored unclipped (their log-probabilities are what
+the surrogate uses) and clipped to [-1, 1] for the env.
+
+Checkpoints: `state_dict` holds the networks, the value fitter's Adam moments, the normaliser,
+every RNG (collection noise, acting noise, value-fit shuffling), the partial batch and the real
+env mid-episode (simulator state, elapsed steps, reset RNG), so a restored run continues exactly
+as the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from algos.base import Algorithm, AlgorithmError, Settings, Task, field
+from algos.common.normaliser import RunningNormaliser
+from algos.common.policy import GaussianPolicy
+from algos.common.trpo_step import TransitionBatch, TRPOConfig, trpo_update
+from algos.common.value import ValueFitter, ValueFunction
+from algos.env_state import get_env_state, set_env_state
+
+
+@dataclasses.dataclass
+class TRPOSettings(Settings):
+    samples_per_update: int = field(4000, "real samples per TRPO update (8 x 500 steps in the reference)")
+    max_kl: float = field(0.01, "trust region: mean over the batch of the summed KL(old || new)")
+    cg_iters: int = field(10, "conjugate-gradient iterations for the natural-gradient direction")
+    cg_damping: float = field(0.1, "damping added to the Fisher matrix: (F + damping I) x = g")
+    max_backtracks: int = field(10, "line-search halvings before the step is rejected")
+    accept_kl_ratio: float = field(1.5, "a line-search trial is accepted only if KL <= ratio * max_kl")
+    gamma: float = field(0.99, "discount")
+    gae_lambda: float = field(0.95, "GAE lambda")
+    normalise_advantages: bool = field(True, "standardise advantages per batch")
+    value_lr: float = field(1e-3, "Adam learning rate of the value fit")
+    value_epochs: int = field(5, "epochs of the value fit per update")
+    value_batch_size: int = field(64, "minibatch size of the value fit")
+    entropy_coef: float = field(0.0, "entropy bonus coefficient in the surrogate (0 for model-free TRPO)")
+    entropy_kind: str = field("plain", "entropy bonus: 'plain' Gaussian entropy or bounded 'limited' entropy")
+    entropy_off_fraction: float = field(0.5, "fraction of total_samples after which the entropy coefficient is 0")
+    total_samples: int = field(1_000_000, "the run's real-sample budget (the harness sets it); for entropy switch-off")
+    policy_hidden: list[int] = field([32, 32], "policy mean network hidden sizes (tanh)")
+    value_hidden: list[int] = field([64, 64], "value network hidden sizes (tanh)")
+    init_log_std: float = field(0.0, "initial log standard deviation of the policy (std 1)")
+
+    def trpo_config(self) -> TRPOConfig:
+        return TRPOConfig(
+            max_kl=self.max_kl, cg_iters=self.cg_iters, cg_damping=self.cg_damping,
+            max_backtracks=self.max_backtracks, accept_kl_ratio=self.accept_kl_ratio, gamma=self.gamma,
+            gae_lambda=self.gae_lambda, normalise_advantages=self.normalise_advantages,
+            value_epochs=self.value_epochs, value_batch_size=self.value_batch_size,
+            entropy_kind=self.entropy_kind,  # type: ignore[arg-type]
+        )
+
+
+class TRPO(Algorithm):
+    name = "trpo"
+    Settings = TRPOSettings
+
+    def __init__(self, task: Task, settings: TRPOSettings, seed: int, device: str = "cpu") -> None:
+        super().__init__(task, settings, seed, device)
+        if settings.samples_per_update < 2 or settings.max_kl <= 0 or settings.value_batch_size < 1:
+            raise AlgorithmError("samples_per_update >= 2, max_kl > 0 and value_batch_size >= 1 are required")
+        if settings.entropy_kind not in ("plain", "limited"):
+            raise AlgorithmError(f"entropy_kind must be 'plain' or 'limited', not {settings.entropy_kind!r}")
+        if self.device.type != "cpu":
+            raise AlgorithmError("TRPO runs on the CPU (its networks are latency-bound, not FLOP-bound)")
+        self.config = settings.trpo_config()
+
+        # --- seeding: the networks' init, and one stream per purpose so acting or evaluating
+        # never moves the stream that collects the learning data.
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.normaliser = RunningNormaliser(task.obs_dim)
+            self.policy = GaussianPolicy(self.normaliser, task.act_dim, tuple(settings.policy_hidden), settings.init_log_std)
+            self.value_fn = ValueFunction(self.normaliser, tuple(settings.value_hidden))
+        self.value_fitter = ValueFitter(self.value_fn, lr=settings.value_lr)
+        self.fit_generator = torch.Generator().manual_seed(seed)
+        self.collect_rng = np.random.default_rng([seed, 0])
+        self.act_rng = np.random.default_rng([seed, 1])
+        self.env = task.make_env()
+        self.env.action_space.seed(seed)
+        self._first_reset_seed: int | None = seed
+        self._obs: np.ndarray | None = None  # None: the next step starts a new episode
+        self._actor = self.policy.numpy_actor()
+
+        # --- the partial batch, preallocated
+        k, o, a = settings.samples_per_update, task.obs_dim, task.act_dim
+        self._buf = {
+            "obs": np.zeros((k, o), np.float32), "actions": np.zeros((k, a), np.float32),
+            "rewards": np.zeros(k, np.float32), "next_obs": np.zeros((k, o), np.float32),
+            "terminals": np.zeros(k, bool), "timeouts": np.zeros(k, bool),
+        }
+        self._n = 0
+        self._episode_return = 0.0
+        self._episode_length = 0
+        self._finished_returns: list[float] = []  # episodes completed since the last update
+        self._finished_lengths: list[int] = []
+
+    # --- learning -------------------------------------------------------------------------
+    def learn(self, n_samples: int) -> None:
+        buf, env, k = self._buf, self.env, self.settings.samples_per_update
+        obs_b, act_b, rew_b, next_b = buf["obs"], buf["actions"], buf["rewards"], buf["next_obs"]
+        term_b, tout_b = buf["terminals"], buf["timeouts"]
+        for _ in range(n_samples):
+            if self._obs is None:
+                self._obs, _ = env.reset(seed=self._first_reset_seed)
+                self._first_reset_seed = None
+            action = self._actor.sample(self._obs, self.collect_rng)
+            next_obs, reward, terminated, truncated, _ = env.step(np.clip(action, -1.0, 1.0))
+            i = self._n
+            obs_b[i], act_b[i], rew_b[i], next_b[i] = self._obs, action, reward, next_obs
+            term_b[i], tout_b[i] = terminated, truncated and not terminated
+            self._n += 1
+            self.samples += 1
+            self._episode_return += float(reward)
+            self._episode_length += 1
+            if terminated or truncated:
+                self._finished_returns.append(self._episode_return)
+                self._finished_lengths.append(self._episode_length)
+                self._episode_return, self._episode_length = 0.0, 0
+                self._obs = None
+            else:
+                self._obs = next_obs
+            if self._n == k:
+                self._update()
+
+    def entropy_coef(self) -> float:
+        """The entropy bonus, switched off after `entropy_off_fraction` of the budget."""
+        s = self.settings
+        return s.entropy_coef if self.samples < s.entropy_off_fraction * s.total_samples else 0.0
+
+    def _update(self) -> None:
+        start = time.perf_counter()
+        batch = TransitionBatch(**{key: torch.from_numpy(v[: self._n]) for key, v in self._buf.items()})
+        self.normaliser.update(batch.obs)  # real data only, before the update that uses it
+        diagnostics = trpo_update(
+            self.policy, self.value_fn, self.value_fitter, batch, self.config, self.entropy_coef(), self.fit_generator
+        )
+        self._n = 0
+        self._actor = self.policy.numpy_actor()
+        returns = self._finished_returns
+        self.log(
+            **diagnostics,
+            episode_return=float(np.mean(returns)) if returns else float("nan"),
+            episode_length=float(np.mean(self._finished_lengths)) if returns else float("nan"),
+            episodes=len(returns),
+            update_seconds=time.perf_counter() - start,
+        )
+        self._finished_returns, self._finished_lengths = [], []
+
+    # --- acting ---------------------------------------------------------------------------
+    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        action = self._actor.mean(obs) if deterministic else self._actor.sample(obs, self.act_rng)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    # --- checkpoints ----------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        state = {
+            "samples": self.samples,
+            "normaliser": self.normaliser.state_dict(),
+            "policy": self.policy.state_dict(),
+            "value_fn": self.value_fn.state_dict(),
+            "value_fitter": self.value_fitter.state_dict(),
+            "fit_generator": self.fit_generator.get_state(),
+            "collect_rng": self.collect_rng.bit_generator.state,
+            "act_rng": self.act_rng.bit_generator.state,
+            "env": get_env_state(self.env),
+            "obs": None if self._obs is None else torch.from_numpy(np.asarray(self._obs).copy()),
+            "episode_return": self._episode_return,
+            "episode_length": self._episode_length,
+            "first_reset_seed": self._first_reset_seed,
+            "partial_batch": {key: torch.from_numpy(v[: self._n]) for key, v in self._buf.items()},
+            "finished_returns": list(self._finished_returns),
+            "finished_lengths": list(self._finished_lengths),
+        }
+        return copy.deepcopy(state)  # no aliasing with live parameters or buffers
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.samples = int(state["samples"])
+        self.normaliser.load_state_dict(state["normaliser"])
+        self.policy.load_state_dict(state["policy"])
+        self.value_fn.load_state_dict(state["value_fn"])
+        self.value_fitter.load_state_dict(state["value_fitter"])
+        self.fit_generator.set_state(state["fit_generator"])
+        self.collect_rng.bit_generator.state = state["collect_rng"]
+        self.act_rng.bit_generator.state = state["act_rng"]
+        set_env_state(self.env, state["env"])
+        self._first_reset_seed = state["first_reset_seed"]
+        partial = state["partial_batch"]
+        self._n = int(partial["obs"].shape[0])
+        for key, value in partial.items():
+            self._buf[key][: self._n] = value.numpy()
+        self._obs = None if state["obs"] is None else state["obs"].numpy()
+        self._episode_return, self._episode_length = float(state["episode_return"]), int(state["episode_length"])
+        self._finished_returns = list(state["finished_returns"])
+        self._finished_lengths = list(state["finished_lengths"])
+        self._actor = self.policy.numpy_actor()

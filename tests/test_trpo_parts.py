@@ -1,0 +1,281 @@
+"""The shared TRPO pieces, each alone, and TRPO's checkpoint round-trip."""
+
+from __future__ import annotations
+
+import copy
+import io
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch.func import functional_call
+
+from algos.common import tanh_mlp
+from algos.common.gae import gae_advantages
+from algos.common.normaliser import RunningNormaliser
+from algos.common.policy import GaussianPolicy
+from algos.common.trpo_step import (
+    TRPOConfig, TransitionBatch, backtracking_line_search, conjugate_gradient, flat_params,
+    make_fisher_vector_product, mean_kl, policy_params, policy_step, trpo_update,
+)
+from algos.common.value import ValueFitter, ValueFunction
+from algos.trpo import TRPO, TRPOSettings
+from harness.tasks import get_task
+
+torch.set_num_threads(1)
+
+
+# --- GAE --------------------------------------------------------------------------------------
+def test_gae_time_out_bootstraps_and_terminal_does_not():
+    # Pieces: steps 0-1 cut by a time-out, steps 2-3 end at a terminal, step 4 ends the batch.
+    rewards = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    values = np.array([0.5, 1.0, 1.5, 2.0, 2.5])
+    next_values = np.array([1.0, 4.0, 2.0, 8.0, 6.0])
+    terminals = np.array([0, 0, 0, 1, 0], bool)
+    ends = np.array([0, 1, 0, 1, 0], bool)
+    adv = gae_advantages(rewards, values, next_values, terminals, ends, gamma=0.5, lam=0.5)
+    # By hand, gamma * lambda = 0.25:
+    # d0 = 1 + .5*1 - .5 = 1;  d1 = 2 + .5*4 - 1 = 3 (time-out: V(s') bootstrapped)
+    # d2 = 3 + .5*2 - 1.5 = 2.5;  d3 = 4 - 2 = 2 (terminal: V(s') = 8 ignored);  d4 = 5 + .5*6 - 2.5 = 5.5
+    # A4 = 5.5; A3 = 2; A2 = 2.5 + .25*2 = 3; A1 = 3; A0 = 1 + .25*3 = 1.75
+    np.testing.assert_allclose(adv, [1.75, 3.0, 3.0, 2.0, 5.5])
+
+
+# --- conjugate gradient, Fisher-vector products ----------------------------------------------
+def test_conjugate_gradient_solves_spd_system():
+    g = torch.Generator().manual_seed(0)
+    m = torch.randn(8, 8, generator=g, dtype=torch.float64)
+    a = m @ m.T + 0.5 * torch.eye(8, dtype=torch.float64)
+    b = torch.randn(8, generator=g, dtype=torch.float64)
+    x = conjugate_gradient(lambda v: a @ v, b, iters=10)  # n = 8 iterations suffice in exact arithmetic
+    torch.testing.assert_close(x, torch.linalg.solve(a, b), rtol=1e-6, atol=1e-8)
+
+
+def _tiny_policy(obs_dim=3, act_dim=2, seed=0) -> GaussianPolicy:
+    torch.manual_seed(seed)
+    policy = GaussianPolicy(RunningNormaliser(obs_dim), act_dim, hidden=(4, 5)).double()
+    with torch.no_grad():
+        policy.log_std.copy_(torch.tensor([-0.3, 0.4], dtype=torch.float64))
+        for p in policy.mean_net.parameters():  # larger weights than the 0.01-scaled init
+            p.add_(0.3 * torch.randn_like(p))
+    return policy
+
+
+def test_fisher_vector_product_equals_hessian_of_mean_kl():
+    policy = _tiny_policy()
+    obs_n = torch.randn(7, 3, dtype=torch.float64)
+    params = policy_params(policy)
+    names = [n for n, _ in policy.mean_net.named_parameters()]
+    sizes = [p.numel() for p in params]
+    theta0 = flat_params(params)
+    with torch.no_grad():
+        old_mean, old_log_std = policy.mean_normalised(obs_n), policy.log_std.clone()
+
+    def kl_of(theta):
+        chunks = list(torch.split(theta, sizes))
+        weights = {n: c.view_as(p) for n, c, p in zip(names, chunks[:-1], params[:-1])}
+        mean = functional_call(policy.mean_net, weights, (obs_n,))
+        return mean_kl(old_mean, old_log_std, mean, chunks[-1])
+
+    hessian = torch.autograd.functional.hessian(kl_of, theta0)
+    damping = 0.1
+    fvp = make_fisher_vector_product(policy, obs_n, damping)
+    fisher = torch.stack([fvp(e) for e in torch.eye(theta0.numel(), dtype=torch.float64)], 1)
+    torch.testing.assert_close(fisher, hessian + damping * torch.eye(theta0.numel(), dtype=torch.float64))
+
+
+def test_hand_written_mlp_derivatives_match_autograd():
+    policy = _tiny_policy()
+    linears = tanh_mlp.linear_layers(policy.mean_net)
+    ws, bs = [l.weight for l in linears], [l.bias for l in linears]
+    x = torch.randn(6, 3, dtype=torch.float64)
+    inputs, out = tanh_mlp.forward([w.detach() for w in ws], [b.detach() for b in bs], x)
+    torch.testing.assert_close(out, policy.mean_net(x).detach())
+    u = torch.randn_like(out)
+    gw, gb = [torch.empty_like(w) for w in ws], [torch.empty_like(b) for b in bs]
+    tanh_mlp.vjp([w.detach() for w in ws], inputs, u, gw, gb)
+    expected = torch.autograd.grad((policy.mean_net(x) * u).sum(), [p for pair in zip(ws, bs) for p in pair])
+    for got, want in zip([p for pair in zip(gw, gb) for p in pair], expected):
+        torch.testing.assert_close(got, want)
+    tw, tb = [torch.randn_like(w) for w in ws], [torch.randn_like(b) for b in bs]
+    names = [n for n, _ in policy.mean_net.named_parameters()]
+    primals = {n: p.detach() for n, p in policy.mean_net.named_parameters()}
+    tangents = dict(zip(names, [t for pair in zip(tw, tb) for t in pair]))
+    _, jv = torch.func.jvp(lambda p: functional_call(policy.mean_net, p, (x,)), (primals,), (tangents,))
+    torch.testing.assert_close(tanh_mlp.jvp([w.detach() for w in ws], inputs, tw, tb), jv)
+
+
+# --- the policy step and its line search -----------------------------------------------------
+def _random_batch(n=512, obs_dim=5, act_dim=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    policy = GaussianPolicy(RunningNormaliser(obs_dim), act_dim)
+    obs_n = torch.randn(n, obs_dim, generator=g)
+    actions = torch.randn(n, act_dim, generator=g)
+    # advantages correlated with the action, so the surrogate can improve
+    adv = actions[:, 0] + 0.5 * torch.randn(n, generator=g)
+    return policy, obs_n, actions, (adv - adv.mean()) / adv.std()
+
+
+def _kl_between(policy, old_policy, obs_n):
+    with torch.no_grad():
+        return mean_kl(old_policy.mean_normalised(obs_n), old_policy.log_std, policy.mean_normalised(obs_n), policy.log_std).item()
+
+
+def test_accepted_step_respects_trust_region_and_improves_surrogate():
+    policy, obs_n, actions, adv = _random_batch()
+    old = copy.deepcopy(policy)
+    config = TRPOConfig(max_kl=0.01)
+    d = policy_step(policy, obs_n, actions, adv, config)
+    assert d["step_accepted"] == 1.0
+    kl = _kl_between(policy, old, obs_n)
+    assert 0 < kl <= 1.5 * config.max_kl
+    assert kl == pytest.approx(d["kl"], rel=1e-4)
+    assert d["surrogate_improvement"] >= 0
+    assert not torch.equal(flat_params(policy_params(policy)), flat_params(policy_params(old)))
+
+
+@pytest.mark.parametrize("case", ["no_trial_passes", "no_ascent_direction"])
+def test_rejected_step_leaves_parameters_unchanged(case):
+    policy, obs_n, actions, adv = _random_batch()
+    before = flat_params(policy_params(policy)).clone()
+    if case == "no_trial_passes":  # every trial has KL > 0 = accept_kl_ratio * max_kl
+        d = policy_step(policy, obs_n, actions, adv, TRPOConfig(accept_kl_ratio=0.0))
+        assert d["backtracks"] == 10
+    else:  # a surrogate that cannot improve: zero advantages, no entropy bonus
+        d = policy_step(policy, obs_n, actions, torch.zeros_like(adv), TRPOConfig())
+    assert d["step_accepted"] == 0.0
+    assert torch.equal(flat_params(policy_params(policy)), before)
+
+
+def test_line_search_restores_parameters_when_surrogate_only_decreases():
+    p = torch.nn.Parameter(torch.tensor([1.0, 2.0]))
+    old = p.detach().clone()
+    result = backtracking_line_search(
+        [p], old, torch.tensor([0.5, -0.5]), evaluate=lambda: (-1.0, 0.0), old_surrogate=0.0, max_kl=0.01
+    )
+    assert not result.accepted and result.backtracks == 10
+    assert torch.equal(p.detach(), old)
+
+
+def test_limited_entropy_is_bounded_and_tracks_plain_entropy_for_small_std():
+    policy = GaussianPolicy(RunningNormaliser(2), 1)
+    values = {}
+    for std in (0.1, 1.0, 2.0, 10.0, 1000.0):
+        with torch.no_grad():
+            policy.log_std.fill_(math.log(std))
+        values[std] = (policy.entropy("plain").item(), policy.entropy("limited").item())
+    assert values[0.1][1] == pytest.approx(values[0.1][0], abs=0.01)
+    cap = 0.5 * math.log(2 * math.pi * math.e) + math.log(2.0)
+    assert all(lim <= cap + 1e-6 for _, lim in values.values())  # 1e-6: float32
+    assert values[1000.0][1] - values[10.0][1] < 1e-3  # no reward for sigma far beyond 2
+    assert values[1000.0][0] - values[10.0][0] == pytest.approx(math.log(100.0))
+
+
+# --- value fit, normaliser ------------------------------------------------------------------
+def test_value_fitter_matches_autograd_and_torch_adam():
+    torch.manual_seed(0)
+    value_fn = ValueFunction(RunningNormaliser(4), hidden=(16, 16))
+    reference = copy.deepcopy(value_fn)
+    obs_n, targets = torch.randn(200, 4), torch.randn(200)
+    ValueFitter(value_fn).fit(obs_n, targets, epochs=3, batch_size=64, generator=torch.Generator().manual_seed(1))
+    opt = torch.optim.Adam(reference.net.parameters(), lr=1e-3)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(3):
+        perm = torch.randperm(200, generator=g)
+        for start in range(0, 200, 64):
+            idx = perm[start : start + 64]
+            loss = (reference.net(obs_n[idx]).squeeze(-1) - targets[idx]).pow(2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    for a, b in zip(value_fn.parameters(), reference.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_normaliser_merge_equals_statistics_of_concatenated_data():
+    rng = np.random.default_rng(0)
+    chunks = [rng.normal(loc, scale, size=(n, 3)) for loc, scale, n in ((5.0, 2.0, 10), (-3.0, 0.1, 1), (100.0, 30.0, 257))]
+    norm = RunningNormaliser(3)
+    x0 = torch.ones(2, 3)
+    torch.testing.assert_close(norm(x0), x0)  # identity before any data
+    for c in chunks:
+        norm.update(c)
+    data = np.concatenate(chunks)
+    np.testing.assert_allclose(norm.mean.numpy(), data.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(norm.var.numpy(), data.var(0), rtol=1e-10)
+    assert norm.count.item() == len(data)
+    x = torch.as_tensor(data[:4], dtype=torch.float32)
+    expected = (data[:4] - data.mean(0)) / data.std(0)
+    np.testing.assert_allclose(norm(x).numpy(), expected, rtol=1e-4, atol=1e-5)
+    before = {k: v.clone() for k, v in norm.state_dict().items()}
+    norm(x)  # forward never updates
+    assert all(torch.equal(before[k], v) for k, v in norm.state_dict().items())
+    assert set(before) == {"count", "mean", "var"}
+
+
+def test_trpo_update_diagnostics_and_shared_normaliser():
+    torch.manual_seed(0)
+    norm = RunningNormaliser(4)
+    policy, value_fn = GaussianPolicy(norm, 2), ValueFunction(norm)
+    n = 300
+    obs = torch.randn(n, 4) * 3 + 1
+    norm.update(obs)
+    batch = TransitionBatch(
+        obs, torch.randn(n, 2), torch.randn(n), torch.randn(n, 4),
+        torch.zeros(n, dtype=torch.bool), torch.arange(n) % 100 == 99,
+    )
+    d = trpo_update(policy, value_fn, ValueFitter(value_fn), batch, TRPOConfig(), 0.01, torch.Generator().manual_seed(0))
+    for key in ("kl", "entropy", "surrogate_improvement", "step_accepted", "backtracks", "value_loss", "value_loss_before"):
+        assert math.isfinite(d[key]), key
+    assert d["value_loss"] < d["value_loss_before"]
+
+
+# --- TRPO: seeding, acting, checkpoints -----------------------------------------------------
+def _small_trpo(seed: int) -> TRPO:
+    return TRPO(get_task("point"), TRPOSettings(samples_per_update=500), seed=seed)
+
+
+def _params(algo: TRPO) -> torch.Tensor:
+    return torch.cat([p.detach().reshape(-1) for p in (*algo.policy.parameters(), *algo.value_fn.parameters())])
+
+
+def test_trpo_state_dict_round_trip_continues_identically():
+    a = _small_trpo(seed=0)
+    a.learn(1250)  # 1250 = 25 point episodes: an episode boundary, with a partial batch of 250
+    buffer = io.BytesIO()
+    torch.save(a.state_dict(), buffer)  # the checkpoint must serialise
+    buffer.seek(0)
+    b = _small_trpo(seed=123)
+    b.load_state_dict(torch.load(buffer))
+    a.pop_diagnostics()
+    a.learn(1100)
+    b.learn(1100)
+    assert torch.equal(_params(a), _params(b))
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "update_seconds"} for r in rows]  # noqa: E731
+    assert strip(a.pop_diagnostics()) == strip(b.pop_diagnostics())
+    obs = np.array([0.3, -0.2], np.float32)
+    assert np.array_equal(a.act(obs, deterministic=False), b.act(obs, deterministic=False))
+
+
+def test_acting_does_not_move_the_learning_stream_and_seed_reproduces():
+    a, b = _small_trpo(seed=0), _small_trpo(seed=0)
+    a.learn(700)
+    b.learn(700)
+    obs = np.zeros((5, 2), np.float32)
+    sampled = a.act(obs, deterministic=False)
+    assert sampled.shape == (5, 2) and sampled.dtype == np.float32 and np.all(np.abs(sampled) <= 1)
+    assert np.array_equal(a.act(obs[0], True), b.act(obs[0], True))
+    a.learn(600)
+    b.learn(600)
+    assert torch.equal(_params(a), _params(b))
+    assert a.samples == b.samples == 1300
+    assert not torch.equal(_params(a), _params(_small_trpo(seed=1)))
+
+
+def test_entropy_bonus_switches_off_after_budget_fraction():
+    algo = TRPO(get_task("point"), TRPOSettings(entropy_coef=0.005, total_samples=1000, samples_per_update=100), seed=0)
+    algo.learn(1000)
+    coefs = [row["entropy_coef"] for row in algo.pop_diagnostics()]
+    assert coefs == [0.005] * 4 + [0.0] * 6  # updates at 100..400 are before 500 = half the budget
