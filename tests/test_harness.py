@@ -26,7 +26,7 @@ def _status(out: Path, run: str) -> dict:
 
 @pytest.mark.parametrize("backend", ["process", "serial"])
 def test_toy_grid_end_to_end(harness_cli, tmp_path, backend):
-    r = harness_cli("run", "--algos", "random", *TOY, "--seeds", "2", "--workers", "2", "--backend", backend,
+    r = harness_cli("run", "--algos", "random", *TOY, "--seeds", "2", "--workers", "2", "--executor", backend,
                     "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
     for seed in (0, 1):
@@ -73,7 +73,7 @@ def test_failures_are_isolated(harness_cli, tmp_path):
 
 def test_changed_settings_are_not_overwritten_without_force(tmp_path):
     runner = CliRunner()
-    base = ["run", "--algos", "random", *TOY, "--seeds", "1", "--backend", "serial", "--out", str(tmp_path)]
+    base = ["run", "--algos", "random", *TOY, "--seeds", "1", "--executor", "serial", "--out", str(tmp_path)]
     assert runner.invoke(main, base).exit_code == 0
     changed = [a if a != "2" else "3" for a in base]  # --eval-episodes 3: a different result
     r = runner.invoke(main, changed)
