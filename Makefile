@@ -23,9 +23,11 @@ test-slow: $(STAMP)  ## the long learning checks too
 
 # The main job: a small grid on both cores in a few minutes.
 demo: $(STAMP)
-	$(BIN)/harness run --algos random,trpo,sac --envs point,swimmer --seeds 2 --steps 20k \
-		--eval-every 5k --eval-episodes 5 --workers 2 --out results/demo
-	$(BIN)/harness status results/demo
+	$(BIN)/harness figure demo --workers 2 --eval-episodes 5 --yes
+	$(BIN)/harness compare results/demo
+
+figure1: $(STAMP)  ## the paper's Figure 1 (250 runs: a cluster job; see the README)
+	$(BIN)/harness figure figure1
 
 bench: $(STAMP)  ## benchmark scripts (not tests): env steps/s
 	$(BIN)/python benchmarks/bench_envs.py

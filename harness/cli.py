@@ -32,7 +32,7 @@ def main() -> None:
 
 @main.command("list")
 def list_cmd() -> None:
-    """Print the registered tasks and algorithms (with their settings)."""
+    """Print the registered tasks, algorithms (with their settings) and figures."""
     click.echo("tasks:")
     click.echo(f"  {'name':<14} {'obs':>4} {'act':>4} {'dt':>6} {'horizon':>7}  {'reward fn':<9}  gymnasium id")
     for name in tasks.names():
@@ -51,6 +51,12 @@ def list_cmd() -> None:
         click.echo(f"  {name}" + ("" if fields else "  (no settings)"))
         for f in fields:
             click.echo(f"      {f.name} = {getattr(settings, f.name)!r}  {f.metadata.get('help', '')}")
+    from harness.figures import FIGURES
+
+    click.echo("figures:")
+    for name, fig in FIGURES.items():
+        click.echo(f"  {name:<10} {fig.title}: {', '.join(fig.tasks)}; {len(fig.curves)} curves, "
+                   f"{fig.budget:,} samples, {fig.seeds} seeds")
 
 
 def _seed_list(seeds: str | None, seed_list: str | None) -> list[int]:

@@ -132,7 +132,8 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
                     except Exception as e:  # noqa: BLE001 - e.g. a result that did not unpickle
                         results.write_status(out / spec.run_name, "failed", error=f"{type(e).__name__}: {e}")
                         progress.record({"run": spec.run_name, "state": "failed", "error": str(e)})
-                running = sum(1 for f in not_done if f.running())
+                # A pool queues one call ahead, so futures "running" can exceed its workers.
+                running = min(sum(1 for f in not_done if f.running()), workers)
                 progress.tick(running)
         except KeyboardInterrupt:
             if make_executor:  # a cluster's executor: cancel our futures, its owner closes it

@@ -55,6 +55,17 @@ FIGURES: dict[str, FigureSpec] = {
     ),
 }
 
+# The README's main job (`make demo`): several algorithms incl. SLBO on two tasks, two seeds, in a
+# few minutes on two cores. SLBO and SAC run scaled-down settings (named in the legend); the figure
+# shows that the pipeline works end to end, not the paper's numbers.
+_DEMO_SLBO = (("n_inner", 2), ("n_policy", 10), ("samples_per_stage", 2000), ("total_samples", 1_000_000))
+FIGURES["demo"] = FigureSpec(
+    "demo", "Demo (scaled-down SLBO and SAC settings)", ("swimmer", "halfcheetah"),
+    (Curve("slbo", _DEMO_SLBO, "slbo (2 inner x 10 policy, 2k per stage)"), Curve("trpo"),
+     Curve("sac", (("learning_starts", 1000),), "sac (1k random steps)"), Curve("random")),
+    20_000, 2,
+)
+
 # Rough seconds per real sample on one core of the development machine, for the cost estimate
 # printed before a figure starts (see the README for how they were measured).
 SECONDS_PER_SAMPLE = {"random": 2e-5, "trpo": 4e-4, "sac": 4e-3, "slbo": 0.02, "slbo-mse": 0.02, "mb-trpo": 0.02}

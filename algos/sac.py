@@ -1,0 +1,402 @@
+"""Soft Actor-Critic (Haarnoja et al. 2018, "SAC: algorithms and applications"), the paper's
+model-free off-policy baseline.
+
+As in the SLBO paper: the SAC authors' hyperparameters, the *same 2 x 32 policy network as SLBO*,
+and 256-256 ReLU Q networks. Per environment step (after `learning_starts` uniform random steps):
+
+    sample a ~ pi(.|s), step the real env, store (s, a, r, terminated, s')
+    sample a minibatch of 256 from the 1M replay buffer, then one gradient step on
+        Q loss       0.5 * sum_i E[(Q_i(s, a) - y)^2],
+                     y = r + gamma * (1 - terminated) * (min_i Q'_i(s', a') - alpha * log pi(a'|s')),  a' ~ pi(.|s')
+        policy loss  E[alpha * log pi(a~|s) - min_i Q_i(s, a~)],  a~ ~ pi(.|s) (reparameterised)
+        alpha loss   -E[log_alpha * (log pi(a~|s) + target_entropy)],  target_entropy = -dim(A)
+    polyak-average the target Qs: Q' <- (1 - tau) Q' + tau Q
+
+Only true terminals stop the bootstrap: a time-out at the horizon is stored as not terminated.
+
+Speed (one thread, batch 256, one update per env step for 1M steps; see benchmarks/bench_sac.py):
+- the twin Qs are one stacked-ensemble module: each layer is one batched matmul over both members;
+- the three losses are summed and take one backward pass and one Adam step (fused kernel), all
+  from the same pre-update parameters (as the SAC authors' softlearning code does: it runs the Q,
+  policy and alpha train ops in one session call);
+- the Qs see the stored actions and the policy's actions as one batch of 2B rows whose weight
+  gradient comes from the first B rows only (`_FirstRowsWeightGrad`), so the policy loss moves
+  only the policy; the policy samples for s and s' in one forward pass of 2B rows too;
+- the minibatch is one numpy gather from one preallocated array (algos/replay.py); the polyak
+  update is one `_foreach_lerp_`; denormals are flushed to zero while learning; diagnostics
+  accumulate as a tensor and sync with `.item()` only every `log_every` steps.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from algos.base import Algorithm, AlgorithmError, Settings, Task, field
+from algos.env_state import get_env_state, set_env_state
+from algos.nets import mlp
+from algos.replay import ReplayBuffer
+
+
+@dataclasses.dataclass
+class SACSettings(Settings):
+    gamma: float = field(0.99, "discount factor")
+    tau: float = field(0.005, "polyak rate of the target Q networks (Q' <- (1 - tau) Q' + tau Q)")
+    lr: float = field(3e-4, "Adam learning rate of the Q networks, the policy and the temperature")
+    batch_size: int = field(256, "transitions per gradient step")
+    buffer_size: int = field(1_000_000, "replay buffer capacity (FIFO)")
+    learning_starts: int = field(
+        5000,
+        "uniform random actions for this many first env steps, then one gradient step per env step "
+        "(5000 as in CleanRL; the SAC authors used 1000-10000 depending on the task)",
+    )
+    gradient_steps: int = field(1, "gradient steps per env step once learning has started")
+    policy_hidden: list[int] = field([32, 32], "policy hidden layer sizes (the paper: same 2 x 32 as SLBO)")
+    q_hidden: list[int] = field([256, 256], "hidden layer sizes of each of the twin Q networks")
+    log_std_min: float = field(-20.0, "lower clamp of the policy's pre-tanh log-std")
+    log_std_max: float = field(2.0, "upper clamp of the policy's pre-tanh log-std")
+    init_alpha: float = field(1.0, "initial temperature")
+    autotune_alpha: bool = field(True, "learn the temperature towards target_entropy (else keep init_alpha)")
+    target_entropy: float | None = field(None, "entropy target of the temperature; None means -dim(A)")
+    log_every: int = field(1000, "env steps between diagnostics rows (means over the window)")
+
+
+# --------------------------------------------------------------------------------------------
+# Networks
+# --------------------------------------------------------------------------------------------
+class EnsembleLinear(nn.Module):
+    """`n` independent linear layers applied as one batched matmul: (n, B, in) -> (n, B, out).
+
+    A (B, in) input is shared by all members. Initialised member-wise like nn.Linear.
+    """
+
+    def __init__(self, n: int, n_in: int, n_out: int) -> None:
+        super().__init__()
+        bound = 1.0 / math.sqrt(n_in)
+        self.weight = nn.Parameter(torch.empty(n, n_in, n_out).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(n, 1, n_out).uniform_(-bound, bound))
+
+    def forward(self, x: torch.Tensor, weight_grad_rows: int | None = None) -> torch.Tensor:
+        """`weight_grad_rows`: only the first that many rows of the batch contribute to the weight
+        and bias gradients (the input gradient still comes from every row)."""
+        if x.dim() == 2:
+            x = x.expand(self.weight.shape[0], *x.shape)
+        if weight_grad_rows is None:
+            return torch.baddbmm(self.bias, x, self.weight)
+        return _FirstRowsWeightGrad.apply(x, self.weight, self.bias, weight_grad_rows)
+
+
+class _FirstRowsWeightGrad(torch.autograd.Function):
+    """y = x @ w + b over all rows, with dL/dw and dL/db from the first `n` rows only.
+
+    This evaluates the Qs on the stored actions (rows [:n], which train the Qs) and on the policy's
+    actions (rows [n:], whose gradient must reach only the policy) in one batched matmul per
+    layer instead of two, with the same FLOPs as two separate passes.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, n: int) -> torch.Tensor:
+        ctx.save_for_backward(x, w)
+        ctx.n = n
+        return torch.baddbmm(b, x, w)
+
+    @staticmethod
+    def backward(ctx, grad_y: torch.Tensor):
+        x, w = ctx.saved_tensors
+        n = ctx.n
+        grad_x = torch.matmul(grad_y, w.mT) if ctx.needs_input_grad[0] else None
+        grad_w = torch.matmul(x[:, :n].mT, grad_y[:, :n])
+        grad_b = grad_y[:, :n].sum(1, keepdim=True)
+        return grad_x, grad_w, grad_b, None
+
+
+class TwinQ(nn.Module):
+    """The twin Q networks Q_1, Q_2 (ReLU MLPs on [obs, action]) as one stacked ensemble."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: list[int], n: int = 2) -> None:
+        super().__init__()
+        sizes = [obs_dim + act_dim, *hidden, 1]
+        self.layers = nn.ModuleList(EnsembleLinear(n, i, o) for i, o in zip(sizes[:-1], sizes[1:]))
+
+    def forward(self, obs_act: torch.Tensor, weight_grad_rows: int | None = None) -> torch.Tensor:
+        """(B, obs_dim + act_dim) -> (n, B) Q values; see EnsembleLinear for `weight_grad_rows`."""
+        x = obs_act
+        for layer in self.layers[:-1]:
+            x = torch.relu(layer(x, weight_grad_rows))
+        return self.layers[-1](x, weight_grad_rows).squeeze(-1)
+
+
+class SquashedGaussianPolicy(nn.Module):
+    """pi(a|s) = tanh(N(mu(s), sigma(s))): an MLP with mean and log-std heads (one output layer)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: list[int], log_std_min: float, log_std_max: float) -> None:
+        super().__init__()
+        self.net = mlp([obs_dim, *hidden, 2 * act_dim], activation=nn.ReLU, output_scale=0.01)
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean, log_std) of the pre-tanh Gaussian."""
+        mean, log_std = self.net(obs).chunk(2, dim=-1)
+        return mean, log_std.clamp(self.log_std_min, self.log_std_max)
+
+    def sample(self, obs: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised sample a = tanh(mu + sigma * eps) and its log-probability."""
+        mean, log_std = self(obs)
+        eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+        return squashed_gaussian(mean, log_std, eps)
+
+
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+_LOG_2 = math.log(2.0)
+
+
+def squashed_gaussian(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """a = tanh(u), u = mean + exp(log_std) * eps; log pi(a) summed over action dims.
+
+    Change of variables: log pi(a) = log N(u; mean, std) - sum log(1 - tanh(u)^2), with
+    log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)) to stay finite where tanh saturates, and
+    (u - mean) / std = eps so the Gaussian term needs no division.
+    """
+    u = mean + log_std.exp() * eps
+    log_gauss = -0.5 * eps.pow(2) - log_std - _HALF_LOG_2PI
+    log_det = 2.0 * (_LOG_2 - u - nn.functional.softplus(-2.0 * u))
+    return torch.tanh(u), (log_gauss - log_det).sum(-1)
+
+
+def td_target(
+    reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor, next_logp: torch.Tensor,
+    alpha: torch.Tensor | float, gamma: float,
+) -> torch.Tensor:
+    """Soft TD target; bootstraps unless the transition was a true terminal (time-outs bootstrap)."""
+    return reward + gamma * (1.0 - terminated) * (next_q - alpha * next_logp)
+
+
+# --------------------------------------------------------------------------------------------
+# The algorithm
+# --------------------------------------------------------------------------------------------
+class SAC(Algorithm):
+    """SAC behind the harness interface. `learn(n)` consumes exactly n real env steps; the env and
+    its current observation persist between calls. On `load_state_dict` the current episode
+    restarts with a reset (the env's RNG state is restored first, so a restore is reproducible)."""
+
+    name = "sac"
+    Settings = SACSettings
+
+    def __init__(self, task: Task, settings: SACSettings, seed: int, device: str = "cpu") -> None:
+        super().__init__(task, settings, seed, device)
+        s = settings
+        if s.batch_size > s.buffer_size or s.buffer_size < 1:
+            raise AlgorithmError(f"batch_size {s.batch_size} must be at most buffer_size {s.buffer_size}")
+        if s.learning_starts < 1:
+            raise AlgorithmError("learning_starts must be >= 1 (the first update needs one stored transition)")
+        obs_dim, act_dim = task.obs_dim, task.act_dim
+
+        # Seeding: networks from a forked global RNG (leaves the caller's torch RNG untouched);
+        # separate generators for training samples, minibatch indices / warm-up actions, and `act`.
+        seeds = np.random.SeedSequence(seed).generate_state(4)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(seeds[0]))
+            self.policy = SquashedGaussianPolicy(obs_dim, act_dim, s.policy_hidden, s.log_std_min, s.log_std_max)
+            self.q = TwinQ(obs_dim, act_dim, s.q_hidden)
+        self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        self.log_alpha = nn.Parameter(
+            torch.tensor(math.log(s.init_alpha), device=self.device), requires_grad=s.autotune_alpha
+        )
+        self.target_entropy = float(-act_dim if s.target_entropy is None else s.target_entropy)
+        self.policy.to(self.device), self.q.to(self.device), self.q_target.to(self.device)
+
+        params = [*self.q.parameters(), *self.policy.parameters()] + ([self.log_alpha] if s.autotune_alpha else [])
+        # One Adam for all three losses (same lr); on CPU the fused kernel is the fastest.
+        self.optimizer = torch.optim.Adam(params, lr=s.lr, fused=self.device.type in ("cpu", "cuda"))
+        self._q_params = list(self.q.parameters())
+        self._q_target_params = list(self.q_target.parameters())
+
+        self.train_gen = torch.Generator(device=self.device).manual_seed(int(seeds[1]))
+        self.act_gen = torch.Generator(device=self.device).manual_seed(int(seeds[2]))
+        self.np_rng = np.random.default_rng(int(seeds[3]))
+        self.buffer = ReplayBuffer(s.buffer_size, obs_dim, act_dim)
+
+        self.env = task.make_env()
+        self.env.action_space.seed(seed)
+        self.obs, _ = self.env.reset(seed=seed)
+        self.updates = 0
+        self._episode_return, self._episode_length = 0.0, 0
+        self._window_returns: list[float] = []
+        # Running sums over a log window of: q loss, policy loss, alpha, entropy, mean Q.
+        self._stats = torch.zeros(5, device=self.device)
+        self._stats_n = 0
+        self._window_start = time.perf_counter()
+
+    # ---------------------------------------------------------------- acting
+    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        with torch.no_grad():
+            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+            if deterministic:
+                action = torch.tanh(self.policy(x)[0])
+            else:
+                action = self.policy.sample(x, self.act_gen)[0]
+        return action.cpu().numpy()
+
+    def _explore(self, obs: np.ndarray) -> np.ndarray:
+        """The behaviour action: uniform during warm-up, then a policy sample (training RNG)."""
+        if self.samples < self.settings.learning_starts:
+            return self.np_rng.uniform(-1.0, 1.0, self.task.act_dim).astype(np.float32)
+        with torch.no_grad():
+            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+            return self.policy.sample(x, self.train_gen)[0].cpu().numpy()
+
+    # ---------------------------------------------------------------- learning
+    def learn(self, n_samples: int) -> None:
+        # Flush denormals to zero while learning: Adam's second moments of tiny gradients become
+        # denormal floats, which cost x86 CPUs several times more per operation (the optimiser
+        # step took 4x longer without this). Restored to torch's default (off) on return.
+        torch.set_flush_denormal(True)
+        try:
+            self._learn(n_samples)
+        finally:
+            torch.set_flush_denormal(False)
+
+    def _learn(self, n_samples: int) -> None:
+        s = self.settings
+        for _ in range(n_samples):
+            action = self._explore(self.obs)
+            next_obs, reward, terminated, truncated, _ = self.env.step(action)
+            # Only `terminated` is stored: a time-out (truncated) still bootstraps from next_obs.
+            self.buffer.add(self.obs, action, float(reward), bool(terminated), next_obs)
+            self.samples += 1
+            self._episode_return += float(reward)
+            self._episode_length += 1
+            if terminated or truncated:
+                self._window_returns.append(self._episode_return)
+                self._episode_return, self._episode_length = 0.0, 0
+                self.obs, _ = self.env.reset()
+            else:
+                self.obs = next_obs
+
+            if self.samples >= s.learning_starts:
+                for _ in range(s.gradient_steps):
+                    self._update()
+            if self.samples % s.log_every == 0:
+                self._log_window()
+
+    def _update(self) -> None:
+        """One gradient step on the Q, policy and temperature losses (one backward, one Adam step)."""
+        s = self.settings
+        b = self.buffer.sample(s.batch_size, self.np_rng)
+        if self.device.type != "cpu":
+            b = type(b)(*(t.to(self.device, non_blocking=True) for t in b))
+        # Noise of the policy samples for s and s' (the loss itself is a pure function).
+        eps = torch.randn((2 * s.batch_size, self.task.act_dim), generator=self.train_gen, device=self.device)
+        loss, stats = self._losses(b.obs_act, b.obs, b.next_obs, b.reward, b.terminated, eps)
+
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self._q_target_params, self._q_params, s.tau)
+        self.updates += 1
+        self._stats += stats  # diagnostics stay tensors on the device: no per-step sync
+        self._stats_n += 1
+
+    def _losses(
+        self, obs_act: torch.Tensor, obs: torch.Tensor, next_obs: torch.Tensor, reward: torch.Tensor,
+        terminated: torch.Tensor, eps: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The summed SAC losses of one minibatch, and (q loss, policy loss, alpha, entropy, mean Q)."""
+        s = self.settings
+        n = obs.shape[0]
+        alpha = self.log_alpha.detach().exp()
+
+        # Policy samples for s (reparameterised, for the policy loss) and s' (for the target) in
+        # one forward pass; the s' half is used under no_grad only.
+        mean, log_std = self.policy(torch.cat([obs, next_obs]))
+        actions, logp = squashed_gaussian(mean, log_std, eps)
+        a_pi, logp_pi = actions[:n], logp[:n]
+
+        with torch.no_grad():
+            next_q = self.q_target(torch.cat([next_obs, actions[n:]], dim=1)).min(0).values
+            y = td_target(reward, terminated, next_q, logp[n:], alpha, s.gamma)
+
+        # Q on the stored actions (trains the Qs) and on the policy's actions (trains the policy
+        # only: those rows give no weight gradient) in one pass over 2B rows.
+        q_both = self.q(torch.cat([obs_act, torch.cat([obs, a_pi], dim=1)]), weight_grad_rows=n)
+        q = q_both[:, :n]  # (2, B)
+        q_loss = 0.5 * (q - y).pow(2).mean(1).sum()
+        q_pi = q_both[:, n:].min(0).values
+        policy_loss = (alpha * logp_pi - q_pi).mean()
+        loss = q_loss + policy_loss
+        entropy = -logp_pi.detach().mean()
+        if s.autotune_alpha:
+            # d/d log_alpha = entropy - target: alpha falls while the entropy is above the target.
+            loss = loss + self.log_alpha * (entropy - self.target_entropy)
+        stats = torch.stack([q_loss, policy_loss, alpha, entropy, q.mean()]).detach()
+        return loss, stats
+
+    def _log_window(self) -> None:
+        now = time.perf_counter()
+        row: dict[str, Any] = {"updates": self.updates, "steps_per_s": self.settings.log_every / (now - self._window_start)}
+        if self._stats_n:
+            q_loss, policy_loss, alpha, entropy, q_mean = (self._stats / self._stats_n).tolist()
+            row.update(q_loss=q_loss, policy_loss=policy_loss, alpha=alpha, entropy=entropy, q_mean=q_mean)
+        if self._window_returns:
+            row["train_return"] = float(np.mean(self._window_returns))
+        self.log(**row)
+        self._stats.zero_()
+        self._stats_n = 0
+        self._window_returns = []
+        self._window_start = now
+
+    # ---------------------------------------------------------------- save / restore
+    def state_dict(self) -> dict[str, Any]:
+        """A snapshot (copies, not views of the live tensors) of everything learning depends on."""
+        nets = copy.deepcopy({
+            "policy": self.policy.state_dict(),
+            "q": self.q.state_dict(),
+            "q_target": self.q_target.state_dict(),
+            "log_alpha": self.log_alpha.detach(),
+            "optimizer": self.optimizer.state_dict(),
+        })
+        return {
+            "samples": self.samples,
+            "updates": self.updates,
+            **nets,
+            "train_gen": self.train_gen.get_state(),
+            "act_gen": self.act_gen.get_state(),
+            "np_rng": self.np_rng.bit_generator.state,
+            "env": get_env_state(self.env),
+            "obs": torch.from_numpy(np.asarray(self.obs).copy()),
+            "episode": [self._episode_return, self._episode_length],
+            "window_returns": list(self._window_returns),
+            "stats": self._stats.clone(),
+            "stats_n": self._stats_n,
+            "buffer": self.buffer.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.samples, self.updates = int(state["samples"]), int(state["updates"])
+        self.policy.load_state_dict(state["policy"])
+        self.q.load_state_dict(state["q"])
+        self.q_target.load_state_dict(state["q_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        # Adam's load_state_dict keeps the given tensors as its state (no copy): copy, so that two
+        # agents restored from one state do not share moment buffers.
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
+        self.train_gen.set_state(state["train_gen"])
+        self.act_gen.set_state(state["act_gen"])
+        self.np_rng.bit_generator.state = state["np_rng"]
+        self.buffer.load_state_dict(state["buffer"])
+        # The episode in progress continues where it was (simulator state, time limit, reset RNG).
+        set_env_state(self.env, state["env"])
+        self.obs = state["obs"].numpy()
+        self._episode_return, self._episode_length = float(state["episode"][0]), int(state["episode"][1])
+        self._window_returns = list(state["window_returns"])
+        self._stats.copy_(state["stats"])
+        self._stats_n = int(state["stats_n"])

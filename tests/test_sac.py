@@ -1,0 +1,244 @@
+"""Fast unit tests of SAC (algos/sac.py) and its replay buffer (algos/replay.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from algos.replay import ReplayBuffer, buffer_nbytes
+from algos.sac import SAC, SACSettings, TwinQ, squashed_gaussian, td_target
+from harness.tasks import get_task
+
+torch.set_num_threads(1)
+
+SMALL = dict(learning_starts=100, batch_size=32, buffer_size=10_000, q_hidden=[32, 32], log_every=100)
+
+
+class _TerminatingEnv(gym.Env):
+    """1-D walk: terminates when x > 0.3 (a true terminal, ~1 in 8 random 5-step episodes); the
+    TimeLimit truncates at the horizon."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float64)
+    action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = 0.0
+        return np.array([self.x]), {}
+
+    def step(self, action):
+        self.x += 0.2 * float(action[0])
+        return np.array([self.x]), -abs(self.x), self.x > 0.3, False, {}
+
+
+@dataclasses.dataclass
+class _Task:
+    name: str = "walk1d"
+    obs_dim: int = 1
+    act_dim: int = 1
+    horizon: int = 5
+    reward_fn: None = None
+    termination_fn: None = None
+
+    def make_env(self) -> gym.Env:
+        return gym.wrappers.TimeLimit(_TerminatingEnv(), max_episode_steps=self.horizon)
+
+
+def _agent(task=None, seed: int = 0, **overrides) -> SAC:
+    return SAC(task or get_task("point"), SACSettings(**{**SMALL, **overrides}), seed=seed)
+
+
+# ------------------------------------------------------------------ TD target: time-out vs terminal
+def test_td_target_bootstraps_at_time_out_not_at_terminal():
+    reward, next_q, next_logp = torch.tensor([1.0, 1.0]), torch.tensor([10.0, 10.0]), torch.tensor([-2.0, -2.0])
+    y = td_target(reward, torch.tensor([0.0, 1.0]), next_q, next_logp, alpha=0.5, gamma=0.99)
+    assert y[0].item() == pytest.approx(1.0 + 0.99 * (10.0 + 0.5 * 2.0))  # time-out: bootstraps
+    assert y[1].item() == pytest.approx(1.0)  # true terminal: reward only
+
+
+def test_buffer_stores_terminated_only_not_truncated():
+    agent = _agent(_Task(), learning_starts=10_000)  # warm-up only: uniform random actions
+    agent.learn(400)
+    data = agent.buffer.data[: len(agent.buffer)]
+    terminated = data[:, agent.buffer._t]
+    next_x = data[:, agent.buffer._n]
+    # Terminated exactly where the env's terminal condition held on next_obs ...
+    np.testing.assert_array_equal(terminated == 1.0, next_x > 0.3)
+    assert terminated.sum() > 0
+    # Time-outs: the episode ended (the next row starts from a reset, not from this next_obs) but
+    # no terminal condition held; they are stored as not terminated, so their targets bootstrap.
+    episode_ended = data[1:, 0] != next_x[:-1]
+    time_outs = episode_ended & (terminated[:-1] == 0)
+    assert time_outs.sum() > 0
+    assert np.all(next_x[:-1][time_outs] <= 0.3)
+
+
+# ------------------------------------------------------------------ tanh-squashed log-probability
+def test_squashed_log_prob_matches_change_of_variables():
+    g = torch.Generator().manual_seed(0)
+    mean = torch.randn(1000, 3, generator=g, dtype=torch.float64) * 2
+    log_std = torch.rand(1000, 3, generator=g, dtype=torch.float64) * 3 - 2
+    eps = torch.randn(1000, 3, generator=g, dtype=torch.float64)
+    action, logp = squashed_gaussian(mean, log_std, eps)
+    u = mean + log_std.exp() * eps
+    ref = torch.distributions.TransformedDistribution(
+        torch.distributions.Normal(mean, log_std.exp()), [torch.distributions.TanhTransform()]
+    )
+    # Reference on the pre-tanh u (TanhTransform's log|det| is finite there; atanh(action) is not
+    # where tanh saturates): log N(u) - log|d tanh/du|.
+    ref_logp = (ref.base_dist.log_prob(u) - ref.transforms[0].log_abs_det_jacobian(u, action)).sum(-1)
+    torch.testing.assert_close(logp, ref_logp)
+    # Where tanh does not saturate, the distribution's own log_prob(action) agrees too.
+    ok = action.abs().max(-1).values < 0.99
+    ref_ok = torch.distributions.TransformedDistribution(
+        torch.distributions.Normal(mean[ok], log_std[ok].exp()), [torch.distributions.TanhTransform()]
+    )
+    torch.testing.assert_close(logp[ok], ref_ok.log_prob(action[ok]).sum(-1), rtol=1e-6, atol=1e-6)
+    assert torch.all(action.abs() <= 1.0)
+
+
+def test_squashed_density_integrates_to_one_in_1d():
+    """Numerical reference: the density exp(log pi(a)) integrates to 1 over (-1, 1)."""
+    mean, log_std = torch.tensor(0.7, dtype=torch.float64), torch.tensor(-0.3, dtype=torch.float64)
+    a = torch.linspace(-1 + 1e-9, 1 - 1e-9, 200_001, dtype=torch.float64)
+    eps = (torch.atanh(a) - mean) / log_std.exp()
+    _, logp = squashed_gaussian(mean.expand(len(a), 1), log_std.expand(len(a), 1), eps[:, None])
+    assert torch.trapezoid(logp.exp(), a).item() == pytest.approx(1.0, abs=1e-4)
+
+
+# ------------------------------------------------------------------ temperature
+@pytest.mark.parametrize("target_entropy, direction", [(-10.0, -1), (10.0, +1)])
+def test_temperature_moves_toward_target_entropy(target_entropy, direction):
+    # The squashed policy on 2-D actions has entropy <= log(2^2) = 1.39 < 10 and >> -10 at init.
+    agent = _agent(target_entropy=target_entropy)
+    agent.learn(SMALL["learning_starts"] - 1)
+    before = agent.log_alpha.item()
+    agent.learn(20)
+    change = agent.log_alpha.item() - before
+    assert direction * change > 10 * 3e-4  # Adam moves ~lr per step in a consistent direction
+
+
+# ------------------------------------------------------------------ save / restore
+def _params(agent: SAC) -> list[torch.Tensor]:
+    return [p.detach().clone() for m in (agent.policy, agent.q, agent.q_target) for p in m.parameters()] + [
+        agent.log_alpha.detach().clone()
+    ]
+
+
+def test_state_dict_round_trip_continues_identically():
+    a = _agent()
+    a.learn(250)
+    buf = io.BytesIO()
+    torch.save(a.state_dict(), buf)  # the state is plain tensors / numbers / dicts
+    buf.seek(0)
+    state = torch.load(buf, weights_only=True)
+
+    b = _agent(seed=123)  # a different seed: everything must come from the state
+    b.load_state_dict(state)
+    a.load_state_dict(state)  # the original restarts its episode the same way
+    for x, y in zip(_params(a), _params(b)):
+        torch.testing.assert_close(x, y, rtol=0, atol=0)
+    a.pop_diagnostics(), b.pop_diagnostics()
+    a.learn(150)
+    b.learn(150)
+    for x, y in zip(_params(a), _params(b)):
+        torch.testing.assert_close(x, y, rtol=0, atol=0)
+    np.testing.assert_array_equal(a.buffer.data[: len(a.buffer)], b.buffer.data[: len(b.buffer)])
+    drop = lambda rows: [{k: v for k, v in r.items() if k != "steps_per_s"} for r in rows]  # noqa: E731
+    assert drop(a.pop_diagnostics()) == drop(b.pop_diagnostics())
+    assert a.samples == b.samples == 400 and a.updates == b.updates
+    np.testing.assert_array_equal(a.act(np.ones(2), deterministic=False), b.act(np.ones(2), deterministic=False))
+
+
+def test_same_seed_same_result_and_act_does_not_touch_training_rng():
+    a, b = _agent(seed=7), _agent(seed=7)
+    a.learn(150)
+    b.learn(150)
+    for _ in range(5):  # stochastic acting (evaluation) between learn calls uses its own RNG
+        b.act(np.zeros(2), deterministic=False)
+    a.learn(100)
+    b.learn(100)
+    for x, y in zip(_params(a), _params(b)):
+        torch.testing.assert_close(x, y, rtol=0, atol=0)
+
+
+# ------------------------------------------------------------------ interface
+def test_learn_consumes_exactly_n_steps_and_act_shapes():
+    agent = _agent()
+    agent.learn(37)
+    agent.learn(163)
+    assert agent.samples == 200 and len(agent.buffer) == 200
+    assert agent.updates == 200 - SMALL["learning_starts"] + 1
+    rows = agent.pop_diagnostics()
+    assert [r["samples"] for r in rows] == [100, 200]
+    assert {"q_loss", "policy_loss", "alpha", "entropy"} <= set(rows[-1])
+    one = agent.act(np.zeros(2), deterministic=True)
+    many = agent.act(np.zeros((4, 2)), deterministic=False)
+    assert one.shape == (2,) and many.shape == (4, 2)
+    assert one.dtype == many.dtype == np.float32
+    assert np.all(np.abs(many) <= 1.0)
+    np.testing.assert_array_equal(one, agent.act(np.zeros(2), deterministic=True))
+
+
+def test_fused_twin_q_pass_gives_the_two_pass_gradients():
+    """One pass over [stored; policy] rows == Q-loss grads from the stored rows only, plus the
+    policy-action gradient through detached Q weights."""
+    torch.manual_seed(0)
+    q = TwinQ(3, 2, [16, 16])
+    x_buf = torch.randn(8, 5)
+    a_pi = torch.randn(8, 2, requires_grad=True)
+    obs = torch.randn(8, 3)
+    y = torch.randn(8)
+
+    out = q(torch.cat([x_buf, torch.cat([obs, a_pi], 1)]), weight_grad_rows=8)
+    loss = (out[:, :8] - y).pow(2).mean() - out[:, 8:].min(0).values.mean()
+    grads = torch.autograd.grad(loss, [*q.parameters(), a_pi])
+
+    ref_q = (q(x_buf) - y).pow(2).mean()
+    ref_w = torch.autograd.grad(ref_q, list(q.parameters()))
+    detached = TwinQ(3, 2, [16, 16])
+    detached.load_state_dict(q.state_dict())
+    detached.requires_grad_(False)
+    ref_a = torch.autograd.grad(-detached(torch.cat([obs, a_pi], 1)).min(0).values.mean(), a_pi)
+    for g, r in zip(grads, [*ref_w, *ref_a]):
+        torch.testing.assert_close(g, r)
+
+
+# ------------------------------------------------------------------ replay buffer
+def test_replay_buffer_wraps_around():
+    buf = ReplayBuffer(capacity=5, obs_dim=2, act_dim=1)
+    for i in range(7):
+        buf.add(np.full(2, i), np.full(1, -i), float(i), i % 2 == 0, np.full(2, i + 0.5))
+    assert len(buf) == 5 and buf.pos == 2
+    np.testing.assert_array_equal(buf.data[:, 0], [5, 6, 2, 3, 4])  # the two oldest were overwritten
+    np.testing.assert_array_equal(buf.data[:, buf._r], [5, 6, 2, 3, 4])
+    np.testing.assert_array_equal(buf.data[:, buf._t], [0, 1, 1, 0, 1])
+    np.testing.assert_array_equal(buf.data[:, buf._n], [5.5, 6.5, 2.5, 3.5, 4.5])
+    batch = buf.sample(100, np.random.default_rng(0))
+    assert set(batch.obs[:, 0].tolist()) == {2.0, 3.0, 4.0, 5.0, 6.0}
+    torch.testing.assert_close(batch.next_obs[:, 0], batch.obs[:, 0] + 0.5)
+    torch.testing.assert_close(batch.action[:, 0], -batch.obs[:, 0])
+    torch.testing.assert_close(batch.obs_act, torch.cat([batch.obs, batch.action], 1))
+
+    restored = ReplayBuffer(capacity=5, obs_dim=2, act_dim=1)
+    restored.load_state_dict(buf.state_dict())
+    np.testing.assert_array_equal(restored.data, buf.data)
+    assert (restored.pos, restored.size) == (buf.pos, buf.size)
+
+
+def test_partial_buffer_saves_only_the_filled_part():
+    buf = ReplayBuffer(capacity=1000, obs_dim=3, act_dim=2)
+    for i in range(10):
+        buf.add(np.zeros(3), np.zeros(2), 0.0, False, np.zeros(3))
+    assert buf.state_dict()["data"].shape == (10, buf.row_dim)
+
+
+def test_buffer_size_on_humanoid():
+    # (2 * 53 + 17 + 2) float32 per transition: 500 bytes, so 1M transitions are 500 MB.
+    assert buffer_nbytes(1_000_000, 53, 17) == 500_000_000
+    assert ReplayBuffer(10, 53, 17).nbytes == 10 * 500
