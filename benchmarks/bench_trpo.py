@@ -26,6 +26,7 @@ torch.set_num_threads(1)
 
 from algos.trpo import TRPO, TRPOSettings  # noqa: E402
 from algos.common.trpo_step import TransitionBatch, trpo_update  # noqa: E402
+from harness.runner import evaluate  # noqa: E402
 from harness.tasks import get_task  # noqa: E402
 
 
@@ -67,21 +68,6 @@ def sb3_steps_per_second(task_name: str, samples: int) -> float:
     return samples / (time.perf_counter() - start)
 
 
-def evaluate(algo: TRPO, episodes: int = 5, seed: int = 10_000) -> float:
-    """Mean return of the stochastic policy (the paper's evaluation mode) on fresh episodes."""
-    env = algo.task.make_env()
-    returns = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(algo.act(obs, deterministic=False))
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    return sum(returns) / len(returns)
-
-
 def curves(task_names: list[str], seeds: int, points: list[int]) -> None:
     for task_name in task_names:
         for seed in range(seeds):
@@ -89,7 +75,7 @@ def curves(task_names: list[str], seeds: int, points: list[int]) -> None:
             row = []
             for target in points:
                 algo.learn(target - algo.samples)
-                row.append(f"{target // 1000}k: {evaluate(algo):8.1f}")
+                row.append(f"{target // 1000}k: {evaluate(algo, algo.task, seed, 5, deterministic=False).mean():8.1f}")
             print(f"{task_name:12s} seed {seed}  " + "  ".join(row), flush=True)
 
 

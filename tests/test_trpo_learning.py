@@ -2,28 +2,14 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch
 
 from algos.trpo import TRPO, TRPOSettings
+from harness.runner import evaluate
 from harness.tasks import get_task
 
 torch.set_num_threads(1)
-
-
-def mean_action_return(algo: TRPO, episodes: int = 10, seed: int = 10_000) -> float:
-    env = get_task("point").make_env()
-    returns = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(algo.act(obs, deterministic=True))
-            total += reward
-            done = terminated or truncated
-        returns.append(total)
-    return float(np.mean(returns))
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -34,4 +20,4 @@ def test_trpo_learns_point(seed):
     assert len(rows) == 10 and algo.samples == 40_000
     # Random play earns ~-40 and driving straight to the origin ~-3 to -5; -15 is out of random
     # play's reach and means the mean action covers most of the way to the origin.
-    assert mean_action_return(algo) > -15.0
+    assert evaluate(algo, get_task("point"), seed=0, episodes=10, deterministic=True).mean() > -15.0
