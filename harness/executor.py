@@ -170,8 +170,9 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
 
 
 def _stop(pool: cf.Executor) -> None:
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # the pool has no public kill
     pool.shutdown(wait=False, cancel_futures=True)
-    for proc in list(getattr(pool, "_processes", {}).values()):  # the pool has no public kill
+    for proc in processes:
         proc.terminate()
 
 

@@ -117,3 +117,21 @@ def test_dask_backend_runs_the_toy_grid_on_a_local_cluster(tmp_path):
         assert failed["state"] == "failed" and "injected failure" in failed["error"]
     rows = _eval_rows(tmp_path / "point/random/seed0/eval.csv")
     assert [r["steps"] for r in rows] == ["0", "500", "1000"]
+
+
+def test_ctrl_c_marks_runs_interrupted_and_the_rerun_resumes(tmp_path):
+    args = _cli("run", "--algos", "trpo", "--envs", "point", "--seeds", "2", "--steps", "400k", "--eval-every", "5k",
+                "--eval-episodes", "2", "--workers", "2", "--out", str(tmp_path))
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(tmp_path.glob("point/trpo/seed*/checkpoint.pt"))) < 2:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, out
+    states = {json.loads(p.read_text())["state"] for p in tmp_path.glob("point/trpo/seed*/status.json")}
+    assert states == {"interrupted"}
+    resumed = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0
+    for seed in (0, 1):
+        assert "resumed from its checkpoint" in (tmp_path / f"point/trpo/seed{seed}/run.log").read_text()
