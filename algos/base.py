@@ -52,6 +52,10 @@ def field(default: Any, help: str, **kwargs: Any) -> Any:
 class Settings:
     """Base of every algorithm's typed settings; subclasses add fields made with `field`."""
 
+    def validate(self) -> None:
+        """Raise AlgorithmError for values the algorithm cannot run with (checked by the harness
+        before a grid starts, and again when the algorithm is built)."""
+
 
 class Algorithm(ABC):
     """A learning algorithm as the harness sees it.
@@ -65,6 +69,7 @@ class Algorithm(ABC):
     needs_reward_fn: ClassVar[bool] = False
 
     def __init__(self, task: Task, settings: Settings, seed: int, device: str = "cpu") -> None:
+        settings.validate()
         if self.needs_reward_fn and task.reward_fn is None:
             raise AlgorithmError(
                 f"{self.name} needs a reward function of observations, which task {task.name!r} "

@@ -67,6 +67,12 @@ class SACSettings(Settings):
     target_entropy: float | None = field(None, "entropy target of the temperature; None means -dim(A)")
     log_every: int = field(1000, "env steps between diagnostics rows (means over the window)")
 
+    def validate(self) -> None:
+        if self.batch_size > self.buffer_size or self.buffer_size < 1:
+            raise AlgorithmError(f"batch_size {self.batch_size} must be at most buffer_size {self.buffer_size}")
+        if self.learning_starts < 1:
+            raise AlgorithmError("learning_starts must be >= 1 (the first update needs one stored transition)")
+
 
 # --------------------------------------------------------------------------------------------
 # Networks
@@ -192,10 +198,6 @@ class SAC(Algorithm):
     def __init__(self, task: Task, settings: SACSettings, seed: int, device: str = "cpu") -> None:
         super().__init__(task, settings, seed, device)
         s = settings
-        if s.batch_size > s.buffer_size or s.buffer_size < 1:
-            raise AlgorithmError(f"batch_size {s.batch_size} must be at most buffer_size {s.buffer_size}")
-        if s.learning_starts < 1:
-            raise AlgorithmError("learning_starts must be >= 1 (the first update needs one stored transition)")
         obs_dim, act_dim = task.obs_dim, task.act_dim
 
         # Seeding: networks from a forked global RNG (leaves the caller's torch RNG untouched);

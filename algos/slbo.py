@@ -59,6 +59,21 @@ class SLBOSettings(TRPOSettings):
     ou_sigma: float = field(0.3, "OU exploration noise scale (collection only)")
 
 
+    def validate(self) -> None:
+        super().validate()
+        if self.imagined_rollouts * self.imagined_horizon != self.samples_per_update:
+            raise AlgorithmError(
+                f"samples_per_update ({self.samples_per_update}) must equal imagined_rollouts x imagined_horizon "
+                f"({self.imagined_rollouts} x {self.imagined_horizon})"
+            )
+        if self.multi_step < 1 or self.model_batch < self.multi_step:
+            raise AlgorithmError(f"multi_step must be >= 1 and <= model_batch, got {self.multi_step}")
+        if self.model_loss not in ("l2", "squared", "l1"):
+            raise AlgorithmError(f"model_loss must be l2, squared or l1, not {self.model_loss!r}")
+        if self.samples_per_stage < 1 or self.n_inner < 1 or self.n_model < 0 or self.n_policy < 0:
+            raise AlgorithmError("samples_per_stage and n_inner must be >= 1, n_model and n_policy >= 0")
+
+
 class SLBO(Algorithm):
     name = "slbo"
     Settings = SLBOSettings
@@ -68,15 +83,6 @@ class SLBO(Algorithm):
     def __init__(self, task: Task, settings: SLBOSettings, seed: int, device: str = "cpu") -> None:
         super().__init__(task, settings, seed, device)
         s = settings
-        if s.imagined_rollouts * s.imagined_horizon != s.samples_per_update:
-            raise AlgorithmError(
-                f"samples_per_update ({s.samples_per_update}) must equal imagined_rollouts x imagined_horizon "
-                f"({s.imagined_rollouts} x {s.imagined_horizon})"
-            )
-        if s.multi_step < 1 or s.model_batch < s.multi_step:
-            raise AlgorithmError(f"multi_step must be >= 1 and <= model_batch, got {s.multi_step}")
-        if s.model_loss not in ("l2", "squared", "l1"):
-            raise AlgorithmError(f"model_loss must be l2, squared or l1, not {s.model_loss!r}")
         if self.device.type != "cpu":
             raise AlgorithmError("SLBO runs on the CPU (batch-8 imagined steps are latency-bound)")
         self.config = s.trpo_config()

@@ -52,6 +52,12 @@ class TRPOSettings(Settings):
     value_hidden: list[int] = field([64, 64], "value network hidden sizes (tanh)")
     init_log_std: float = field(0.0, "initial log standard deviation of the policy (std 1)")
 
+    def validate(self) -> None:
+        if self.samples_per_update < 2 or self.max_kl <= 0 or self.value_batch_size < 1:
+            raise AlgorithmError("samples_per_update >= 2, max_kl > 0 and value_batch_size >= 1 are required")
+        if self.entropy_kind not in ("plain", "limited"):
+            raise AlgorithmError(f"entropy_kind must be 'plain' or 'limited', not {self.entropy_kind!r}")
+
     def trpo_config(self) -> TRPOConfig:
         return TRPOConfig(
             max_kl=self.max_kl, cg_iters=self.cg_iters, cg_damping=self.cg_damping,
@@ -68,10 +74,6 @@ class TRPO(Algorithm):
 
     def __init__(self, task: Task, settings: TRPOSettings, seed: int, device: str = "cpu") -> None:
         super().__init__(task, settings, seed, device)
-        if settings.samples_per_update < 2 or settings.max_kl <= 0 or settings.value_batch_size < 1:
-            raise AlgorithmError("samples_per_update >= 2, max_kl > 0 and value_batch_size >= 1 are required")
-        if settings.entropy_kind not in ("plain", "limited"):
-            raise AlgorithmError(f"entropy_kind must be 'plain' or 'limited', not {settings.entropy_kind!r}")
         if self.device.type != "cpu":
             raise AlgorithmError("TRPO runs on the CPU (its networks are latency-bound, not FLOP-bound)")
         self.config = settings.trpo_config()

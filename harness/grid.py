@@ -229,8 +229,8 @@ def build_grid(
     # Validate the settings once per spec shape now, not in a worker minutes later.
     for spec in {(s.algo, s.overrides): s for s in specs}.values():
         try:
-            spec.settings()
-        except (TypeError, ValueError) as e:
+            spec.settings()[1].validate()
+        except (TypeError, ValueError) as e:  # AlgorithmError is a ValueError
             raise GridError(f"{spec.algo} settings {spec.variant!r} are invalid: {e}") from None
     return specs
 

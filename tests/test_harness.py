@@ -96,6 +96,8 @@ BAD_INPUTS = [
     (["--algos", "random", "--envs", "point", "--seeds", "0"], "--seeds must be positive"),
     (["--algos", "random", "--envs", "point", "--steps", "1k", "--eval-every", "2k"], "above the budget"),
     (["--algos", "needs-reward-fn", "--envs", "cheetah-run"], "needs a reward function"),
+    (["--algos", "slbo", "--envs", "walker-walk"], "slbo cannot run on walker-walk: it needs a reward function"),
+    (["--algos", "slbo", "--envs", "point", "--set", "slbo.model_loss=huber"], "model_loss must be l2, squared or l1"),
 ]
 
 
@@ -125,3 +127,12 @@ def test_dry_run_runs_nothing(tmp_path):
     r = CliRunner().invoke(main, ["run", "--algos", "random", *TOY, "--seeds", "3", "--dry-run", "--out", str(tmp_path / "o")])
     assert r.exit_code == 0 and "3 runs: 3 to run" in r.output
     assert not (tmp_path / "o").exists()
+
+
+def test_ablation_sweep_from_the_cli(tmp_path):
+    r = CliRunner().invoke(main, ["run", "--algos", "slbo", "--envs", "ant", "--seeds", "2", "--set",
+                                  "slbo.multi_step=1,2,4,8", "--dry-run", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    assert "8 runs: 8 to run" in r.output
+    for h in (1, 2, 4, 8):
+        assert f"ant/slbo@multi_step={h}/seed1" in r.output
