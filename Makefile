@@ -23,7 +23,7 @@ test-slow: $(STAMP)  ## the long learning checks too
 
 # The main job: a small grid on both cores in a few minutes.
 demo: $(STAMP)
-	$(BIN)/harness figure demo --workers 2 --eval-episodes 5 --yes
+	$(BIN)/harness figure demo --workers 2 --eval-every 2k --eval-episodes 5 --yes
 	$(BIN)/harness compare results/demo
 
 figure1: $(STAMP)  ## the paper's Figure 1 (250 runs: a cluster job; see the README)

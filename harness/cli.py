@@ -193,7 +193,7 @@ def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_epi
         fail(str(e))
     folder = Path(out) / name
     scaled = steps != spec.budget or n_seeds != spec.seeds or task_names != spec.tasks
-    title = spec.title + (f" (scaled down: {steps:,} samples, {n_seeds} seeds; paper: {spec.budget:,}, "
+    title = spec.title + (f" (scaled down: {steps:,} samples, {n_seeds} seed(s); full figure: {spec.budget:,}, "
                           f"{spec.seeds})" if scaled else "")
     if not draw_only:
         todo = [s for group, sub in ((curve_runs, folder), (ref_runs, folder / "reference"))

@@ -32,7 +32,8 @@ def wall_times(df: pd.DataFrame) -> pd.DataFrame:
     last = df.sort_values("steps").groupby(analysis.RUN_KEYS + ["label"]).tail(1)
     last = last.assign(samples_per_s=last["steps"] / last["wall_time"].clip(lower=1e-9))
     return last.groupby(["task", "label"]).agg(runs=("seed", "count"), wall_time_s=("wall_time", "mean"),
-                                               samples_per_s=("samples_per_s", "mean")).reset_index()
+                                               samples_per_s=("samples_per_s", "mean")).reset_index().rename(
+        columns={"label": "algorithm"})
 
 
 def normalised_scores(at: pd.DataFrame, reference: str) -> dict[str, list[np.ndarray]] | str:

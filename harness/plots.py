@@ -90,7 +90,7 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), frameon=False,
                bbox_to_anchor=(0.5, -0.02))
     seeds = "/".join(str(s) for s in sorted(seeds_seen)) or "0"
-    fig.suptitle(f"{title}\n{seeds} seeds, mean with {BAND_NAMES[band_kind]}, {mode} evaluation", fontsize=10)
+    fig.suptitle(f"{title}\n{seeds} seed(s), mean with {BAND_NAMES[band_kind]}, {mode} evaluation", fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
     out_stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [out_stem.with_suffix(".png"), out_stem.with_suffix(".pdf")]
