@@ -66,9 +66,13 @@ FIGURES["demo"] = FigureSpec(
     20_000, 2,
 )
 
-# Rough seconds per real sample on one core of the development machine, for the cost estimate
-# printed before a figure starts (see the README for how they were measured).
-SECONDS_PER_SAMPLE = {"random": 2e-5, "trpo": 4e-4, "sac": 4e-3, "slbo": 0.02, "slbo-mse": 0.02, "mb-trpo": 0.02}
+# Rough seconds per real sample on one core of the development machine (2-core Xeon, shared),
+# evaluation included, for the cost estimate printed before a figure starts. Measured with
+# `harness compare`'s wall-time table (random, trpo: 200k-sample runs on halfcheetah/swimmer),
+# benchmarks/bench_sac.py (about 90 steps/s on an idle core) and benchmarks/bench_slbo.py
+# (about 150-180 s per 10k-sample stage).
+SECONDS_PER_SAMPLE = {"random": 3e-4, "trpo": 6e-4, "sac": 1.1e-2, "slbo": 1.7e-2, "slbo-mse": 1.7e-2,
+                      "mb-trpo": 1.7e-2}
 
 
 def runs_for(spec: FigureSpec, budget: int, seeds: int, eval_every: int, eval_episodes: int,
