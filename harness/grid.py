@@ -12,6 +12,7 @@ import hashlib
 import itertools
 import json
 import re
+import types
 import typing
 from typing import Any
 
@@ -129,37 +130,37 @@ def _split_values(text: str) -> list[str]:
 
 
 def _convert(text: str, hint: Any, where: str) -> Any:
-    origin = typing.get_origin(hint)
-    try:
-        if hint is bool:
-            if text.lower() in ("true", "1", "yes", "on"):
-                return True
-            if text.lower() in ("false", "0", "no", "off"):
-                return False
-            raise ValueError
-        if hint is int:
-            return parse_count(text, where)
-        if hint is float:
-            return float(text)
-        if hint is str:
-            return text
-        if origin in (list, tuple):
-            (item,) = set(typing.get_args(hint)) or {str}
-            inner = text.strip()
-            if not (inner.startswith("[") and inner.endswith("]")):
-                raise ValueError
-            return tuple(_convert(x, item, where) for x in _split_values(inner[1:-1]) if x)
-        if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
-            args = [a for a in typing.get_args(hint) if a is not type(None)]
-            if text.lower() == "none":
-                return None
-            return _convert(text, args[0], where)
-    except (ValueError, GridError):
-        pass
-    else:
-        return text
+    """A --set value as the settings field's type: bool, int (1M, 200k), float, str, list[...],
+    or Optional[...] ('none')."""
     name = getattr(hint, "__name__", str(hint))
-    raise GridError(f"{where}: {text!r} is not a valid {name}")
+    invalid = GridError(f"{where}: {text!r} is not a valid {name}")
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        words = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False, "off": False}
+        if text.lower() not in words:
+            raise invalid
+        return words[text.lower()]
+    if hint is int:
+        try:
+            return parse_count(text, where)
+        except GridError:
+            raise invalid from None
+    if hint is float:
+        try:
+            return float(text)
+        except ValueError:
+            raise invalid from None
+    if origin in (list, tuple):
+        (item,) = set(typing.get_args(hint)) or {str}
+        inner = text.strip()
+        if not (inner.startswith("[") and inner.endswith("]")):
+            raise GridError(f"{where}: {text!r} is not a list; write it as [32,32]")
+        return tuple(_convert(x, item, where) for x in _split_values(inner[1:-1]) if x)
+    if origin in (typing.Union, types.UnionType):
+        if text.lower() == "none":
+            return None
+        return _convert(text, next(a for a in typing.get_args(hint) if a is not type(None)), where)
+    return text
 
 
 def parse_overrides(items: tuple[str, ...], algo_names: list[str]) -> dict[str, dict[str, list[Any]]]:
