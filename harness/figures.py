@@ -62,7 +62,8 @@ _DEMO_SLBO = (("n_inner", 2), ("n_policy", 10), ("samples_per_stage", 2000), ("t
 FIGURES["demo"] = FigureSpec(
     "demo", "Demo (scaled-down SLBO and SAC settings)", ("swimmer", "halfcheetah"),
     (Curve("slbo", _DEMO_SLBO, "slbo (2 inner x 10 policy, 2k per stage)"), Curve("trpo"),
-     Curve("sac", (("learning_starts", 1000),), "sac (1k random steps)"), Curve("random")),
+     Curve("sac", (("learning_starts", 1000), ("q_hidden", (64, 64))), "sac (64-64 Q, 1k random steps)"),
+     Curve("random")),
     20_000, 2,
 )
 
