@@ -78,7 +78,6 @@ class SLBO(Algorithm):
     name = "slbo"
     Settings = SLBOSettings
     needs_reward_fn = True
-    relative_cost = 20.0  # per real sample, vs model-free TRPO: for scheduling the longest runs first
 
     def __init__(self, task: Task, settings: SLBOSettings, seed: int, device: str = "cpu") -> None:
         super().__init__(task, settings, seed, device)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from harness.grid import RunSpec, build_grid
+from harness.grid import SECONDS_PER_SAMPLE, RunSpec, build_grid
 from harness.tasks import PAPER_TASKS
 
 
@@ -66,15 +66,6 @@ FIGURES["demo"] = FigureSpec(
      Curve("random")),
     20_000, 2,
 )
-
-# Rough seconds per real sample on one core of the development machine (2-core Xeon, shared),
-# evaluation included, for the cost estimate printed before a figure starts. Measured with
-# `harness compare`'s wall-time table (random, trpo: 200k-sample runs on halfcheetah/swimmer),
-# benchmarks/bench_sac.py (about 90 steps/s on an idle core) and benchmarks/bench_slbo.py
-# (about 150-180 s per 10k-sample stage).
-SECONDS_PER_SAMPLE = {"random": 3e-4, "trpo": 6e-4, "sac": 1.1e-2, "slbo": 1.7e-2, "slbo-mse": 1.7e-2,
-                      "mb-trpo": 1.7e-2}
-
 
 def runs_for(spec: FigureSpec, budget: int, seeds: int, eval_every: int, eval_episodes: int,
              tasks: tuple[str, ...] | None = None) -> tuple[list[RunSpec], list[RunSpec]]:

@@ -236,7 +236,16 @@ def build_grid(
     return specs
 
 
+# Rough seconds per real sample on one core of the development machine (2-core Xeon, shared),
+# evaluation included, for the cost estimate printed before a figure starts. Measured with
+# `harness compare`'s wall-time table (random, trpo: 200k-sample runs on halfcheetah/swimmer),
+# benchmarks/bench_sac.py (about 90 steps/s on an idle core) and benchmarks/bench_slbo.py
+# (about 150-180 s per 10k-sample stage).
+SECONDS_PER_SAMPLE = {"random": 3e-4, "trpo": 6e-4, "sac": 1.1e-2, "slbo": 1.7e-2, "slbo-mse": 1.7e-2,
+                      "mb-trpo": 1.7e-2}
+
+
 def relative_cost(spec: RunSpec) -> float:
     """Rough cost for scheduling the longest runs first."""
-    cls, _ = algos.get(spec.algo)
-    return spec.budget * getattr(cls, "relative_cost", 1.0) * (1 + tasks.get_task(spec.task).obs_dim / 100)
+    per_sample = SECONDS_PER_SAMPLE.get(spec.algo, 1e-3)
+    return spec.budget * per_sample * (1 + tasks.get_task(spec.task).obs_dim / 100)
