@@ -38,6 +38,9 @@ def get_env_state(env: gym.Env) -> dict[str, Any]:
 
 
 def set_env_state(env: gym.Env, state: dict[str, Any]) -> None:
+    # A fresh env's wrappers (OrderEnforcing, the passive checker) need one reset before a step;
+    # everything that reset changed is overwritten from the saved state below.
+    env.reset()
     inner = env.unwrapped
     inner.np_random.bit_generator.state = state["rng"]
     limit = _time_limit(env)
