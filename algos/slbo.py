@@ -58,7 +58,6 @@ class SLBOSettings(TRPOSettings):
     ou_theta: float = field(0.15, "OU exploration noise mean reversion (collection only)")
     ou_sigma: float = field(0.3, "OU exploration noise scale (collection only)")
 
-
     def validate(self) -> None:
         super().validate()
         if self.imagined_rollouts * self.imagined_horizon != self.samples_per_update:
