@@ -30,6 +30,7 @@ class Task(Protocol):
     horizon: int
     # None where the task has no reward function of observations (dm_control suite tasks).
     reward_fn: RewardFn | None
+    # None where the task never terminates early: its episodes end only at the horizon.
     termination_fn: TerminationFn | None
 
     def make_env(self) -> gym.Env:

@@ -71,31 +71,6 @@ class DynamicsModel(nn.Module):
                 s_hat = torch.where(ends[:, i : i + 1], obs[:, i + 1], predicted)
         return (total / horizon).mean()
 
-    def numpy_snapshot(self) -> "NumpyDynamics":
-        return NumpyDynamics(self)
-
-
-class NumpyDynamics:
-    """Frozen copy for imagined rollouts, numpy arrays in and out. Batch-8 steps are
-    latency-bound: the 500x500 layer is a raw `addmm` (MKL; ~2.5x faster than numpy's OpenBLAS
-    at this size), everything else is numpy, and no autograd or module dispatch is involved."""
-
-    def __init__(self, model: DynamicsModel) -> None:
-        self.obs_mean, self.obs_std = model.state_normaliser.numpy()
-        self.diff_mean, self.diff_std = model.diff_normaliser.numpy()
-        linears = [m for m in model.net if isinstance(m, nn.Linear)]
-        self.weights = [m.weight.detach().T.contiguous().float() for m in linears]
-        self.biases = [m.bias.detach().clone().float() for m in linears]
-
-    def __call__(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        x = np.concatenate([(obs - self.obs_mean) / self.obs_std, np.clip(actions, -1.0, 1.0)], axis=-1)
-        with torch.inference_mode():
-            h = torch.from_numpy(x)
-            for w, b in zip(self.weights[:-1], self.biases[:-1]):
-                h = torch.addmm(b, h, w).relu_()
-            delta_n = torch.addmm(self.biases[-1], h, self.weights[-1]).numpy()
-        return obs + delta_n * self.diff_std + self.diff_mean
-
 
 class ModelTrainer:
     """Adam (lr 1e-3) with an L2 weight penalty (1e-5) and gradient-norm clipping (2.0)."""

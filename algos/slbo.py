@@ -154,12 +154,11 @@ class SLBO(Algorithm):
             losses = [self.model_trainer.step(self.dataset.sample_windows(s.model_batch // H, H, self.model_rng))
                       for _ in range(s.n_model)]
             t_model = time.perf_counter() - t0
-            model = self.model.numpy_snapshot()
             t_imagine = t_trpo = 0.0
             updates = []
             for _ in range(s.n_policy):
                 t1 = time.perf_counter()
-                batch = imagine(self.policy.numpy_actor(), model, reset_states, self.task.reward_fn,
+                batch = imagine(self.policy, self.model, reset_states, self.task.reward_fn,
                                 self.task.termination_fn, s.imagined_rollouts, s.imagined_horizon, self.imagine_rng)
                 t2 = time.perf_counter()
                 updates.append(trpo_update(self.policy, self.value_fn, self.value_fitter, batch, self.config,

@@ -118,12 +118,15 @@ def test_imagined_rewards_and_dones_are_the_tasks(task_name):
     model = DynamicsModel(norm, task.act_dim, (32, 32))
     model.diff_normaliser.update(np.random.default_rng(0).standard_normal((100, task.obs_dim)) * 0.1)
     policy = GaussianPolicy(norm, task.act_dim)
-    batch = imagine(policy.numpy_actor(), model.numpy_snapshot(), starts, task.reward_fn, task.termination_fn,
+    batch = imagine(policy, model, starts, task.reward_fn, task.termination_fn,
                     4, 50, np.random.default_rng(0))
     assert batch.obs.shape == (200, task.obs_dim)
     torch.testing.assert_close(batch.rewards, task.reward_fn(batch.obs, batch.actions.clamp(-1, 1), batch.next_obs).float())
-    np.testing.assert_array_equal(batch.terminals.numpy(),
-                                  task.termination_fn(batch.obs, batch.actions, batch.next_obs).numpy())
+    if task.termination_fn is None:
+        assert not batch.terminals.any()
+    else:
+        np.testing.assert_array_equal(batch.terminals.numpy(),
+                                      task.termination_fn(batch.obs, batch.actions, batch.next_obs).numpy())
     with torch.no_grad():
         torch.testing.assert_close(batch.next_obs, model(batch.obs, batch.actions), atol=1e-4, rtol=1e-4)
     # A rollout continues from its own prediction, or restarts from a real reset state after a terminal.
@@ -134,6 +137,19 @@ def test_imagined_rewards_and_dones_are_the_tasks(task_name):
         elif batch.terminals[i]:
             assert (np.abs(starts - batch.obs[i + 1].numpy()).max(1) < 1e-6).any()
     assert batch.timeouts.numpy()[49::50].sum() + batch.terminals.numpy()[49::50].sum() == 4
+
+
+def test_a_diverging_model_ends_its_rollouts_with_finite_data():
+    task = get_task("halfcheetah")
+    norm = RunningNormaliser(task.obs_dim)
+    starts = np.zeros((5, task.obs_dim), np.float32)
+    model = DynamicsModel(norm, task.act_dim, (8,))
+    policy = GaussianPolicy(norm, task.act_dim)
+    with torch.no_grad():
+        model.net[-1].bias[:3] = float("inf")  # every prediction is non-finite
+    batch = imagine(policy, model, starts, task.reward_fn, task.termination_fn, 2, 10, np.random.default_rng(0))
+    assert batch.terminals.all() and torch.isfinite(batch.next_obs).all()
+    torch.testing.assert_close(batch.next_obs, batch.obs)  # a diverged step stays where it was
 
 
 def test_variants_have_the_papers_settings():

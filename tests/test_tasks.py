@@ -53,7 +53,10 @@ def test_batched_reward_and_termination_match_env_step(name):
     task = get_task(name)
     batch, reward, terminated = _random_transitions(name, 2000)
     np.testing.assert_allclose(task.reward_fn(*batch).numpy(), reward, atol=1e-4, rtol=0)
-    np.testing.assert_array_equal(task.termination_fn(*batch).numpy(), terminated)
+    if task.termination_fn is None:  # a task that never terminates early
+        assert not terminated.any()
+    else:
+        np.testing.assert_array_equal(task.termination_fn(*batch).numpy(), terminated)
 
 
 @pytest.mark.parametrize("name", ["hopper", "walker2d", "humanoid"])

@@ -60,10 +60,6 @@ REWARDS: dict[str, LocomotionReward] = {
 }
 
 
-def never(obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
-    return torch.zeros(next_obs.shape[:-1], dtype=torch.bool, device=next_obs.device)
-
-
 def hopper_done(obs, action, next_obs):
     nq, nv = SIZES["hopper"]
     state = next_obs[..., : nq + nv]
@@ -89,7 +85,8 @@ def humanoid_done(obs, action, next_obs):
     return (z < 0.8) | (z > 2.0)
 
 
-TERMINATIONS: dict[str, Callable] = {
-    "swimmer": never, "halfcheetah": never, "hopper": hopper_done,
+# None: the task never terminates early (its episodes end only at the horizon).
+TERMINATIONS: dict[str, Callable | None] = {
+    "swimmer": None, "halfcheetah": None, "hopper": hopper_done,
     "walker2d": walker2d_done, "ant": ant_done, "humanoid": humanoid_done,
 }
