@@ -10,7 +10,6 @@ vector, ~4x faster. `tests/test_trpo_parts.py` checks it against autograd + torc
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import torch
@@ -65,6 +64,7 @@ class ValueFitter:
         weights, biases = tanh_mlp.split_flat(flat, self.linears)
         grad_w, grad_b = tanh_mlp.split_flat(grad, self.linears)
         beta1, beta2 = self.betas
+        step = torch.tensor(float(self.steps))  # Adam's step count, as the fused kernel wants it
         n = obs_n.shape[0]
         targets = targets.reshape(-1, 1)
         for _ in range(epochs):
@@ -76,14 +76,13 @@ class ValueFitter:
                 inputs, out = tanh_mlp.forward(weights, biases, x)
                 # gradient of mean((out - y)^2)
                 tanh_mlp.vjp(weights, inputs, (out - y).mul_(2.0 / x.shape[0]), grad_w, grad_b)
-                # Adam, exactly torch.optim.Adam's update with its defaults
-                self.steps += 1
-                self.exp_avg.lerp_(grad, 1 - beta1)
-                self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-                bias_correction1 = 1 - beta1**self.steps
-                bias_correction2_sqrt = math.sqrt(1 - beta2**self.steps)
-                denom = (self.exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(self.eps)
-                flat.addcdiv_(self.exp_avg, denom, value=-self.lr / bias_correction1)
+                # Adam: torch.optim.Adam(fused=True)'s kernel, one call for the whole vector
+                step.add_(1.0)
+                torch._fused_adam_([flat], [grad], [self.exp_avg], [self.exp_avg_sq], [], [step], lr=self.lr,
+                                   beta1=beta1, beta2=beta2, weight_decay=0.0, eps=self.eps, amsgrad=False,
+                                   maximize=False)
+        # Counted in Python: a float32 step tensor stops counting exactly beyond 2**24 steps.
+        self.steps += epochs * -(-n // batch_size)
         torch.nn.utils.vector_to_parameters(flat, self.params)
 
     def state_dict(self) -> dict[str, Any]:
