@@ -74,19 +74,26 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, reset_states: np.ndarr
     states[0] = draw_resets(n_rollouts)
     terminals = torch.zeros((horizon, n_rollouts), dtype=torch.bool)
     predicted_at_end: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # t -> (ended rows, their predictions)
+    # Per-step views and scratch buffers made once: at batch 8, creating a view costs as much as a
+    # small kernel.
+    state_at, action_at = states.unbind(0), actions.unbind(0)
+    z = torch.empty((n_rollouts, f.w_in.shape[1]))
+    z_policy, z_model = z[:, : f.policy_hidden], z[:, f.policy_hidden :]
+    policy_h = [torch.empty((n_rollouts, w.shape[1])) for w, _ in f.policy_layers[:-1]]
+    model_h = [torch.empty((n_rollouts, w.shape[1])) for w, _ in f.model_hidden]
+    first_h = torch.empty((n_rollouts, f.w_action.shape[1]))
     clipped = torch.empty((n_rollouts, act_dim))
-    h = f.policy_hidden
     for t in range(horizon):
-        s = states[t]
-        z = torch.addmm(f.b_in, s, f.w_in)
-        x = z[:, :h].tanh()
-        for w, b in f.policy_layers[:-1]:
-            x = torch.addmm(b, x, w).tanh_()
-        a = torch.addmm(actions[t], x, w_last, out=actions[t])
-        x = torch.addmm(z[:, h:], torch.clamp(a, -1.0, 1.0, out=clipped), f.w_action).relu_()
-        for w, b in f.model_hidden:
-            x = torch.addmm(b, x, w).relu_()
-        s_next = torch.addmm(f.b_out, x, f.w_out, out=states[t + 1]).add_(s)
+        s, a, s_next = state_at[t], action_at[t], state_at[t + 1]
+        torch.addmm(f.b_in, s, f.w_in, out=z)
+        x = z_policy.tanh_()
+        for (w, b), out in zip(f.policy_layers[:-1], policy_h):
+            x = torch.addmm(b, x, w, out=out).tanh_()
+        a.addmm_(x, w_last)
+        x = torch.addmm(z_model, torch.clamp(a, -1.0, 1.0, out=clipped), f.w_action, out=first_h).relu_()
+        for (w, b), out in zip(f.model_hidden, model_h):
+            x = torch.addmm(b, x, w, out=out).relu_()
+        torch.addmm(f.b_out, x, f.w_out, out=s_next).add_(s)
         done = None
         if termination_fn is not None:
             done = termination_fn(s * f.std + f.mean, a, s_next * f.std + f.mean)
