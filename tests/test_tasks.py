@@ -59,6 +59,18 @@ def test_batched_reward_and_termination_match_env_step(name):
         np.testing.assert_array_equal(task.termination_fn(*batch).numpy(), terminated)
 
 
+@pytest.mark.parametrize("name", ["hopper", "ant"])
+def test_non_finite_states_terminate(name):
+    task = get_task(name)
+    env = task.make_env()
+    obs = torch.as_tensor(env.reset(seed=0)[0]).repeat(3, 1)
+    healthy = obs.clone()
+    obs[0, 3], obs[1, 4] = float("nan"), float("inf")
+    action = torch.zeros(3, task.act_dim)
+    np.testing.assert_array_equal(task.termination_fn(healthy, action, healthy).numpy(), [False] * 3)
+    np.testing.assert_array_equal(task.termination_fn(obs, action, obs).numpy(), [True, True, False])
+
+
 @pytest.mark.parametrize("name", ["hopper", "walker2d", "humanoid"])
 def test_random_play_reaches_terminal_states(name):
     # The agreement test above is only meaningful for dones if some transitions terminate.

@@ -60,24 +60,41 @@ REWARDS: dict[str, LocomotionReward] = {
 }
 
 
+# Healthy-state tests as open boxes lower < x < upper over a slice of the observation: one
+# comparison pair for all conditions (imagined rollouts call these 400,000 times per SLBO stage at
+# batch 8, where each extra kernel costs as much as the arithmetic). A bound of ±inf makes the
+# test "finite"; NaN fails every comparison, so it is never healthy.
+_INF = float("inf")
+
+
+def _box(lower: list[float], upper: list[float]) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.tensor(lower, dtype=torch.float64), torch.tensor(upper, dtype=torch.float64)
+
+
+def _outside(x: torch.Tensor, box: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    lower, upper = (b.to(x) for b in box)  # the bounds rounded as the scalars would be in x's dtype
+    return ~((x > lower) & (x < upper)).all(-1)
+
+
+# hopper: all of qpos, qvel finite, |qpos[3:], qvel| < 100, height > 0.7, |pitch| < 0.2
+_HOPPER = _box([-_INF, 0.7, -0.2] + [-100.0] * 9, [_INF, _INF, 0.2] + [100.0] * 9)
+# walker2d: 0.8 < height < 2, -1 < pitch < 1
+_WALKER2D = _box([0.8, -1.0], [2.0, 1.0])
+
+
 def hopper_done(obs, action, next_obs):
     nq, nv = SIZES["hopper"]
-    state = next_obs[..., : nq + nv]
-    height, pitch = next_obs[..., 1], next_obs[..., 2]
-    healthy = (
-        torch.isfinite(state).all(-1) & (state[..., 3:].abs() < 100).all(-1) & (height > 0.7) & (pitch.abs() < 0.2)
-    )
-    return ~healthy
+    return _outside(next_obs[..., : nq + nv], _HOPPER)
 
 
 def walker2d_done(obs, action, next_obs):
-    height, pitch = next_obs[..., 1], next_obs[..., 2]
-    return ~((height > 0.8) & (height < 2.0) & (pitch > -1.0) & (pitch < 1.0))
+    return _outside(next_obs[..., 1:3], _WALKER2D)
 
 
 def ant_done(obs, action, next_obs):
     z = next_obs[..., 2]
-    return ~(torch.isfinite(next_obs).all(-1) & (z >= 0.2) & (z <= 1.0))
+    # |x| < inf: finite (NaN compares false)
+    return ~((next_obs.abs() < _INF).all(-1) & (z >= 0.2) & (z <= 1.0))
 
 
 def humanoid_done(obs, action, next_obs):
