@@ -167,6 +167,7 @@ class SLBO(Algorithm):
                 t_imagine += t2 - t1
                 t_trpo += time.perf_counter() - t2
             last = updates[-1]
+            t_value_fit = sum(u["seconds_value_fit"] for u in updates)
             self.log(
                 stage=self.stages_done, inner=inner,
                 model_loss_train=float(np.mean(losses)),
@@ -179,7 +180,9 @@ class SLBO(Algorithm):
                 value_loss=last["value_loss"],
                 imagined_return=float(np.mean([u["imagined_return"] for u in updates])),
                 entropy_coef=entropy_coef,
-                seconds_model=t_model, seconds_imagine=t_imagine, seconds_trpo=t_trpo,
+                seconds_model=t_model, seconds_imagine=t_imagine,
+                seconds_trpo=t_trpo - t_value_fit,  # the policy steps: GAE, natural gradient, line search
+                seconds_value_fit=t_value_fit,
             )
         self._actor = self.policy.numpy_actor()
         self.stages_done += 1

@@ -253,7 +253,7 @@ def test_trpo_state_dict_round_trip_continues_identically():
     a.learn(1100)
     b.learn(1100)
     assert torch.equal(_params(a), _params(b))
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "update_seconds"} for r in rows]  # noqa: E731
+    strip = lambda rows: [{k: v for k, v in r.items() if "seconds" not in k} for r in rows]  # noqa: E731  (timings)
     assert strip(a.pop_diagnostics()) == strip(b.pop_diagnostics())
     obs = np.array([0.3, -0.2], np.float32)
     assert np.array_equal(a.act(obs, deterministic=False), b.act(obs, deterministic=False))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from typing import Callable, NamedTuple
 
 import torch
@@ -245,7 +246,8 @@ def trpo_update(
     `generator` drives the value fit's minibatch shuffling. Returns diagnostics: kl, entropy,
     surrogate_improvement, expected_improvement, step_accepted, backtracks, policy_std,
     value_loss_before / value_loss (mean squared error on the batch before / after the fit),
-    explained_variance (of the value function before the fit), mean_reward, entropy_coef.
+    explained_variance (of the value function before the fit), mean_reward, entropy_coef,
+    seconds_value_fit.
     """
     config = config or TRPOConfig()
     # A learned model's rollouts may carry autograd history; nothing here differentiates it.
@@ -271,7 +273,9 @@ def trpo_update(
 
     values_t = both_values[:n]
     value_loss_before = (values_t - targets).pow(2).mean().item()
+    fit_start = time.perf_counter()
     value_fitter.fit(obs_n, targets, config.value_epochs, config.value_batch_size, generator)
+    seconds_value_fit = time.perf_counter() - fit_start
     with torch.no_grad():
         new_values = value_fn.value_normalised(obs_n)
         value_loss = (new_values - targets).pow(2).mean().item()
@@ -282,5 +286,6 @@ def trpo_update(
         explained_variance=explained,
         mean_reward=batch.rewards.float().mean().item(),
         entropy_coef=entropy_coef,
+        seconds_value_fit=seconds_value_fit,
     )
     return diagnostics
