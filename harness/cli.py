@@ -263,6 +263,36 @@ def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None
         click.echo(f"wrote {p}")
 
 
+@main.command("plot")
+@click.argument("directories", nargs=-1, required=True)
+@click.option("--out", "out_stem", required=True, help="Output file stem: writes STEM.png and STEM.pdf.")
+@click.option("--envs", "env_text", default=None, help="Only these tasks (default: every task found).")
+@click.option("--algos", "algo_text", default=None, help="Only these algorithms (default: every one found).")
+@click.option("--title", default="Learning curves", show_default=True)
+@click.option("--band", type=click.Choice(["std", "se", "ci95"]), default="std", show_default=True)
+@click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
+def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode) -> None:
+    """Learning curves (one panel per task) of whatever runs lie below DIRECTORIES."""
+    from harness import analysis, plots
+
+    try:
+        df = analysis.load_evals(list(directories))
+    except analysis.NoResults as e:
+        fail(str(e))
+    for column, text, name in (("task", env_text, "--envs"), ("algo", algo_text, "--algos")):
+        wanted = _csv_list(text)
+        found = sorted(df[column].unique())
+        unknown = [w for w in wanted if w not in found]
+        if unknown:
+            fail(f"{name}: {', '.join(unknown)} not in the results; found: {', '.join(found)}")
+        if wanted:
+            df = df[df[column].isin(wanted)]
+    curves = list(df[["label", "algo"]].drop_duplicates().itertuples(index=False, name=None))
+    tasks = list(dict.fromkeys(df["task"]))
+    for p in plots.draw(df, tasks, curves, title, Path(out_stem), band, mode):
+        click.echo(f"wrote {p}")
+
+
 @main.command("collect")
 @click.argument("directory")
 @click.option("--output", default=None, help="CSV path (default: DIRECTORY/evaluations.csv).")

@@ -7,6 +7,8 @@ every run interpolated onto a common step grid first; one fixed colour per algor
 
 from __future__ import annotations
 
+import warnings
+
 from pathlib import Path
 
 import matplotlib
@@ -68,7 +70,9 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
                 seeds_seen.add(runs["seed"].nunique())
                 wide = runs.pivot_table(index="steps", columns="seed", values="value", dropna=False)
                 steps = wide.index.to_numpy()
-                mean = np.nanmean(wide.to_numpy(), axis=1)
+                with warnings.catch_warnings():  # a step no seed reached: NaN, not drawn
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    mean = np.nanmean(wide.to_numpy(), axis=1)
                 low, high = np.array([analysis.band(row, band_kind, rng) for row in wide.to_numpy()]).T
                 ok = np.isfinite(mean)
                 ax.plot(steps[ok], mean[ok], color=colours[lab], label=lab, lw=1.6)

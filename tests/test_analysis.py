@@ -98,6 +98,8 @@ def test_collect_writes_one_tidy_csv(synthetic):
     (["compare", "{empty}"], "no results in"),
     (["compare", "{synthetic}", "--at", "1M"], "was not reached by any run"),
     (["collect", "{empty}"], "no results in"),
+    (["plot", "{empty}", "--out", "{empty}/x"], "no results in"),
+    (["plot", "{synthetic}", "--out", "{empty}/x", "--envs", "ant"], "--envs: ant not in the results; found: halfcheetah, swimmer"),
     (["figure", "figure2"], "unknown figure 'figure2'; valid: figure1"),
 ])
 def test_bad_input_exits_2(synthetic, tmp_path, args, message):
@@ -107,6 +109,12 @@ def test_bad_input_exits_2(synthetic, tmp_path, args, message):
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 2, r.output
     assert message in r.output and len(r.output.strip().splitlines()) == 1
+
+
+def test_plot_draws_the_runs_found(synthetic, tmp_path):
+    r = CliRunner().invoke(main, ["plot", str(synthetic), "--out", str(tmp_path / "curves"), "--algos", "sac,trpo"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "curves.pdf").exists()
 
 
 def test_figure_draw_only_from_existing_runs(tmp_path):
