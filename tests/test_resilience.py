@@ -122,7 +122,10 @@ def test_dask_backend_runs_the_toy_grid_on_a_local_cluster(tmp_path):
 def test_ctrl_c_marks_runs_interrupted_and_the_rerun_resumes(tmp_path):
     args = _cli("run", "--algos", "trpo", "--envs", "point", "--seeds", "2", "--steps", "400k", "--eval-every", "5k",
                 "--eval-episodes", "2", "--workers", "2", "--out", str(tmp_path))
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # A test run started in the background (`make test &`) inherits an ignored SIGINT, as POSIX
+    # shells give background jobs; the harness must see the default disposition, as in a terminal.
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and len(list(tmp_path.glob("point/trpo/seed*/checkpoint.pt"))) < 2:
         time.sleep(0.1)
