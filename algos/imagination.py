@@ -29,7 +29,11 @@ from algos.dynamics import DynamicsModel
 
 
 class _FusedStep:
-    """Frozen weights of policy + model arranged for one normalised imagined step."""
+    """Frozen weights of policy + model arranged for one normalised imagined step.
+
+    Every layer with a bias takes an input with a trailing column of ones and has its bias as the
+    last row of its weight matrix: a plain matmul is ~3 µs cheaper than `addmm` with a broadcast
+    bias at batch 8, and there are five of them per step."""
 
     def __init__(self, policy: GaussianPolicy, model: DynamicsModel) -> None:
         if model.state_normaliser is not policy.normaliser:
@@ -40,18 +44,32 @@ class _FusedStep:
         dyn = [m for m in model.net if isinstance(m, nn.Linear)]
         d = norm.dim
         self.policy_hidden = pol[0].out_features
+
+        def with_bias_row(weight_t: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:  # (in + 1, out)
+            return torch.cat([weight_t, bias[None]], 0).contiguous()
+
         w_model_in = dyn[0].weight.detach().T  # (d + act_dim, hidden)
-        self.w_in = torch.cat([pol[0].weight.detach().T, w_model_in[:d]], 1).contiguous()
-        self.b_in = torch.cat([pol[0].bias.detach(), dyn[0].bias.detach()])
+        self.w_in = with_bias_row(torch.cat([pol[0].weight.detach().T, w_model_in[:d]], 1),
+                                  torch.cat([pol[0].bias.detach(), dyn[0].bias.detach()]))
         self.w_action = w_model_in[d:].contiguous()
-        self.policy_layers = [(m.weight.detach().T.contiguous(), m.bias.detach().clone()) for m in pol[1:]]
-        self.model_hidden = [(m.weight.detach().T.contiguous(), m.bias.detach().clone()) for m in dyn[1:-1]]
-        # s'_n = s_n + (Δ_n σ_Δ + μ_Δ) / σ_s: fold that affine map into the last layer.
+        self.policy_layers = [with_bias_row(m.weight.detach().T, m.bias.detach()) for m in pol[1:-1]]
+        self.policy_last = pol[-1].weight.detach().T.contiguous()
+        self.policy_last_bias = pol[-1].bias.detach().clone()
+        self.model_hidden = [with_bias_row(m.weight.detach().T, m.bias.detach()) for m in dyn[1:-1]]
+        # s'_n = s_n + (Δ_n σ_Δ + μ_Δ) / σ_s: fold that affine map into the last layer; its extra
+        # output column is zero, so the states' column of ones stays one.
         diff = model.diff_normaliser
         scale = (diff.std / norm.std).float()
-        self.w_out = (dyn[-1].weight.detach().T * scale).contiguous()
-        self.b_out = ((dyn[-1].bias.detach().double() * diff.std + diff.mean) / norm.std).float()
+        w_out = with_bias_row(dyn[-1].weight.detach().T * scale,
+                              ((dyn[-1].bias.detach().double() * diff.std + diff.mean) / norm.std).float())
+        self.w_out = torch.cat([w_out, torch.zeros(len(w_out), 1)], 1).contiguous()
         self.action_std = policy.log_std.detach().exp()
+
+
+def _with_ones(rows: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A (rows, width + 1) buffer whose last column is one, and the view of its first `width`."""
+    buffer = torch.ones((rows, width + 1))
+    return buffer, buffer[:, :width]
 
 
 @torch.no_grad()
@@ -62,41 +80,47 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, reset_states: np.ndarr
     f = _FusedStep(policy, model)
     obs_dim, act_dim = reset_states.shape[1], policy.act_dim
     resets = (torch.from_numpy(np.asarray(reset_states, dtype=np.float32)) - f.mean) / f.std
+    resets = torch.cat([resets, torch.ones(len(resets), 1)], 1)  # normalised, with the column of ones
 
     def draw_resets(k: int) -> torch.Tensor:
         return resets[torch.from_numpy(rng.integers(len(resets), size=k))]
 
     # Sampled action = mean(s) + σ·ε; the policy's last bias goes in with the noise.
-    w_last, b_last = f.policy_layers[-1]
     actions = torch.from_numpy(rng.standard_normal((horizon, n_rollouts, act_dim), dtype=np.float32))
-    actions.mul_(f.action_std).add_(b_last)
-    states = torch.empty((horizon + 1, n_rollouts, obs_dim))  # normalised; states[t + 1] follows states[t]
+    actions.mul_(f.action_std).add_(f.policy_last_bias)
+    # Normalised states, plus the column of ones; states[t + 1] follows states[t].
+    states = torch.empty((horizon + 1, n_rollouts, obs_dim + 1))
     states[0] = draw_resets(n_rollouts)
     terminals = torch.zeros((horizon, n_rollouts), dtype=torch.bool)
     predicted_at_end: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # t -> (ended rows, their predictions)
     # Per-step views and scratch buffers made once: at batch 8, creating a view costs as much as a
-    # small kernel.
+    # small kernel. Each hidden layer's activations go into the first columns of a buffer whose
+    # last column is one (the next layer's bias).
     state_at, action_at = states.unbind(0), actions.unbind(0)
     z = torch.empty((n_rollouts, f.w_in.shape[1]))
     z_policy, z_model = z[:, : f.policy_hidden], z[:, f.policy_hidden :]
-    policy_h = [torch.empty((n_rollouts, w.shape[1])) for w, _ in f.policy_layers[:-1]]
-    model_h = [torch.empty((n_rollouts, w.shape[1])) for w, _ in f.model_hidden]
-    first_h = torch.empty((n_rollouts, f.w_action.shape[1]))
+    policy_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.policy_layers]  # inputs of hidden layers 2...
+    policy_out = torch.empty((n_rollouts, f.policy_last.shape[0]))  # input of the last layer
+    model_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.model_hidden + [f.w_out]]
+    model_pre = [torch.empty((n_rollouts, w.shape[1])) for w in f.model_hidden]
     clipped = torch.empty((n_rollouts, act_dim))
     for t in range(horizon):
         s, a, s_next = state_at[t], action_at[t], state_at[t + 1]
-        torch.addmm(f.b_in, s, f.w_in, out=z)
-        x = z_policy.tanh_()
-        for (w, b), out in zip(f.policy_layers[:-1], policy_h):
-            x = torch.addmm(b, x, w, out=out).tanh_()
-        a.addmm_(x, w_last)
-        x = torch.addmm(z_model, torch.clamp(a, -1.0, 1.0, out=clipped), f.w_action, out=first_h).relu_()
-        for (w, b), out in zip(f.model_hidden, model_h):
-            x = torch.addmm(b, x, w, out=out).relu_()
-        torch.addmm(f.b_out, x, f.w_out, out=s_next).add_(s)
+        torch.mm(s, f.w_in, out=z)
+        x = policy_out if not f.policy_layers else policy_in[0][1]
+        torch.tanh(z_policy, out=x)
+        for i, w in enumerate(f.policy_layers):
+            x_next = policy_out if i + 1 == len(f.policy_layers) else policy_in[i + 1][1]
+            torch.tanh(torch.mm(policy_in[i][0], w, out=policy_out), out=x_next)
+        a.addmm_(policy_out, f.policy_last)
+        z_model.addmm_(torch.clamp(a, -1.0, 1.0, out=clipped), f.w_action)
+        torch.clamp_min(z_model, 0.0, out=model_in[0][1])
+        for i, w in enumerate(f.model_hidden):
+            torch.clamp_min(torch.mm(model_in[i][0], w, out=model_pre[i]), 0.0, out=model_in[i + 1][1])
+        torch.addmm(s, model_in[-1][0], f.w_out, out=s_next)
         done = None
         if termination_fn is not None:
-            done = termination_fn(s * f.std + f.mean, a, s_next * f.std + f.mean)
+            done = termination_fn(s[:, :obs_dim] * f.std + f.mean, a, s_next[:, :obs_dim] * f.std + f.mean)
         if not math.isfinite(s_next.sum().item()):  # one cheap reduction; inf or NaN anywhere shows
             # A model that diverges ends its rollout rather than feeding inf/NaN to TRPO.
             diverged = ~torch.isfinite(s_next).all(-1)
@@ -106,9 +130,10 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, reset_states: np.ndarr
             terminals[t] = done
             predicted_at_end[t] = (done, s_next[done].clone())
             s_next[done] = draw_resets(int(done.sum()))
+    states = states[..., :obs_dim]
     next_states = states[1:].clone()
     for t, (rows, predicted) in predicted_at_end.items():
-        next_states[t][rows] = predicted
+        next_states[t][rows] = predicted[:, :obs_dim]
 
     def raw(x: torch.Tensor) -> torch.Tensor:  # (horizon, n, d) normalised -> rollout-major raw rows
         return (x.transpose(0, 1).reshape(-1, obs_dim) * f.std + f.mean).contiguous()

@@ -312,13 +312,18 @@ def collect_cmd(directory, output) -> None:
 @main.command("status")
 @click.argument("directory", type=click.Path())
 def status_cmd(directory: str) -> None:
-    """One row per run: state, steps, last return, wall time."""
+    """One row per run: state, steps, last return, wall time.
+
+    A run whose status says running but whose lock no process holds was stopped mid-way (killed,
+    machine restarted): it shows as "stopped"; `harness run` with the same grid resumes it."""
     runs = results.find_runs(Path(directory))
     if not runs:
         fail(f"no runs found in {directory} (a run directory holds {results.CONFIG})")
     rows = []
     for run in runs:
         st = results.read_status(run) or {}
+        if st.get("state") == "running" and not results.is_locked(run):
+            st["state"] = "stopped"
         ret = st.get("last_return")
         wall = st.get("wall_time")
         rows.append((str(run.relative_to(directory)), st.get("state", "unknown"), str(st.get("steps", 0)),

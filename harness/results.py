@@ -132,6 +132,23 @@ class RunLock:
             self.file = None
 
 
+def is_locked(run_dir: Path) -> bool:
+    """Whether a live process holds the run's lock (without taking it or writing anything)."""
+    import fcntl
+
+    try:
+        f = open(run_dir / LOCK)
+    except FileNotFoundError:
+        return False
+    with f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+        return False
+
+
 def read_csv(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))

@@ -223,6 +223,7 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log) -> dict[str, Any]:
         evals.keep_first(ckpt["eval_rows"])
         diagnostics.keep_first(ckpt["diagnostics_rows"])
         start = time.time() - ckpt["wall_time"]
+        results.write_status(run_dir, "running", steps=algo.samples)
         print(f"run {spec.run_name}: resumed from its checkpoint at {algo.samples} samples", file=log)
     else:
         evals.keep_first(0)

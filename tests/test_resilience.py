@@ -69,6 +69,8 @@ def test_killed_run_resumes_to_the_same_csv(tmp_path, algo):
     assert run_dir is not None, "no checkpoint appeared"
     status = json.loads((run_dir / "status.json").read_text())
     assert status["state"] == "running"  # killed mid-way: nobody wrote "finished"
+    shown = subprocess.run(_cli("status", str(killed)), capture_output=True, text=True).stdout
+    assert "stopped" in shown and "running" not in shown  # no live process holds its lock
     resumed = subprocess.run(_cli(*args, "--out", str(killed)), capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed from its checkpoint" in (run_dir / "run.log").read_text()

@@ -3,9 +3,9 @@
 
 The fit is 315 Adam steps on 64 samples per TRPO update (SLBO does 800 updates per stage), so it
 is latency-bound: autograd and torch.optim.Adam cost ~450-700 us a step on one CPU thread, mostly
-dispatch. `ValueFitter` does the same maths -- mean squared error, backprop through the tanh MLP
-(`tanh_mlp`), Adam with torch's defaults -- with ~30 tensor ops a step on one flat parameter
-vector, ~4x faster. `tests/test_trpo_parts.py` checks it against autograd + torch.optim.Adam.
+dispatch. `ValueFitter` does the same maths -- mean squared error, backprop through the tanh MLP,
+Adam with torch's defaults -- in 14 kernels a step. `tests/test_trpo_parts.py` checks it against
+autograd + torch.optim.Adam.
 """
 
 from __future__ import annotations
@@ -33,20 +33,64 @@ class ValueFunction(nn.Module):
         return self.value_normalised(self.normaliser(obs))
 
 
+class _Minibatch:
+    """Scratch buffers for one minibatch size: every hidden activation sits in the first columns
+    of a buffer whose last column is one, so each layer is one matmul with its bias as the last
+    row of its (in + 1, out) weight block; the transposed views are made once."""
+
+    def __init__(self, rows: int, hidden: list[int]) -> None:
+        self.pre = [torch.empty((rows, h)) for h in hidden]  # pre-activations, then their gradients
+        self.act = [torch.ones((rows, h + 1)) for h in hidden]  # tanh(pre) and a column of ones
+        self.act_t = [a.t() for a in self.act]
+        self.tanh = [a[:, :-1] for a in self.act]
+        self.out = torch.empty((rows, 1))
+
+
 class ValueFitter:
     """Minibatch Adam regression of a tanh-MLP `ValueFunction` onto targets; keeps Adam's moment
-    estimates between fits (as one persistent torch.optim.Adam would)."""
+    estimates between fits (as one persistent torch.optim.Adam would).
+
+    A fit is 315 sequential Adam steps on 64 samples, so its cost is the number of kernels per
+    step: the weights live in one flat vector as (in + 1, out) blocks [W^T; b] (inputs carry a
+    column of ones), so a step is 14 kernels -- forward (3 matmuls, 2 tanh; the last matmul
+    also subtracts the target and scales by the loss's 2/B), backward (5 matmuls, 2 tanh
+    derivatives) and torch's fused Adam -- with no bias sums, broadcasts, transposes or
+    allocations. Adam's state is saved in the parameter order of `value_fn` (`state_dict`)."""
 
     def __init__(
         self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
     ) -> None:
         self.linears = tanh_mlp.linear_layers(value_fn.net)
-        self.params = [p for lin in self.linears for p in (lin.weight, lin.bias)]
         self.lr, self.betas, self.eps = lr, betas, eps
-        n = sum(p.numel() for p in self.params)
-        self.exp_avg = torch.zeros(n)
+        n = sum(lin.weight.numel() + lin.bias.numel() for lin in self.linears)
+        self.exp_avg = torch.zeros(n)  # in the fitter's block layout
         self.exp_avg_sq = torch.zeros(n)
         self.steps = 0
+        self._buffers: dict[int, _Minibatch] = {}
+
+    def _blocks(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        """(in + 1, out) views [W^T; b] of a flat vector in the fitter's layout."""
+        blocks, offset = [], 0
+        for lin in self.linears:
+            rows, cols = lin.in_features + 1, lin.out_features
+            blocks.append(flat[offset : offset + rows * cols].view(rows, cols))
+            offset += rows * cols
+        return blocks
+
+    def _to_blocks(self, per_param: list[torch.Tensor]) -> torch.Tensor:
+        """[w0, b0, w1, b1, ...] in nn.Linear shapes -> one flat vector of [W^T; b] blocks."""
+        return torch.cat([torch.cat([w.t(), b[None]]).reshape(-1) for w, b in zip(per_param[::2], per_param[1::2])])
+
+    def _from_blocks(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        out = []
+        for block in self._blocks(flat):
+            out += [block[:-1].t().contiguous(), block[-1].clone()]
+        return out
+
+    def _minibatch(self, rows: int) -> _Minibatch:
+        if rows not in self._buffers:
+            self._buffers[rows] = _Minibatch(rows, [lin.out_features for lin in self.linears[:-1]])
+        return self._buffers[rows]
 
     @torch.no_grad()
     def fit(
@@ -58,24 +102,38 @@ class ValueFitter:
         generator: torch.Generator | None = None,
     ) -> None:
         """Fit V(obs_n) to targets; `obs_n` is already normalised (the normaliser does not move)."""
-        # Work on one flat copy of the weights so Adam is a handful of ops on one vector.
-        flat = torch.cat([p.reshape(-1) for p in self.params])
+        params = [p for lin in self.linears for p in (lin.weight, lin.bias)]
+        flat = self._to_blocks([p.detach() for p in params])
         grad = torch.empty_like(flat)
-        weights, biases = tanh_mlp.split_flat(flat, self.linears)
-        grad_w, grad_b = tanh_mlp.split_flat(grad, self.linears)
+        blocks, grad_blocks = self._blocks(flat), self._blocks(grad)
+        # Backward through layer i + 1 multiplies by its weights without the bias row.
+        weights_t = [b[:-1].t() for b in blocks[1:]]
         beta1, beta2 = self.betas
         step = torch.tensor(float(self.steps))  # Adam's step count, as the fused kernel wants it
         n = obs_n.shape[0]
-        targets = targets.reshape(-1, 1)
+        x_all = torch.cat([obs_n, torch.ones(n, 1)], 1)
+        targets = targets.reshape(-1, 1).float()
+        last = len(blocks) - 1
         for _ in range(epochs):
             perm = torch.randperm(n, generator=generator)
             # Gather once per epoch; minibatches are then slices (views).
-            x_epoch, y_epoch = obs_n[perm], targets[perm]
+            x_epoch, y_epoch = x_all[perm], targets[perm]
             for start in range(0, n, batch_size):
                 x, y = x_epoch[start : start + batch_size], y_epoch[start : start + batch_size]
-                inputs, out = tanh_mlp.forward(weights, biases, x)
-                # gradient of mean((out - y)^2)
-                tanh_mlp.vjp(weights, inputs, (out - y).mul_(2.0 / x.shape[0]), grad_w, grad_b)
+                mb = self._minibatch(x.shape[0])
+                # forward; the output layer returns d(mean (V - y)^2)/dV = (2/B)(V - y) directly
+                h = x
+                for i in range(last):
+                    torch.tanh(torch.mm(h, blocks[i], out=mb.pre[i]), out=mb.tanh[i])
+                    h = mb.act[i]
+                scale = 2.0 / x.shape[0]
+                g = torch.addmm(y, h, blocks[last], beta=-scale, alpha=scale, out=mb.out)
+                # backward
+                for i in range(last, 0, -1):
+                    torch.mm(mb.act_t[i - 1], g, out=grad_blocks[i])
+                    g = torch.ops.aten.tanh_backward(torch.mm(g, weights_t[i - 1], out=mb.pre[i - 1]), mb.tanh[i - 1],
+                                                     grad_input=mb.pre[i - 1])
+                torch.mm(x.t(), g, out=grad_blocks[0])
                 # Adam: torch.optim.Adam(fused=True)'s kernel, one call for the whole vector
                 step.add_(1.0)
                 torch._fused_adam_([flat], [grad], [self.exp_avg], [self.exp_avg_sq], [], [step], lr=self.lr,
@@ -83,12 +141,21 @@ class ValueFitter:
                                    maximize=False)
         # Counted in Python: a float32 step tensor stops counting exactly beyond 2**24 steps.
         self.steps += epochs * -(-n // batch_size)
-        torch.nn.utils.vector_to_parameters(flat, self.params)
+        for p, value in zip(params, self._from_blocks(flat)):
+            p.copy_(value)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"exp_avg": self.exp_avg.clone(), "exp_avg_sq": self.exp_avg_sq.clone(), "steps": self.steps}
+        """Adam's moments flattened in the order of `value_fn.parameters()`."""
+        return {"exp_avg": torch.cat([m.reshape(-1) for m in self._from_blocks(self.exp_avg)]),
+                "exp_avg_sq": torch.cat([m.reshape(-1) for m in self._from_blocks(self.exp_avg_sq)]),
+                "steps": self.steps}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.exp_avg.copy_(state["exp_avg"])
-        self.exp_avg_sq.copy_(state["exp_avg_sq"])
+        for name in ("exp_avg", "exp_avg_sq"):
+            flat, per_param, offset = state[name], [], 0
+            for lin in self.linears:
+                for shape in (lin.weight.shape, lin.bias.shape):
+                    per_param.append(flat[offset : offset + shape.numel()].view(shape))
+                    offset += shape.numel()
+            getattr(self, name).copy_(self._to_blocks(per_param))
         self.steps = int(state["steps"])
