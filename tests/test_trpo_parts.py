@@ -88,23 +88,26 @@ def test_fisher_vector_product_equals_hessian_of_mean_kl():
 def test_hand_written_mlp_derivatives_match_autograd():
     policy = _tiny_policy()
     linears = tanh_mlp.linear_layers(policy.mean_net)
-    ws, bs = [l.weight for l in linears], [l.bias for l in linears]
+    layout = tanh_mlp.BlockLayout(linears)
+    params = list(policy.mean_net.parameters())
+    flat = torch.cat([p.detach().reshape(-1) for p in params])
+    torch.testing.assert_close(layout.to_params(layout.from_params(flat)), flat)
+    blocks = layout.blocks(layout.from_params(flat))
+    torch.testing.assert_close(blocks[0], torch.cat([linears[0].weight.T, linears[0].bias[None]]).detach())
     x = torch.randn(6, 3, dtype=torch.float64)
-    inputs, out = tanh_mlp.forward([w.detach() for w in ws], [b.detach() for b in bs], x)
+    saved, out = tanh_mlp.forward(blocks, x)
     torch.testing.assert_close(out, policy.mean_net(x).detach())
     u = torch.randn_like(out)
-    gw, gb = [torch.empty_like(w) for w in ws], [torch.empty_like(b) for b in bs]
-    tanh_mlp.vjp([w.detach() for w in ws], inputs, u, gw, gb)
-    expected = torch.autograd.grad((policy.mean_net(x) * u).sum(), [p for pair in zip(ws, bs) for p in pair])
-    for got, want in zip([p for pair in zip(gw, gb) for p in pair], expected):
-        torch.testing.assert_close(got, want)
-    tw, tb = [torch.randn_like(w) for w in ws], [torch.randn_like(b) for b in bs]
+    grad = torch.empty_like(flat)
+    tanh_mlp.vjp(blocks, saved, u, layout.blocks(grad))
+    expected = torch.autograd.grad((policy.mean_net(x) * u).sum(), params)
+    torch.testing.assert_close(layout.to_params(grad), torch.cat([g.reshape(-1) for g in expected]))
+    tangent = torch.randn_like(flat)  # in parameters() order
     names = [n for n, _ in policy.mean_net.named_parameters()]
     primals = {n: p.detach() for n, p in policy.mean_net.named_parameters()}
-    tangents = dict(zip(names, [t for pair in zip(tw, tb) for t in pair]))
+    tangents = dict(zip(names, [t.view_as(p) for t, p in zip(torch.split(tangent, [p.numel() for p in params]), params)]))
     _, jv = torch.func.jvp(lambda p: functional_call(policy.mean_net, p, (x,)), (primals,), (tangents,))
-    torch.testing.assert_close(tanh_mlp.jvp([w.detach() for w in ws], inputs, tw, tb), jv)
-
+    torch.testing.assert_close(tanh_mlp.jvp(blocks, saved, layout.blocks(layout.from_params(tangent))), jv)
 
 # --- the policy step and its line search -----------------------------------------------------
 def _random_batch(n=512, obs_dim=5, act_dim=3, seed=0):

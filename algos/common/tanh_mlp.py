@@ -1,13 +1,21 @@
-"""Hand-written derivatives of a tanh MLP (`algos.nets.mlp`): forward with saved layer inputs,
-reverse mode (J^T u) and forward mode (J v) with respect to the weights.
+"""Hand-written derivatives of a tanh MLP (`algos.nets.mlp`) with respect to its weights: forward
+with saved layer inputs, reverse mode (J^T u) and forward mode (J v).
 
 Why by hand: TRPO's Fisher-vector products and the value fit run ~330 times per update on small
 networks, where autograd's graph building and dispatch cost several times the arithmetic
 (a double-backward Fisher product ~3.8 ms against ~1 ms here; an autograd+Adam value step ~500 us
-against ~120 us). Tests compare every function with autograd.
+against ~70 us). Tests compare every function with autograd.
+
+Layout: layer i's weight W (out, in) and bias b (out) are one (in + 1, out) block [W^T; b], and
+every saved layer input carries a trailing column of ones, so a layer, its forward-mode
+derivative and its weight gradient (bias included) are each one plain matmul: no broadcast bias
+copies, bias sums or transposed copies. `BlockLayout` maps flat vectors between this layout and
+the order of `net.parameters()`.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -20,51 +28,75 @@ def linear_layers(net: nn.Sequential) -> list[nn.Linear]:
     return [m for m in net if isinstance(m, nn.Linear)]
 
 
-def forward(weights: list[torch.Tensor], biases: list[torch.Tensor], x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
-    """(inputs of every layer, output): inputs[0] = x, inputs[i] = tanh activations."""
-    inputs = [x]
-    for w, b in zip(weights[:-1], biases[:-1]):
-        inputs.append(torch.tanh(torch.addmm(b, inputs[-1], w.t())))
-    return inputs, torch.addmm(biases[-1], inputs[-1], weights[-1].t())
+class BlockLayout:
+    """Flat vectors of an MLP's parameters as consecutive (in + 1, out) blocks [W^T; b]."""
+
+    def __init__(self, linears: list[nn.Linear]) -> None:
+        self.shapes = [(lin.in_features + 1, lin.out_features) for lin in linears]
+        # index[k] = position in the parameters() order of block-layout element k
+        index, offset = [], 0
+        for lin in linears:
+            n_in, n_out = lin.in_features, lin.out_features
+            weight = torch.arange(n_out * n_in).view(n_out, n_in) + offset  # W[o, i]
+            bias = torch.arange(n_out) + offset + n_out * n_in
+            index.append(torch.cat([weight.t(), bias[None]]).reshape(-1))
+            offset += n_out * (n_in + 1)
+        self.index = torch.cat(index)
+        self.size = offset
+
+    def from_params(self, flat: torch.Tensor) -> torch.Tensor:
+        """parameters() order -> block layout (a gather)."""
+        return flat[self.index]
+
+    def to_params(self, blocks_flat: torch.Tensor) -> torch.Tensor:
+        """Block layout -> parameters() order."""
+        out = torch.empty_like(blocks_flat)
+        out[self.index] = blocks_flat
+        return out
+
+    def blocks(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        """(in + 1, out) views of a flat vector in block layout."""
+        views, offset = [], 0
+        for rows, cols in self.shapes:
+            views.append(flat[offset : offset + rows * cols].view(rows, cols))
+            offset += rows * cols
+        return views
 
 
-def vjp(
-    weights: list[torch.Tensor],
-    inputs: list[torch.Tensor],
-    grad_out: torch.Tensor,
-    grad_w: list[torch.Tensor],
-    grad_b: list[torch.Tensor],
-) -> None:
-    """Write d(sum(grad_out * output))/d(weights, biases) into grad_w / grad_b (J^T u)."""
+class Saved(NamedTuple):
+    """What `forward` keeps for the derivatives at one batch of inputs."""
+
+    inputs: list[torch.Tensor]  # layer i's input with a column of ones: (N, in_i + 1)
+    slopes: list[torch.Tensor]  # tanh'(pre-activation) = 1 - tanh^2 before layer i (i >= 1): (N, in_i)
+
+
+def with_ones(x: torch.Tensor) -> torch.Tensor:
+    return torch.cat([x, x.new_ones(x.shape[0], 1)], 1)
+
+
+def forward(blocks: list[torch.Tensor], x: torch.Tensor) -> tuple[Saved, torch.Tensor]:
+    """(saved layer inputs and tanh slopes, output) of the MLP at x."""
+    inputs, slopes = [with_ones(x)], []
+    for block in blocks[:-1]:
+        h = torch.tanh(inputs[-1] @ block)
+        inputs.append(with_ones(h))
+        slopes.append(1.0 - h * h)
+    return Saved(inputs, slopes), inputs[-1] @ blocks[-1]
+
+
+def vjp(blocks: list[torch.Tensor], saved: Saved, grad_out: torch.Tensor, grad_blocks: list[torch.Tensor]) -> None:
+    """Write d(sum(grad_out * output))/d(blocks) into grad_blocks (J^T u)."""
     g = grad_out
-    for i in range(len(weights) - 1, -1, -1):
-        torch.mm(g.t(), inputs[i], out=grad_w[i])
-        torch.sum(g, 0, out=grad_b[i])
+    for i in range(len(blocks) - 1, -1, -1):
+        torch.mm(saved.inputs[i].t(), g, out=grad_blocks[i])
         if i > 0:
-            g = torch.ops.aten.tanh_backward(g @ weights[i], inputs[i])
+            g = torch.mm(g, blocks[i][:-1].t()).mul_(saved.slopes[i - 1])
 
 
-def jvp(
-    weights: list[torch.Tensor],
-    inputs: list[torch.Tensor],
-    tangent_w: list[torch.Tensor],
-    tangent_b: list[torch.Tensor],
-) -> torch.Tensor:
-    """Directional derivative of the output along (tangent_w, tangent_b) (J v), at the point
-    whose layer inputs `forward` saved."""
-    d_out = torch.addmm(tangent_b[0], inputs[0], tangent_w[0].t())
-    for i in range(1, len(weights)):
-        d_in = torch.ops.aten.tanh_backward(d_out, inputs[i])  # through the tanh before layer i
-        d_out = torch.addmm(tangent_b[i], inputs[i], tangent_w[i].t()).addmm_(d_in, weights[i].t())
+def jvp(blocks: list[torch.Tensor], saved: Saved, tangent_blocks: list[torch.Tensor]) -> torch.Tensor:
+    """Directional derivative of the output along tangent_blocks (J v), at the saved point."""
+    d_out = saved.inputs[0] @ tangent_blocks[0]
+    for i in range(1, len(blocks)):
+        d_in = d_out.mul_(saved.slopes[i - 1])  # through the tanh before layer i
+        d_out = torch.mm(saved.inputs[i], tangent_blocks[i]).addmm_(d_in, blocks[i][:-1])
     return d_out
-
-
-def split_flat(flat: torch.Tensor, linears: list[nn.Linear]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """Views of a flat vector laid out like [w0, b0, w1, b1, ...] (the order of net.parameters())."""
-    ws, bs, offset = [], [], 0
-    for lin in linears:
-        for shape, dest in ((lin.weight.shape, ws), (lin.bias.shape, bs)):
-            n = shape.numel()
-            dest.append(flat[offset : offset + n].view(shape))
-            offset += n
-    return ws, bs

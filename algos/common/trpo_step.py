@@ -137,8 +137,33 @@ def backtracking_line_search(
     return LineSearchResult(False, max_backtracks, old_surrogate, 0.0)
 
 
+class MeanNetAt(NamedTuple):
+    """The policy's mean network at a batch of normalised states, in `tanh_mlp`'s block layout:
+    what the surrogate's gradient and every Fisher-vector product of one policy step reuse."""
+
+    layout: tanh_mlp.BlockLayout
+    blocks: list[torch.Tensor]
+    saved: tanh_mlp.Saved
+    mean: torch.Tensor
+
+    @staticmethod
+    @torch.no_grad()
+    def of(policy: GaussianPolicy, obs_n: torch.Tensor) -> "MeanNetAt":
+        layout = tanh_mlp.BlockLayout(tanh_mlp.linear_layers(policy.mean_net))
+        flat = torch.cat([p.detach().reshape(-1) for p in policy.mean_net.parameters()])
+        blocks = layout.blocks(layout.from_params(flat))
+        saved, mean = tanh_mlp.forward(blocks, obs_n)
+        return MeanNetAt(layout, blocks, saved, mean)
+
+    def vjp(self, grad_mean: torch.Tensor) -> torch.Tensor:
+        """d(sum(grad_mean * mean))/d(mean-net parameters), flat in parameters() order."""
+        grad = grad_mean.new_empty(self.layout.size)
+        tanh_mlp.vjp(self.blocks, self.saved, grad_mean, self.layout.blocks(grad))
+        return self.layout.to_params(grad)
+
+
 def make_fisher_vector_product(
-    policy: GaussianPolicy, obs_n: torch.Tensor, damping: float
+    policy: GaussianPolicy, obs_n: torch.Tensor, damping: float, at: MeanNetAt | None = None
 ) -> Callable[[torch.Tensor], torch.Tensor]:
     """v -> (F + damping I) v, F = Hessian of the mean KL(pi_old || pi) at pi = pi_old.
 
@@ -148,24 +173,17 @@ def make_fisher_vector_product(
         F = [ (1/N) J^T diag(1/sigma^2) J     0   ]      J = d mean(s_t) / d mean-net weights
             [            0                   2 I  ]      (rows for the log-std)
     so one product is a forward-mode and a reverse-mode pass through the mean network
-    (`tanh_mlp.jvp` / `tanh_mlp.vjp`), no double backward.
+    (`tanh_mlp.jvp` / `tanh_mlp.vjp`, in their block layout), no double backward. `at`: the
+    mean network already evaluated at obs_n.
     """
-    linears = tanh_mlp.linear_layers(policy.mean_net)
-    weights = [lin.weight.detach() for lin in linears]
-    biases = [lin.bias.detach() for lin in linears]
-    with torch.no_grad():
-        inputs, _ = tanh_mlp.forward(weights, biases, obs_n)
-        precision = torch.exp(-2 * policy.log_std.detach()) / obs_n.shape[0]  # 1 / (N sigma^2)
-    n_mean = sum(p.numel() for p in policy.mean_net.parameters())
+    at = at or MeanNetAt.of(policy, obs_n)
+    n_mean = at.layout.size
+    precision = torch.exp(-2 * policy.log_std.detach()) / obs_n.shape[0]  # 1 / (N sigma^2)
 
     @torch.no_grad()
     def fisher_vector_product(v: torch.Tensor) -> torch.Tensor:
-        out = torch.empty_like(v)
-        tangent_w, tangent_b = tanh_mlp.split_flat(v[:n_mean], linears)
-        grad_w, grad_b = tanh_mlp.split_flat(out[:n_mean], linears)
-        jv = tanh_mlp.jvp(weights, inputs, tangent_w, tangent_b)
-        tanh_mlp.vjp(weights, inputs, jv * precision, grad_w, grad_b)
-        out[n_mean:] = 2.0 * v[n_mean:]
+        jv = tanh_mlp.jvp(at.blocks, at.saved, at.layout.blocks(at.layout.from_params(v[:n_mean])))
+        out = torch.cat([at.vjp(jv.mul_(precision)), 2.0 * v[n_mean:]])
         return out.add_(v, alpha=damping)
 
     return fisher_vector_product
@@ -183,21 +201,25 @@ def policy_step(
     params = policy_params(policy)
     old_flat = flat_params(params)
 
-    mean = policy.mean_normalised(obs_n)
+    at = MeanNetAt.of(policy, obs_n)
     log_std = policy.log_std
     # clone: detach() would alias the parameter that the line search overwrites in place
-    old_mean, old_log_std = mean.detach(), log_std.detach().clone()
+    old_mean, old_log_std = at.mean, log_std.detach().clone()
     old_log_prob = policy.log_prob(old_mean, actions, old_log_std)
 
     def surrogate(mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
         ratio = torch.exp(policy.log_prob(mean, actions, log_std) - old_log_prob)
         return (ratio * advantages).mean() + entropy_coef * policy.entropy(config.entropy_kind)
 
+    # Gradient: autograd from the surrogate back to the mean actions and the log-std, then the
+    # hand-written reverse pass through the mean network (at the forward the Fisher products reuse).
+    mean = at.mean.clone().requires_grad_()
     surr = surrogate(mean, log_std)
     old_surrogate = surr.item()
-    grad = flat_grad(surr, params)
+    grad_mean, grad_log_std = torch.autograd.grad(surr, [mean, log_std])
+    grad = torch.cat([at.vjp(grad_mean), grad_log_std])
 
-    fisher_vector_product = make_fisher_vector_product(policy, obs_n, config.cg_damping)
+    fisher_vector_product = make_fisher_vector_product(policy, obs_n, config.cg_damping, at)
     step_dir = conjugate_gradient(fisher_vector_product, grad, config.cg_iters)
     shs = step_dir.dot(fisher_vector_product(step_dir)).item()  # x^T (F + damping I) x
     expected = grad.dot(step_dir).item()

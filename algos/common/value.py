@@ -61,31 +61,12 @@ class ValueFitter:
         self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
     ) -> None:
         self.linears = tanh_mlp.linear_layers(value_fn.net)
+        self.layout = tanh_mlp.BlockLayout(self.linears)
         self.lr, self.betas, self.eps = lr, betas, eps
-        n = sum(lin.weight.numel() + lin.bias.numel() for lin in self.linears)
-        self.exp_avg = torch.zeros(n)  # in the fitter's block layout
-        self.exp_avg_sq = torch.zeros(n)
+        self.exp_avg = torch.zeros(self.layout.size)  # in block layout
+        self.exp_avg_sq = torch.zeros(self.layout.size)
         self.steps = 0
         self._buffers: dict[int, _Minibatch] = {}
-
-    def _blocks(self, flat: torch.Tensor) -> list[torch.Tensor]:
-        """(in + 1, out) views [W^T; b] of a flat vector in the fitter's layout."""
-        blocks, offset = [], 0
-        for lin in self.linears:
-            rows, cols = lin.in_features + 1, lin.out_features
-            blocks.append(flat[offset : offset + rows * cols].view(rows, cols))
-            offset += rows * cols
-        return blocks
-
-    def _to_blocks(self, per_param: list[torch.Tensor]) -> torch.Tensor:
-        """[w0, b0, w1, b1, ...] in nn.Linear shapes -> one flat vector of [W^T; b] blocks."""
-        return torch.cat([torch.cat([w.t(), b[None]]).reshape(-1) for w, b in zip(per_param[::2], per_param[1::2])])
-
-    def _from_blocks(self, flat: torch.Tensor) -> list[torch.Tensor]:
-        out = []
-        for block in self._blocks(flat):
-            out += [block[:-1].t().contiguous(), block[-1].clone()]
-        return out
 
     def _minibatch(self, rows: int) -> _Minibatch:
         if rows not in self._buffers:
@@ -103,13 +84,14 @@ class ValueFitter:
     ) -> None:
         """Fit V(obs_n) to targets; `obs_n` is already normalised (the normaliser does not move)."""
         params = [p for lin in self.linears for p in (lin.weight, lin.bias)]
-        flat = self._to_blocks([p.detach() for p in params])
+        flat = self.layout.from_params(torch.cat([p.detach().reshape(-1) for p in params]))
         grad = torch.empty_like(flat)
-        blocks, grad_blocks = self._blocks(flat), self._blocks(grad)
+        blocks, grad_blocks = self.layout.blocks(flat), self.layout.blocks(grad)
         # Backward through layer i + 1 multiplies by its weights without the bias row.
         weights_t = [b[:-1].t() for b in blocks[1:]]
         beta1, beta2 = self.betas
         step = torch.tensor(float(self.steps))  # Adam's step count, as the fused kernel wants it
+        one = torch.tensor(1.0)  # adding a tensor skips wrapping a Python number (~1 us a step)
         n = obs_n.shape[0]
         x_all = torch.cat([obs_n, torch.ones(n, 1)], 1)
         targets = targets.reshape(-1, 1).float()
@@ -135,27 +117,20 @@ class ValueFitter:
                                                      grad_input=mb.pre[i - 1])
                 torch.mm(x.t(), g, out=grad_blocks[0])
                 # Adam: torch.optim.Adam(fused=True)'s kernel, one call for the whole vector
-                step.add_(1.0)
+                step.add_(one)
                 torch._fused_adam_([flat], [grad], [self.exp_avg], [self.exp_avg_sq], [], [step], lr=self.lr,
                                    beta1=beta1, beta2=beta2, weight_decay=0.0, eps=self.eps, amsgrad=False,
                                    maximize=False)
         # Counted in Python: a float32 step tensor stops counting exactly beyond 2**24 steps.
         self.steps += epochs * -(-n // batch_size)
-        for p, value in zip(params, self._from_blocks(flat)):
-            p.copy_(value)
+        torch.nn.utils.vector_to_parameters(self.layout.to_params(flat), params)
 
     def state_dict(self) -> dict[str, Any]:
-        """Adam's moments flattened in the order of `value_fn.parameters()`."""
-        return {"exp_avg": torch.cat([m.reshape(-1) for m in self._from_blocks(self.exp_avg)]),
-                "exp_avg_sq": torch.cat([m.reshape(-1) for m in self._from_blocks(self.exp_avg_sq)]),
+        """Adam's moments in the order of `value_fn.parameters()`."""
+        return {"exp_avg": self.layout.to_params(self.exp_avg), "exp_avg_sq": self.layout.to_params(self.exp_avg_sq),
                 "steps": self.steps}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        for name in ("exp_avg", "exp_avg_sq"):
-            flat, per_param, offset = state[name], [], 0
-            for lin in self.linears:
-                for shape in (lin.weight.shape, lin.bias.shape):
-                    per_param.append(flat[offset : offset + shape.numel()].view(shape))
-                    offset += shape.numel()
-            getattr(self, name).copy_(self._to_blocks(per_param))
+        self.exp_avg.copy_(self.layout.from_params(state["exp_avg"]))
+        self.exp_avg_sq.copy_(self.layout.from_params(state["exp_avg_sq"]))
         self.steps = int(state["steps"])
