@@ -135,6 +135,16 @@ class SLBO(Algorithm):
         return s.entropy_coef if self.samples <= s.entropy_off_fraction * s.total_samples else 0.0
 
     def _run_stage(self) -> None:
+        # Denormal floats (Adam's second moments of tiny gradients, products with near-zero
+        # weights) cost x86 CPUs many times more per operation: flush them to zero while learning,
+        # as TensorFlow (the reference implementation) does by default. Restored on return.
+        torch.set_flush_denormal(True)
+        try:
+            self._learn_stage()
+        finally:
+            torch.set_flush_denormal(False)
+
+    def _learn_stage(self) -> None:
         s = self.settings
         new = {k: np.asarray(v, dtype=np.float32 if k in ("obs", "actions", "next_obs") else bool)
                for k, v in self._stage.items()}
