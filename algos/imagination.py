@@ -76,9 +76,28 @@ def _with_ones(rows: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
 def imagine(policy: GaussianPolicy, model: DynamicsModel, reset_states: np.ndarray, reward_fn: RewardFn,
             termination_fn: TerminationFn | None, n_rollouts: int, horizon: int,
             rng: np.random.Generator) -> TransitionBatch:
-    """`termination_fn` None: the task never terminates early (only non-finite predictions end a rollout)."""
+    """`termination_fn` None: the task never terminates early (only non-finite predictions end a rollout).
+
+    A non-finite prediction is looked for after every step. For a task that never terminates, that
+    per-step check (~5 µs of a ~70 µs step) is replaced by one check of the finished rollouts; if
+    it finds one, the rollouts are redone from the same random state with the per-step check, so
+    the result is exactly the per-step one."""
     f = _FusedStep(policy, model)
-    obs_dim, act_dim = reset_states.shape[1], policy.act_dim
+    if termination_fn is None:
+        rng_state = rng.bit_generator.state
+        batch = _rollouts(f, reset_states, reward_fn, None, n_rollouts, horizon, rng, check_every_step=False)
+        if batch is not None:
+            return batch
+        rng.bit_generator.state = rng_state
+    batch = _rollouts(f, reset_states, reward_fn, termination_fn, n_rollouts, horizon, rng, check_every_step=True)
+    assert batch is not None
+    return batch
+
+
+def _rollouts(f: _FusedStep, reset_states: np.ndarray, reward_fn: RewardFn, termination_fn: TerminationFn | None,
+              n_rollouts: int, horizon: int, rng: np.random.Generator, check_every_step: bool) -> TransitionBatch | None:
+    """The rollouts; None when `check_every_step` is off and a prediction is not finite."""
+    obs_dim, act_dim = reset_states.shape[1], f.w_action.shape[0]
     resets = (torch.from_numpy(np.asarray(reset_states, dtype=np.float32)) - f.mean) / f.std
     resets = torch.cat([resets, torch.ones(len(resets), 1)], 1)  # normalised, with the column of ones
 
@@ -97,6 +116,7 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, reset_states: np.ndarr
     # small kernel. Each hidden layer's activations go into the first columns of a buffer whose
     # last column is one (the next layer's bias).
     state_at, action_at = states.unbind(0), actions.unbind(0)
+    states_np = states.numpy()  # the divergence check's sum: numpy's costs half of torch's at this size
     z = torch.empty((n_rollouts, f.w_in.shape[1]))
     z_policy, z_model = z[:, : f.policy_hidden], z[:, f.policy_hidden :]
     policy_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.policy_layers]  # inputs of hidden layers 2...
@@ -121,7 +141,7 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, reset_states: np.ndarr
         done = None
         if termination_fn is not None:
             done = termination_fn(s[:, :obs_dim] * f.std + f.mean, a, s_next[:, :obs_dim] * f.std + f.mean)
-        if not math.isfinite(s_next.sum().item()):  # one cheap reduction; inf or NaN anywhere shows
+        if check_every_step and not math.isfinite(states_np[t + 1].sum()):  # inf or NaN anywhere shows
             # A model that diverges ends its rollout rather than feeding inf/NaN to TRPO.
             diverged = ~torch.isfinite(s_next).all(-1)
             s_next[diverged] = s[diverged]
@@ -130,6 +150,8 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, reset_states: np.ndarr
             terminals[t] = done
             predicted_at_end[t] = (done, s_next[done].clone())
             s_next[done] = draw_resets(int(done.sum()))
+    if not check_every_step and not math.isfinite(states_np.sum()):
+        return None
     states = states[..., :obs_dim]
     next_states = states[1:].clone()
     for t, (rows, predicted) in predicted_at_end.items():

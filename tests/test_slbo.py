@@ -15,7 +15,7 @@ from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy
 from algos.dataset import OUNoise, TransitionDataset
 from algos.dynamics import DynamicsModel, ModelTrainer, criterion_of
-from algos.imagination import imagine
+from algos.imagination import _FusedStep, _rollouts, imagine
 from harness.tasks import get_task
 
 
@@ -150,6 +150,28 @@ def test_a_diverging_model_ends_its_rollouts_with_finite_data():
     batch = imagine(policy, model, starts, task.reward_fn, task.termination_fn, 2, 10, np.random.default_rng(0))
     assert batch.terminals.all() and torch.isfinite(batch.next_obs).all()
     torch.testing.assert_close(batch.next_obs, batch.obs)  # a diverged step stays where it was
+
+
+@pytest.mark.parametrize("blow_up", [False, True])
+def test_checking_finished_rollouts_once_gives_the_per_step_result(blow_up):
+    # A task that never terminates checks for non-finite predictions once, after the rollouts;
+    # when there is one, it redoes them with the per-step check: the batch is the per-step one.
+    task = get_task("halfcheetah")
+    torch.manual_seed(0)
+    norm = RunningNormaliser(task.obs_dim)
+    starts = np.random.default_rng(0).standard_normal((6, task.obs_dim)).astype(np.float32)
+    model = DynamicsModel(norm, task.act_dim, (16,))
+    policy = GaussianPolicy(norm, task.act_dim)
+    if blow_up:  # states grow ~30x a step: rollouts overflow to inf mid-way, then restart
+        with torch.no_grad():
+            model.net[0].weight.mul_(30.0)
+            model.net[-1].weight.normal_().mul_(30.0)
+    batch = imagine(policy, model, starts, task.reward_fn, None, 3, 100, np.random.default_rng(3))
+    per_step = _rollouts(_FusedStep(policy, model), starts, task.reward_fn, None, 3, 100,
+                         np.random.default_rng(3), check_every_step=True)
+    assert bool(batch.terminals.any()) == blow_up and not batch.terminals.all()
+    for got, want in zip(batch, per_step):
+        torch.testing.assert_close(got, want, rtol=0, atol=0)
 
 
 def test_variants_have_the_papers_settings():
