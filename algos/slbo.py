@@ -155,7 +155,9 @@ class SLBO(Algorithm):
         self.normaliser.update(new["obs"])
         self.model.diff_normaliser.update(new["next_obs"] - new["obs"])
         H = s.multi_step
-        recent = self.dataset.recent_windows(s.samples_per_stage, H)
+        # Diagnostics only: the model's loss on every 5th window of the newest stage's data (a
+        # forward over all 10,000 windows after each inner iteration took ~3 s of a stage).
+        recent = tuple(x[::5] for x in self.dataset.recent_windows(s.samples_per_stage, H))
         unseen_loss = self.model_trainer.loss(recent)  # the new data, before the model trains on it
         reset_states = np.stack(self.reset_states[-10_000:])
         entropy_coef = self.entropy_coef()

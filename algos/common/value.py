@@ -34,16 +34,15 @@ class ValueFunction(nn.Module):
 
 
 class _Minibatch:
-    """Scratch buffers for one minibatch size: every hidden activation sits in the first columns
-    of a buffer whose last column is one, so each layer is one matmul with its bias as the last
-    row of its (in + 1, out) weight block; the transposed views are made once."""
+    """Scratch buffers for one minibatch size, feature-major: layer i's input is (in + 1, B) with
+    a last row of ones, so each layer is one matmul with its bias as the last row of its
+    (in + 1, out) weight block, and every tanh and its derivative runs on contiguous rows."""
 
     def __init__(self, rows: int, hidden: list[int]) -> None:
-        self.pre = [torch.empty((rows, h)) for h in hidden]  # pre-activations, then their gradients
-        self.act = [torch.ones((rows, h + 1)) for h in hidden]  # tanh(pre) and a column of ones
-        self.act_t = [a.t() for a in self.act]
-        self.tanh = [a[:, :-1] for a in self.act]
-        self.out = torch.empty((rows, 1))
+        self.act_t = [torch.ones((h + 1, rows)) for h in hidden]  # tanh activations, then a row of ones
+        self.tanh_t = [a[:-1] for a in self.act_t]
+        self.grad_t = [torch.empty((h, rows)) for h in hidden]  # gradients of the pre-activations
+        self.out_t = torch.empty((1, rows))
 
 
 class ValueFitter:
@@ -87,35 +86,35 @@ class ValueFitter:
         flat = self.layout.from_params(torch.cat([p.detach().reshape(-1) for p in params]))
         grad = torch.empty_like(flat)
         blocks, grad_blocks = self.layout.blocks(flat), self.layout.blocks(grad)
-        # Backward through layer i + 1 multiplies by its weights without the bias row.
-        weights_t = [b[:-1].t() for b in blocks[1:]]
+        blocks_t = [b.t() for b in blocks]
+        weights_t = [b[:-1] for b in blocks]  # W^T (in, out): backward through a layer multiplies by it
         beta1, beta2 = self.betas
         step = torch.tensor(float(self.steps))  # Adam's step count, as the fused kernel wants it
         one = torch.tensor(1.0)  # adding a tensor skips wrapping a Python number (~1 us a step)
         n = obs_n.shape[0]
         x_all = torch.cat([obs_n, torch.ones(n, 1)], 1)
-        targets = targets.reshape(-1, 1).float()
+        targets = targets.reshape(-1).float()
         last = len(blocks) - 1
         for _ in range(epochs):
             perm = torch.randperm(n, generator=generator)
-            # Gather once per epoch; minibatches are then slices (views).
-            x_epoch, y_epoch = x_all[perm], targets[perm]
-            for start in range(0, n, batch_size):
-                x, y = x_epoch[start : start + batch_size], y_epoch[start : start + batch_size]
-                mb = self._minibatch(x.shape[0])
+            # Gather once per epoch, feature-major; minibatches are column slices made in one call.
+            xs = x_all[perm].t().contiguous().split(batch_size, 1)
+            ys = targets[perm][None].split(batch_size, 1)
+            for x_t, y_t in zip(xs, ys):
+                mb = self._minibatch(x_t.shape[1])
                 # forward; the output layer returns d(mean (V - y)^2)/dV = (2/B)(V - y) directly
-                h = x
+                h_t = x_t
                 for i in range(last):
-                    torch.tanh(torch.mm(h, blocks[i], out=mb.pre[i]), out=mb.tanh[i])
-                    h = mb.act[i]
-                scale = 2.0 / x.shape[0]
-                g = torch.addmm(y, h, blocks[last], beta=-scale, alpha=scale, out=mb.out)
+                    torch.mm(blocks_t[i], h_t, out=mb.tanh_t[i]).tanh_()
+                    h_t = mb.act_t[i]
+                scale = 2.0 / x_t.shape[1]
+                g_t = torch.addmm(y_t, blocks_t[last], h_t, beta=-scale, alpha=scale, out=mb.out_t)
                 # backward
                 for i in range(last, 0, -1):
-                    torch.mm(mb.act_t[i - 1], g, out=grad_blocks[i])
-                    g = torch.ops.aten.tanh_backward(torch.mm(g, weights_t[i - 1], out=mb.pre[i - 1]), mb.tanh[i - 1],
-                                                     grad_input=mb.pre[i - 1])
-                torch.mm(x.t(), g, out=grad_blocks[0])
+                    torch.mm(mb.act_t[i - 1], g_t.t(), out=grad_blocks[i])
+                    g_t = torch.ops.aten.tanh_backward(torch.mm(weights_t[i], g_t, out=mb.grad_t[i - 1]),
+                                                       mb.tanh_t[i - 1], grad_input=mb.grad_t[i - 1])
+                torch.mm(x_t, g_t.t(), out=grad_blocks[0])
                 # Adam: torch.optim.Adam(fused=True)'s kernel, one call for the whole vector
                 step.add_(one)
                 torch._fused_adam_([flat], [grad], [self.exp_avg], [self.exp_avg_sq], [], [step], lr=self.lr,
