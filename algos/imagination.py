@@ -10,8 +10,11 @@ cost is its number of kernel launches. Policy and model share one state normalis
 stays in normalised coordinates: the policy's first layer and the model's state half of its first
 layer are one matmul, the model's last layer has its output de-normalisation and the
 re-normalisation of the next state folded into its weights, the action noise is drawn for the
-whole rollout at once, and states are written in place into one (horizon + 1) buffer. States
-return to raw units once, at the end, for the rewards, dones and TRPO.
+whole rollout at once, states are written in place into one (horizon + 1) buffer, and biases are
+weight rows against a column of ones (plain matmuls). States return to raw units once, at the
+end, for the rewards, dones and TRPO. A step is 11 kernels; the 500x500 matmul at batch 8 is
+~30 µs of a ~65 µs step and runs near this CPU's peak, and the same loop written in C++ against
+the same kernels measured ~20% faster, so the rest is mostly the small kernels themselves.
 """
 
 from __future__ import annotations

@@ -6,5 +6,6 @@
 - `gae.gae_advantages`: GAE with the time-out / terminal distinction.
 - `trpo_step.trpo_update`: one TRPO update (GAE, natural-gradient step with line search,
   value fit) on a `TransitionBatch` from the real task or a learned model.
-- `tanh_mlp`: hand-written forward/reverse-mode derivatives of tanh MLPs (speed).
+- `tanh_mlp`: hand-written forward/reverse-mode derivatives of tanh MLPs, weights as [W^T; b]
+  blocks (speed).
 """

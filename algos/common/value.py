@@ -50,11 +50,12 @@ class ValueFitter:
     estimates between fits (as one persistent torch.optim.Adam would).
 
     A fit is 315 sequential Adam steps on 64 samples, so its cost is the number of kernels per
-    step: the weights live in one flat vector as (in + 1, out) blocks [W^T; b] (inputs carry a
-    column of ones), so a step is 14 kernels -- forward (3 matmuls, 2 tanh; the last matmul
-    also subtracts the target and scales by the loss's 2/B), backward (5 matmuls, 2 tanh
-    derivatives) and torch's fused Adam -- with no bias sums, broadcasts, transposes or
-    allocations. Adam's state is saved in the parameter order of `value_fn` (`state_dict`)."""
+    step: the weights live in one flat vector as (in + 1, out) blocks [W^T; b] (`tanh_mlp`'s
+    layout) and activations are feature-major with a row of ones, so a step is 14 kernels --
+    forward (3 matmuls, 2 tanh; the last matmul also subtracts the target and scales by the
+    loss's 2/B), backward (5 matmuls, 2 tanh derivatives), the step count and torch's fused Adam
+    -- with no bias sums, broadcasts, copies or allocations. Adam's state is saved in the
+    parameter order of `value_fn` (`state_dict`)."""
 
     def __init__(
         self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
