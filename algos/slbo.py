@@ -111,8 +111,9 @@ class SLBO(Algorithm):
 
     # --- learning -------------------------------------------------------------------------
     def learn(self, n_samples: int) -> None:
-        stage, env = self._stage, self.env
+        env = self.env
         for _ in range(n_samples):
+            stage = self._stage  # a new dict after every stage
             if self._obs is None:
                 self._obs, _ = env.reset(seed=self._first_reset_seed)
                 self._first_reset_seed = None

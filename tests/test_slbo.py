@@ -209,6 +209,24 @@ def test_state_dict_round_trip_continues_identically():
     np.testing.assert_array_equal(a.act(obs, True), b.act(obs, True))
 
 
+def test_one_learn_call_over_several_stages_equals_one_call_per_stage():
+    # (A bug once ran only the first stage of a learn() call longer than a stage, e.g. with
+    # `--eval-every` above the stage size.)
+    cls, settings = algos.get("slbo")
+    task = get_task("point")
+    a, b = cls(task, _small(settings), seed=3), cls(task, _small(settings), seed=3)
+    a.learn(1300)
+    for n in (500, 500, 300):
+        b.learn(n)
+    assert a.stages_done == b.stages_done == 2 and a.samples == b.samples == 1300
+    obs = np.random.default_rng(0).standard_normal((5, 2)).astype(np.float32)
+    np.testing.assert_array_equal(a.act(obs, True), b.act(obs, True))
+    a.learn(200)
+    b.learn(200)
+    assert a.stages_done == b.stages_done == 3
+    np.testing.assert_array_equal(a.act(obs, True), b.act(obs, True))
+
+
 def test_slbo_learns_point():
     cls, settings = algos.get("slbo")
     task = get_task("point")
