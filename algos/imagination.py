@@ -123,6 +123,7 @@ def _rollouts(f: _FusedStep, reset_states: np.ndarray, reward_fn: RewardFn, term
     z = torch.empty((n_rollouts, f.w_in.shape[1]))
     z_policy, z_model = z[:, : f.policy_hidden], z[:, f.policy_hidden :]
     policy_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.policy_layers]  # inputs of hidden layers 2...
+    policy_pre = [torch.empty((n_rollouts, w.shape[1])) for w in f.policy_layers]
     policy_out = torch.empty((n_rollouts, f.policy_last.shape[0]))  # input of the last layer
     model_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.model_hidden + [f.w_out]]
     model_pre = [torch.empty((n_rollouts, w.shape[1])) for w in f.model_hidden]
@@ -134,7 +135,7 @@ def _rollouts(f: _FusedStep, reset_states: np.ndarray, reward_fn: RewardFn, term
         torch.tanh(z_policy, out=x)
         for i, w in enumerate(f.policy_layers):
             x_next = policy_out if i + 1 == len(f.policy_layers) else policy_in[i + 1][1]
-            torch.tanh(torch.mm(policy_in[i][0], w, out=policy_out), out=x_next)
+            torch.tanh(torch.mm(policy_in[i][0], w, out=policy_pre[i]), out=x_next)
         a.addmm_(policy_out, f.policy_last)
         z_model.addmm_(torch.clamp(a, -1.0, 1.0, out=clipped), f.w_action)
         torch.clamp_min(z_model, 0.0, out=model_in[0][1])

@@ -139,6 +139,26 @@ def test_imagined_rewards_and_dones_are_the_tasks(task_name):
     assert batch.timeouts.numpy()[49::50].sum() + batch.terminals.numpy()[49::50].sum() == 4
 
 
+@pytest.mark.filterwarnings("error")  # e.g. a scratch buffer of the wrong shape that torch resizes
+@pytest.mark.parametrize("policy_hidden", [(32, 32), (16, 8, 4), (8,)])
+def test_imagined_actions_are_the_policys(policy_hidden):
+    task = get_task("halfcheetah")
+    torch.manual_seed(0)
+    norm = RunningNormaliser(task.obs_dim)
+    starts = np.random.default_rng(0).standard_normal((6, task.obs_dim)).astype(np.float32)
+    norm.update(starts)
+    model = DynamicsModel(norm, task.act_dim, (16, 16))
+    policy = GaussianPolicy(norm, task.act_dim, policy_hidden)
+    with torch.no_grad():
+        for p in policy.mean_net.parameters():  # larger weights than the 0.01-scaled init
+            p.add_(0.5 * torch.randn_like(p))
+        policy.log_std.fill_(-3.0)
+    batch = imagine(policy, model, starts, task.reward_fn, None, 2, 20, np.random.default_rng(1))
+    with torch.no_grad():
+        noise = (batch.actions - policy(batch.obs)) / policy.log_std.exp()
+    assert noise.abs().max() < 6 and abs(noise.std().item() - 1.0) < 0.15  # a = mean(s) + σ ε, ε ~ N(0, 1)
+
+
 def test_a_diverging_model_ends_its_rollouts_with_finite_data():
     task = get_task("halfcheetah")
     norm = RunningNormaliser(task.obs_dim)
