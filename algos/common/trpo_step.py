@@ -75,10 +75,6 @@ def set_flat_params(params: list[nn.Parameter], flat: torch.Tensor) -> None:
         offset += n
 
 
-def flat_grad(output: torch.Tensor, params: list[nn.Parameter], **kwargs) -> torch.Tensor:
-    return torch.cat([g.reshape(-1) for g in torch.autograd.grad(output, params, **kwargs)])
-
-
 # --- the pieces of the policy step ----------------------------------------------------------
 def mean_kl(old_mean: torch.Tensor, old_log_std: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
     """Mean over the batch of sum over action dims of KL(N_old || N_new) for diagonal Gaussians."""
