@@ -6,7 +6,7 @@
 - Workers are spawned (forking after torch has run can hang), limited to `threads` threads, ignore
   SIGINT, and receive plain data for the module-level `runner.execute_run`.
 - One hard crash (segfault, os._exit, kill -9) breaks the whole pool: the runs in flight are
-  resubmitted on a fresh pool; a run in flight at two crashes is marked failed.
+  resubmitted on a fresh pool, runs that were in flight one at a time; one that crashes again alone is failed.
 - Ctrl-C cancels pending runs, stops the workers and marks their runs interrupted.
 """
 
@@ -117,7 +117,12 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
     while pending:
         pool_started = time.time()
         pool = new_pool()
-        futures = {pool.submit(execute_run, s.to_dict(), str(out)): s for s in pending}
+        # A run that was in flight when a worker died is a suspect; it reruns alone, so that a
+        # second death is its own and an innocent run beside the culprit is not failed with it.
+        suspects = [s for s in pending if crashes.get(s.run_name)]
+        batch = suspects[:1] or pending
+        deferred = [s for s in pending if s not in batch]
+        futures = {pool.submit(execute_run, s.to_dict(), str(out)): s for s in batch}
         pending = []
         try:
             not_done = set(futures)
@@ -166,7 +171,7 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
                 retry.append(spec)
         if retry:
             progress.echo(f"a worker died; rebuilding the pool for {len(retry)} run(s)")
-        pending = retry
+        pending = retry + deferred
 
 
 def _stop(pool: cf.Executor) -> None:
