@@ -55,7 +55,9 @@ FIGURES: dict[str, FigureSpec] = {
     ),
     "longrun": FigureSpec(
         "longrun", "Long runs (4M samples)", tuple(PAPER_TASKS),
-        (Curve("slbo"), Curve("sac"), Curve("trpo")), 4_000_000, 10, reference=_TRPO_8M, reference_factor=2,
+        # Beyond the paper: the later SAC (automatic temperature), the stronger baseline at 4M.
+        (Curve("slbo"), Curve("sac", name="SAC (v2: automatic temperature)"), Curve("trpo")), 4_000_000, 10,
+        reference=_TRPO_8M, reference_factor=2,
     ),
 }
 

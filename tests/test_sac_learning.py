@@ -21,3 +21,17 @@ def test_sac_learns_point():
     # Random play scores ~ -40 and driving straight to the origin ~ -3 to -5; a 10-episode mean
     # above -15 needs a policy that heads to the origin and stays near it, far out of random reach.
     assert score > -15.0, f"mean return {score:.1f}"
+
+
+def test_sac_v1_learns_point():
+    from algos.sac_v1 import SACv1, SACv1Settings
+
+    task = get_task("point")
+    # The point task is outside the SAC paper's reward-scale table; 5 (its locomotion value) is set
+    # explicitly. Same reduced Q (and V) size and budget as the `sac` check above.
+    settings = SACv1Settings(learning_starts=1000, q_hidden=[64, 64], value_hidden=[64, 64], reward_scale=5.0)
+    agent = SACv1(task, settings, seed=0)
+    agent.learn(4000)
+    score = evaluate(agent, task, seed=0, episodes=10, deterministic=True).mean()
+    # The same bar as for `sac`: random play ~ -40, heading to the origin and staying ~ -3 to -5.
+    assert score > -15.0, f"mean return {score:.1f}"
