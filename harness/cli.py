@@ -15,7 +15,7 @@ import click
 
 import algos
 from harness import results, tasks
-from harness.grid import MAX_SEED, GridError, build_grid, parse_count, parse_overrides
+from harness.grid import MAX_SEED, GridError, build_grid, keep_legacy_names, parse_count, parse_overrides
 
 
 def fail(message: str) -> typing.NoReturn:
@@ -213,6 +213,7 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
         budget = parse_count(steps, "--steps")
         every = parse_count(eval_every, "--eval-every")
         overrides = parse_overrides(sets, algo_names, notes) if sets else {}
+        named = {a: set(fields) for a, fields in overrides.items()}  # what the user set: in run names
         if preset is not None:
             if preset not in algos.PRESETS:
                 fail(f"unknown preset {preset!r}; valid: {', '.join(algos.PRESETS)}")
@@ -222,10 +223,14 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
                         overrides.setdefault(a, {}).setdefault(key, [value])
         seed_values = _unique(_seed_list(seeds, seed_list), "--seed-list", notes)
         specs = build_grid(algo_names, env_names, seed_values, budget, overrides, every,
-                           eval_episodes, device, threads)
+                           eval_episodes, device, threads, preset=preset, named=named)
     except GridError as e:
         fail(str(e))
     out_path = _writable_dir(out, "--out")
+    specs, legacy = keep_legacy_names(specs, out_path)
+    if legacy:
+        notes.append(f"{legacy} run(s) begun before run names were shortened keep their directories "
+                     "(named with every setting)")
     for note in notes:
         click.echo(f"harness: note: {note}", err=True)
     todo, done, conflicts = executor.plan(specs, out_path)
@@ -320,6 +325,8 @@ def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_epi
     except GridError as e:
         fail(str(e))
     folder = _writable_dir(out, "--out") / name
+    curve_runs = keep_legacy_names(curve_runs, folder)[0]
+    ref_runs = keep_legacy_names(ref_runs, folder / "reference")[0]
     scaled = steps != spec.budget or n_seeds != spec.seeds or task_names != spec.tasks
     title = spec.title + (f" (scaled down: {steps:,} samples, {n_seeds} seed(s); full figure: {spec.budget:,}, "
                           f"{spec.seeds})" if scaled else "")
@@ -348,7 +355,7 @@ def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_epi
     except analysis.NoResults as e:
         fail(str(e))
     df = df[~df["run_dir"].str.contains("/reference/")]
-    names = {figures.data_label(c): figures.curve_label(c) for c in spec.curves}
+    names = {data: figures.curve_label(c) for c in spec.curves for data in figures.data_labels(c)}
     df = df[df["label"].isin(names)].assign(label=lambda d: d["label"].map(names))
     reference = None
     if spec.reference and (folder / "reference").is_dir():

@@ -46,7 +46,8 @@ def normalised_scores(at: pd.DataFrame, reference: str) -> dict[str, list[np.nda
         if "random" not in set(t["label"]):
             return f"no `random` runs on {task} to anchor normalised scores (add --algos random to the grid)"
         if reference not in set(t["label"]):
-            return f"no `{reference}` runs on {task} for the normalised score's 1 (choose --reference)"
+            return (f"no `{reference}` runs on {task} for the normalised score's 1 (labels there: "
+                    f"{', '.join(sorted(set(t['label'])))}; choose --reference)")
         lo = t.loc[t["label"] == "random", "value"].mean()
         hi = t.loc[t["label"] == reference, "value"].mean()
         if np.isclose(hi, lo):
@@ -107,6 +108,10 @@ def compare(dirs: list[str], budgets: list[int] | None, mode: str, reference: st
     if reach is None:  # default: the reference algorithm's mean final return per task
         ref = at[at["label"] == reference].groupby("task")["value"].mean()
         reach = ref.to_dict()
+        if not reach:
+            out["samples_to_reach"] = (f"no `{reference}` runs at {budgets[-1]} samples to set the returns to "
+                                       f"reach (labels here: {', '.join(sorted(at['label'].unique()))}); "
+                                       "choose --reference or give --reach TASK=RETURN")
     if reach:
         out["samples_to_reach"] = reach_table(df, column, reach)
     out["wall_time"] = wall_times(df)

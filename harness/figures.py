@@ -19,6 +19,7 @@ class Curve:
     algo: str
     overrides: tuple[tuple[str, Any], ...] = ()
     name: str = ""  # legend label; default: algo [variant]
+    preset: str = ""  # the `algos.PRESETS` entry the overrides come from: the runs are named by it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,8 +72,8 @@ def _preset(algo: str, name: str) -> tuple[tuple[str, object], ...]:
 
 FIGURES["demo"] = FigureSpec(
     "demo", "Demo (scaled-down SLBO and SAC settings: the 'demo' preset)", ("swimmer", "halfcheetah"),
-    (Curve("slbo", _preset("slbo", "demo"), "slbo (2 inner x 10 policy, 2k per stage)"), Curve("trpo"),
-     Curve("sac", _preset("sac", "demo"), "sac (64-64 Q, 1k random steps)"),
+    (Curve("slbo", _preset("slbo", "demo"), "slbo (2 inner x 10 policy, 2k per stage)", "demo"), Curve("trpo"),
+     Curve("sac", _preset("sac", "demo"), "sac (64-64 Q, 1k random steps)", "demo"),
      Curve("random")),
     20_000, 2,
 )
@@ -85,7 +86,7 @@ def runs_for(spec: FigureSpec, budget: int, seeds: int, eval_every: int, eval_ep
     for curve in spec.curves:
         overrides = {curve.algo: {k: [v] for k, v in curve.overrides}}
         curve_runs += build_grid([curve.algo], list(tasks), list(range(seeds)), budget, overrides,
-                                 eval_every, eval_episodes)
+                                 eval_every, eval_episodes, preset=curve.preset or None)
     ref_runs = []
     if spec.reference:
         ref_budget = budget * spec.reference_factor
@@ -94,11 +95,19 @@ def runs_for(spec: FigureSpec, budget: int, seeds: int, eval_every: int, eval_ep
     return curve_runs, ref_runs
 
 
-def data_label(curve: Curve) -> str:
-    """The label its runs carry in the results (algo [variant])."""
+def data_labels(curve: Curve) -> tuple[str, ...]:
+    """The labels its runs carry in the results (algo [short variant]); then the label of runs made
+    before run names were shortened (algo [every override]), where that differs."""
     from harness.analysis import label
 
-    return label(curve.algo, RunSpec(curve.algo, "", 0, 1, tuple(sorted(curve.overrides)), 1, 1).variant)
+    spec = RunSpec(curve.algo, "", 0, 1, tuple(sorted(curve.overrides)), 1, 1)
+    tag = curve.preset if curve.preset and curve.overrides else ""
+    return tuple(dict.fromkeys([label(curve.algo, tag or spec.variant), label(curve.algo, spec.variant)]))
+
+
+def data_label(curve: Curve) -> str:
+    """The label its (new) runs carry in the results."""
+    return data_labels(curve)[0]
 
 
 def curve_label(curve: Curve) -> str:

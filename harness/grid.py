@@ -15,6 +15,7 @@ import math
 import re
 import types
 import typing
+from pathlib import Path
 from typing import Any
 
 import algos
@@ -69,6 +70,10 @@ class RunSpec:
     eval_episodes: int
     device: str = "cpu"
     threads: int = 1
+    # The short name of the overrides in the run's directory and labels: the preset's name and the
+    # settings the user set (`demo,multi_step=2`); "" means all overrides (`variant`). Not part of
+    # the result: config.json keeps every setting.
+    tag: str = ""
 
     @property
     def variant(self) -> str:
@@ -76,10 +81,20 @@ class RunSpec:
         return ",".join(f"{k}={_format(v)}" for k, v in self.overrides)
 
     @property
+    def short_variant(self) -> str:
+        """What names this run's settings in its directory and in labels: the tag, else `variant`."""
+        return self.tag or self.variant
+
+    @property
     def run_name(self) -> str:
-        """Directory of this run below the output folder: task/algo[@variant]/seed<N>."""
-        algo = self.algo + (f"@{_safe(self.variant)}" if self.overrides else "")
+        """Directory of this run below the output folder: task/algo[@short_variant]/seed<N>."""
+        algo = self.algo + (f"@{_safe(self.short_variant)}" if self.short_variant else "")
         return f"{self.task}/{algo}/seed{self.seed}"
+
+    @property
+    def legacy_run_name(self) -> str:
+        """The directory name before tags (every override in it): where older runs live."""
+        return dataclasses.replace(self, tag="").run_name
 
     def settings(self):
         cls, defaults = algos.get(self.algo)
@@ -225,9 +240,13 @@ def parse_overrides(items: tuple[str, ...], algo_names: list[str],
 def build_grid(
     algo_names: list[str], task_names: list[str], seeds: list[int], budget: int,
     overrides: dict[str, dict[str, list[Any]]], eval_every: int, eval_episodes: int,
-    device: str = "cpu", threads: int = 1,
+    device: str = "cpu", threads: int = 1, preset: str | None = None,
+    named: dict[str, set[str]] | None = None,
 ) -> list[RunSpec]:
-    """Check the request and expand it: algorithm × each override combination × task × seed."""
+    """Check the request and expand it: algorithm × each override combination × task × seed.
+
+    With a `preset`, run names show the preset's name and, of the overrides, only the fields in
+    `named[algo]` (those the user set); without one every override is in the name."""
     for a in algo_names:
         if a not in algos.names():
             raise GridError(f"unknown algorithm {a!r}; valid: {', '.join(algos.names())}")
@@ -260,9 +279,13 @@ def build_grid(
                 )
         for combo in itertools.product(*sweep.values()):
             chosen = tuple(sorted(zip(sweep.keys(), (_freeze(v) for v in combo))))
+            tag = ""
+            if preset is not None and chosen:
+                shown = (named or {}).get(a, set())
+                tag = ",".join([preset] + [f"{k}={_format(v)}" for k, v in chosen if k in shown])
             for t in task_names:
                 for s in seeds:
-                    specs.append(RunSpec(a, t, s, budget, chosen, eval_every, eval_episodes, device, threads))
+                    specs.append(RunSpec(a, t, s, budget, chosen, eval_every, eval_episodes, device, threads, tag))
     # Validate the settings once per spec shape now, not in a worker minutes later.
     for spec in {(s.algo, s.overrides): s for s in specs}.values():
         try:
@@ -280,6 +303,18 @@ def build_grid(
 # ≈ 20k env steps/s (bench_trpo.py) plus ~10 evaluations of 10 episodes.
 SECONDS_PER_SAMPLE = {"random": 1e-4, "trpo": 1.5e-4, "sac": 1e-2, "sac-v1": 1.25e-2, "slbo": 8e-3,
                       "slbo-mse": 8e-3, "mb-trpo": 3.2e-3}
+
+
+def keep_legacy_names(specs: list[RunSpec], out: Path) -> tuple[list[RunSpec], int]:
+    """Runs begun before run names were shortened keep their directories: a spec whose short-named
+    directory is absent while its old, every-override one exists is pointed at the old one.
+    Returns the specs and how many were pointed back."""
+    kept, n = [], 0
+    for spec in specs:
+        if spec.tag and not (out / spec.run_name).exists() and (out / spec.legacy_run_name).exists():
+            spec, n = dataclasses.replace(spec, tag=""), n + 1
+        kept.append(spec)
+    return kept, n
 
 
 def estimate_seconds(specs: list[RunSpec]) -> float:

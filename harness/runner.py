@@ -293,7 +293,7 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
         "settings": dataclasses.asdict(settings), "versions": versions(), "code_revision": code_revision(),
     })
     algo = cls(task, settings, seed=spec.seed, device=spec.device)
-    identity = {"algo": spec.algo, "task": spec.task, "seed": spec.seed, "variant": spec.variant}
+    identity = {"algo": spec.algo, "task": spec.task, "seed": spec.seed, "variant": spec.short_variant}
     evals = results.CsvAppender(run_dir / results.EVAL_CSV, results.EVAL_COLUMNS)
     diagnostics = results.CsvAppender(run_dir / results.DIAGNOSTICS_CSV, [*identity, "samples"])
     ckpt, note = load_checkpoint(run_dir, spec.result_hash())

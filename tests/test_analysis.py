@@ -144,3 +144,13 @@ def test_bad_compare_plot_collect_input_is_one_line(synthetic, tmp_path, args, m
     lines = r.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("harness: error:") and message in lines[0], r.output
     assert sorted(p for p in synthetic.rglob("*")) == before and (tmp_path / "afile").read_text() == "x"
+
+
+def test_compare_says_why_when_the_reference_has_no_runs(synthetic):
+    from harness import compare
+
+    tables = compare.compare([str(synthetic)], None, "stochastic", "mb-trpo", None)
+    for name in ("aggregate", "samples_to_reach"):
+        assert isinstance(tables[name], str) and "no `mb-trpo` runs" in tables[name], tables[name]
+        assert "random, sac" in tables[name] and "trpo" in tables[name]  # the labels that are there
+    assert not isinstance(tables["returns"], str) and len(tables["returns"])

@@ -29,3 +29,35 @@ def test_the_demo_figure_uses_the_demo_preset():
     curves = {c.algo: dict(c.overrides) for c in figures.FIGURES["demo"].curves}
     for algo in ("slbo", "sac"):
         assert curves[algo] == {k: tuple(v) if isinstance(v, list) else v for k, v in algos.preset(algo, "demo").items()}
+
+
+def test_run_names_show_the_preset_and_what_the_user_set(tmp_path, harness_cli):
+    r = harness_cli("run", "--algos", "slbo,trpo", "--envs", "point", "--steps", "1000", "--eval-every", "500",
+                    "--eval-episodes", "2", "--workers", "1", "--preset", "tiny", "--set", "trpo.max_kl=0.02,0.05",
+                    "--out", str(tmp_path), "--dry-run")
+    assert r.returncode == 0, r.stderr
+    # the preset's own values live in config.json, not in the name
+    assert {p.split("/")[-2] for p in r.stdout.split() if str(tmp_path) in p} == {
+        "slbo@tiny", "trpo@tiny,max_kl=0.02", "trpo@tiny,max_kl=0.05"}
+
+
+def test_a_run_begun_under_its_old_long_name_is_resumed_there(tmp_path):
+    from harness.grid import build_grid, keep_legacy_names
+
+    overrides = {"slbo": {k: [v] for k, v in algos.preset("slbo", "tiny").items()}}
+    spec = build_grid(["slbo"], ["point"], [0], 1000, overrides, 500, 2, preset="tiny")[0]
+    assert spec.run_name == "point/slbo@tiny/seed0" and spec.legacy_run_name.count("=") == len(overrides["slbo"])
+    assert keep_legacy_names([spec], tmp_path) == ([spec], 0)  # nothing on disk: the short name
+    (tmp_path / spec.legacy_run_name).mkdir(parents=True)
+    (kept,), n = keep_legacy_names([spec], tmp_path)
+    assert n == 1 and kept.run_name == spec.legacy_run_name and kept.result_hash() == spec.result_hash()
+    (tmp_path / spec.run_name).mkdir(parents=True)  # both exist: the new name wins
+    assert keep_legacy_names([spec], tmp_path) == ([spec], 0)
+
+
+def test_figure_labels_match_new_and_old_run_labels():
+    slbo = next(c for c in figures.FIGURES["demo"].curves if c.algo == "slbo")
+    new, old = figures.data_labels(slbo)
+    assert new == "slbo demo" and old.startswith("slbo ") and "n_inner=2" in old
+    trpo = next(c for c in figures.FIGURES["demo"].curves if c.algo == "trpo")
+    assert figures.data_labels(trpo) == ("trpo",)
