@@ -97,34 +97,50 @@ def set_aside(run_dir: Path) -> Path:
 
 
 class Progress:
-    """Runs done / running / failed, samples/s and ETA, read from the runs' status files."""
+    """Runs done / running / failed, samples/s and ETA, read from the runs' status files.
 
-    def __init__(self, specs: list[RunSpec], out: Path, echo: Callable[[str], None], every: float = 10.0):
-        self.specs, self.out, self.echo, self.every = specs, out, echo, every
+    On a terminal (`live`, default: stderr is one) a single tqdm line redrawn every second, the
+    run messages printed above it; otherwise (a log file) one line every `every` seconds (60)."""
+
+    def __init__(self, specs: list[RunSpec], out: Path, echo: Callable[[str], None], every: float | None = None,
+                 live: bool | None = None):
+        self.specs, self.out, self.echo = specs, out, echo
+        self.live = sys.stderr.isatty() if live is None else live
+        self.every = every if every is not None else (1.0 if self.live else 60.0)
         self.total = sum(s.budget for s in specs)
         self.start = time.time()
         self.last = self.start
         self.finished: dict[str, dict[str, Any]] = {}
+        self.initial = self._steps()  # samples of resumed runs: not counted in samples/s
+        self.bar = None
+        if self.live:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, initial=self.initial, unit="sample", unit_scale=True,
+                            dynamic_ncols=True, file=sys.stderr, smoothing=0.05, mininterval=self.every)
+
+    def say(self, text: str) -> None:
+        if self.bar is None:
+            self.echo(text)
+        else:
+            with self.bar.external_write_mode():
+                self.echo(text)
 
     def record(self, summary: dict[str, Any]) -> None:
         self.finished[summary["run"]] = summary
         for note in summary.get("notes") or []:
-            self.echo(f"note: {summary['run']}: {note}")
+            self.say(f"note: {summary['run']}: {note}")
         if summary["state"] == "finished" and summary.get("already"):
-            self.echo(f"finished {summary['run']} (by another process)")
+            self.say(f"finished {summary['run']} (by another process)")
         elif summary["state"] == "finished":
-            self.echo(f"finished {summary['run']}: return {summary['last_return']:.1f} "
+            self.say(f"finished {summary['run']}: return {summary['last_return']:.1f} "
                       f"in {summary['wall_time']:.0f}s")
         elif summary["state"] == "busy":
-            self.echo(f"skipped {summary['run']}: running in another process")
+            self.say(f"skipped {summary['run']}: running in another process")
         else:
-            self.echo(f"{summary['state']} {summary['run']}: {summary.get('error')}")
+            self.say(f"{summary['state']} {summary['run']}: {summary.get('error')}")
 
-    def tick(self, running: int, force: bool = False) -> None:
-        now = time.time()
-        if not force and now - self.last < self.every:
-            return
-        self.last = now
+    def _steps(self) -> int:
         steps = 0
         for s in self.specs:
             done = self.finished.get(s.run_name)
@@ -132,13 +148,29 @@ class Progress:
                 steps += s.budget
             elif not done:
                 steps += (results.read_status(self.out / s.run_name) or {}).get("steps", 0) or 0
-        rate = steps / max(now - self.start, 1e-9)
-        eta = (self.total - steps) / rate if rate > 0 else float("inf")
+        return steps
+
+    def tick(self, running: int, force: bool = False) -> None:
+        now = time.time()
+        if not force and now - self.last < self.every:
+            return
+        self.last = now
+        steps = self._steps()
         failed = sum(d["state"] not in ("finished", "busy") for d in self.finished.values())
         ok = len(self.finished) - failed
+        counts = f"{ok}/{len(self.specs)} done, {running} running, {failed} failed"
+        if self.bar is not None:
+            self.bar.set_postfix_str(counts, refresh=False)
+            self.bar.update(max(steps, self.initial) - self.bar.n)
+            return
+        rate = (steps - self.initial) / max(now - self.start, 1e-9)
+        eta = (self.total - steps) / rate if rate > 0 else float("inf")
         eta_text = f"{eta / 60:.1f} min" if eta != float("inf") else "?"
-        self.echo(f"[{ok}/{len(self.specs)} done, {running} running, {failed} failed] "
-                  f"{rate:,.0f} samples/s, ETA {eta_text}")
+        self.echo(f"[{counts}] {rate:,.0f} samples/s, ETA {eta_text}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def run_serial(specs: list[RunSpec], out: Path, progress: Progress) -> None:
@@ -229,7 +261,7 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
             else:
                 retry.append(spec)
         if retry:
-            progress.echo(f"a worker died; rebuilding the pool for {len(retry)} run(s)")
+            progress.say(f"a worker died; rebuilding the pool for {len(retry)} run(s)")
         pending = retry + deferred
 
 
@@ -326,6 +358,7 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
     # Connect to Dask before anything is renamed or written: a wrong --address changes nothing.
     pool, close = dask_executor(workers, threads, address, dashboard) if backend == "dask" and (todo or conflicts) \
         else (None, lambda: None)
+    progress = None
     try:
         for spec, _ in conflicts:
             echo(f"--force: keeping the old {spec.run_name} as {set_aside(out / spec.run_name).name}")
@@ -333,9 +366,10 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
         todo.sort(key=relative_cost, reverse=True)  # longest runs first
         if done:
             echo(f"skipping {len(done)} finished run(s)")
-        progress = Progress(todo, out, echo)
         if todo:
             echo(f"running {len(todo)} run(s) on {workers if backend != 'serial' else 1} worker(s)")
+        progress = Progress(todo, out, echo)
+        if todo:
             if backend == "serial":
                 run_serial(todo, out, progress)
             elif backend == "dask":
@@ -344,6 +378,8 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
                 run_pool(todo, out, workers, threads, progress)
             progress.tick(0, force=True)
     finally:
+        if progress is not None:
+            progress.close()
         close()
     failed = [r for r, s in progress.finished.items() if s["state"] not in ("finished", "busy")]
     busy = [r for r, s in progress.finished.items() if s["state"] == "busy"]
