@@ -121,4 +121,7 @@ def run_checks(name: str, task: str = "point", budget: int | None = None) -> lis
             results.append((label, None))
         except ConformanceError as e:
             results.append((label, str(e)))
+        except Exception as e:  # noqa: BLE001 - a crash is a failed check too, said in one line
+            first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+            results.append((label, f"raised {type(e).__name__}" + (f": {first}" if first else "")))
     return results

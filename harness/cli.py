@@ -128,6 +128,35 @@ def list_cmd() -> None:
                    f"{fig.budget:,} samples, {fig.seeds} seeds")
 
 
+@main.command("check")
+@click.argument("algo")
+@click.option("--task", default="point", show_default=True, help="Task to check on (a registered one).")
+@click.option("--budget", default=None, help="Samples per check (default: two updates under the tiny preset).")
+def check_cmd(algo, task, budget) -> None:
+    """Check that ALGO (e.g. a plugin's, via HARNESS_PLUGINS) meets the harness's interface:
+    learn(n) takes exactly n samples, act works both ways, resume equals an uninterrupted run."""
+    from algos import conformance
+
+    if algo not in algos.names():
+        fail(f"unknown algorithm {algo!r}; valid: {', '.join(algos.names())} "
+             "(a plugin's module goes in HARNESS_PLUGINS)")
+    if task not in tasks.names():
+        fail(f"unknown task {task!r}; valid: {', '.join(tasks.names())}")
+    try:
+        n = parse_count(budget, "--budget") if budget else None
+    except GridError as e:
+        fail(str(e))
+    if n is not None and n <= 0:
+        fail(f"--budget must be positive, got {n}")
+    outcome = conformance.run_checks(algo, task, n)
+    for label, problem in outcome:
+        click.echo(f"{'ok  ' if problem is None else 'FAIL'} {label}" + (f": {problem}" if problem else ""))
+    failed = sum(problem is not None for _, problem in outcome)
+    click.echo(f"{algo} on {task}: {len(outcome) - failed} of {len(outcome)} checks passed")
+    if failed:
+        sys.exit(1)
+
+
 def _seed_list(seeds: str | None, seed_list: str | None) -> list[int]:
     if seed_list:
         try:
