@@ -188,6 +188,7 @@ class SLBO(Algorithm):
         if self._obs is not None:  # the stage ends mid-episode; the dataset marks a cut there
             new["timeouts"][-1] = True
         self._stage = {k: [] for k in self._stage}
+        self._real_terminal_rate = float(new["terminals"].mean())  # for the diagnostics row
         self.dataset.add(new["obs"], new["actions"], new["next_obs"], new["terminals"], new["timeouts"])
         self.normaliser.update(new["obs"])
         self.model.diff_normaliser.update(new["next_obs"] - new["obs"])
@@ -210,6 +211,7 @@ class SLBO(Algorithm):
             update = trpo_update(self.policy, self.value_fn, self.value_fitter, batch, s, entropy_coef,
                                  self.fit_generator)
             updates.append(update | {"imagined_return": batch.rewards.sum().item() / s.imagined_rollouts,
+                                     "imagined_terminals": batch.terminals.float().mean().item(),
                                      "seconds_imagine": t1 - t0, "seconds_update": time.perf_counter() - t1})
         return updates
 
@@ -262,7 +264,8 @@ class _StageDiagnostics:
     """One diagnostics row per inner iteration (kept apart from the learning): the model's loss on
     the training windows, on every 5th window of the newest stage's data (a forward over all
     10,000 windows after each inner iteration took ~3 s of a stage) and on that data before the
-    model saw it; the policy updates' KL, entropy, acceptance, imagined return; seconds per phase."""
+    model saw it; the policy updates' KL, entropy, acceptance, imagined return; how often imagined
+    and real episodes end; seconds per phase."""
 
     def __init__(self, algo: SLBO) -> None:
         s = algo.settings
@@ -284,6 +287,10 @@ class _StageDiagnostics:
             kl=mean("kl"), entropy=last.get("entropy", float("nan")), policy_std=last.get("policy_std", float("nan")),
             surrogate_improvement=mean("surrogate_improvement"), steps_accepted=mean("step_accepted"),
             value_loss=last.get("value_loss", float("nan")), imagined_return=mean("imagined_return"),
+            # fraction of steps that end an episode: imagined (termination function on the model's
+            # predictions, or a non-finite one) against the stage's real data
+            imagined_terminals=mean("imagined_terminals"),
+            real_terminals=getattr(algo, "_real_terminal_rate", float("nan")),
             entropy_coef=entropy_coef,
             seconds_model=seconds_model, seconds_imagine=sum(u["seconds_imagine"] for u in updates),
             # the policy steps: GAE, natural gradient, line search

@@ -272,3 +272,14 @@ def test_slbo_learns_point():
     returns = evaluate(algo, task, seed=0, episodes=10, deterministic=True)
     # Random play scores about -40 over 50 steps and driving to the origin about -5: -15 needs learning.
     assert returns.mean() > -15, returns.mean()
+
+
+def test_stage_diagnostics_say_how_often_real_and_imagined_episodes_end():
+    cls, settings = algos.get("slbo")
+    agent = cls(get_task("hopper"), _small(settings), seed=0)
+    agent.learn(500)
+    rows = agent.pop_diagnostics()
+    assert rows and all(0.0 <= r["imagined_terminals"] <= 1.0 for r in rows)
+    # The initial policy's near-unit-std torques topple the hopper within a few dozen steps
+    # (rllab's hopper ends below height 0.7 or past 0.2 rad), so 500 real steps hold terminals.
+    assert all(r["real_terminals"] == rows[0]["real_terminals"] > 0 for r in rows)
