@@ -324,7 +324,8 @@ def _stop_on_disk_full(e: OSError) -> typing.NoReturn:
 @click.argument("name")
 @click.option("--budget", default=None, help="Scale the budget down (e.g. 100k); the title says so.")
 @click.option("--seeds", type=int, default=None, help="Fewer seeds than the paper's 10; the title says so.")
-@click.option("--envs", "env_text", default=None, help="Only these of the figure's tasks.")
+@click.option("--envs", "env_text", default=None,
+              help="These tasks instead of the figure's (others are allowed; the title says so).")
 @click.option("--out", default="results", show_default=True, help="Experiments land in OUT/NAME.")
 @click.option("--workers", type=int, default=os.cpu_count() or 1, show_default=True)
 @click.option("--eval-every", default=None, help="Default: budget / 20, at most 10k.")
@@ -346,9 +347,10 @@ def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_epi
         if steps <= 0 or n_seeds <= 0:
             fail("--budget and --seeds must be positive")
         task_names = tuple(_csv_list(env_text)) or spec.tasks
-        unknown = [t for t in task_names if t not in spec.tasks]
+        unknown = [t for t in task_names if t not in tasks.names()]
         if unknown:
-            fail(f"{name} has no task {unknown[0]!r}; its tasks: {', '.join(spec.tasks)}")
+            fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
+        beyond = [t for t in task_names if t not in spec.tasks]  # allowed (a scaled-down try); the title says so
         every = parse_count(eval_every, "--eval-every") if eval_every else max(min(10_000, steps // 20), 1)
         curve_runs, ref_runs = figures.runs_for(spec, steps, n_seeds, every, eval_episodes, task_names)
     except GridError as e:
@@ -359,6 +361,8 @@ def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_epi
     scaled = steps != spec.budget or n_seeds != spec.seeds or task_names != spec.tasks
     title = spec.title + (f" (scaled down: {steps:,} samples, {n_seeds} seed(s); full figure: {spec.budget:,}, "
                           f"{spec.seeds})" if scaled else "")
+    if beyond:
+        title += f"; {', '.join(beyond)} not in the paper's figure"
     if not draw_only:
         todo = [s for group, sub in ((curve_runs, folder), (ref_runs, folder / "reference"))
                 for s in executor.plan(group, sub)[0]]

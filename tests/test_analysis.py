@@ -101,6 +101,7 @@ def test_collect_writes_one_tidy_csv(synthetic):
     (["plot", "{empty}", "--out", "{empty}/x"], "no results in"),
     (["plot", "{synthetic}", "--out", "{empty}/x", "--envs", "ant"], "--envs: ant not in the results; found: halfcheetah, swimmer"),
     (["figure", "figure2"], "unknown figure 'figure2'; valid: figure1"),
+    (["figure", "multistep", "--envs", "cheetah"], "unknown task 'cheetah'; valid: point, swimmer"),
 ])
 def test_bad_input_exits_2(synthetic, tmp_path, args, message):
     empty = tmp_path / "empty"
@@ -126,6 +127,17 @@ def test_figure_draw_only_from_existing_runs(tmp_path):
                                   "--seeds", "2", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
     assert (folder / "figure1.png").stat().st_size > 1000 and (folder / "figure1.pdf").exists()
+
+
+def test_a_figure_on_a_task_outside_its_own(tmp_path):
+    # e.g. the multi-step ablation (ant, walker2d, humanoid in the paper) tried on halfcheetah
+    folder = tmp_path / "multistep"
+    for h in (1, 2, 4, 8):
+        write_run(folder, "halfcheetah", "slbo", 0, [0, 5000, 10000], [0, h, 2 * h], variant=f"multi_step={h}")
+    r = CliRunner().invoke(main, ["figure", "multistep", "--draw-only", "--envs", "halfcheetah", "--budget", "10k",
+                                  "--seeds", "1", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    assert (folder / "multistep.png").stat().st_size > 1000
 
 
 @pytest.mark.parametrize("args,message", [
