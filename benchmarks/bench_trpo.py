@@ -39,7 +39,7 @@ def time_one_update(task_name: str, repeats: int = 10) -> list[float]:
     times = []
     for _ in range(repeats + 1):
         start = time.perf_counter()
-        trpo_update(algo.policy, algo.value_fn, algo.value_fitter, batch, algo.config, 0.0, algo.fit_generator)
+        trpo_update(algo.policy, algo.value_fn, algo.value_fitter, batch, algo.settings, 0.0, algo.fit_generator)
         times.append(time.perf_counter() - start)
     return times[1:]  # the first call pays one-off costs
 
