@@ -113,7 +113,7 @@ class Progress:
         self.finished: dict[str, dict[str, Any]] = {}
         self.initial = self._steps()  # samples of resumed runs: not counted in samples/s
         self.bar = None
-        if self.live:
+        if self.live and specs:
             from tqdm import tqdm
 
             self.bar = tqdm(total=self.total, initial=self.initial, unit="sample", unit_scale=True,

@@ -280,8 +280,8 @@ def build_grid(
         for combo in itertools.product(*sweep.values()):
             chosen = tuple(sorted(zip(sweep.keys(), (_freeze(v) for v in combo))))
             tag = ""
-            if preset is not None and chosen:
-                shown = (named or {}).get(a, set())
+            shown = (named or {}).get(a, set())
+            if preset is not None and any(k not in shown for k, _ in chosen):  # the preset set something here
                 tag = ",".join([preset] + [f"{k}={_format(v)}" for k, v in chosen if k in shown])
             for t in task_names:
                 for s in seeds:

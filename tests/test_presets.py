@@ -39,6 +39,10 @@ def test_run_names_show_the_preset_and_what_the_user_set(tmp_path, harness_cli):
     # the preset's own values live in config.json, not in the name
     assert {p.split("/")[-2] for p in r.stdout.split() if str(tmp_path) in p} == {
         "slbo@tiny", "trpo@tiny,max_kl=0.02", "trpo@tiny,max_kl=0.05"}
+    # a preset with nothing for an algorithm leaves its name alone (the same run as without it)
+    r = harness_cli("run", "--algos", "random", "--envs", "point", "--steps", "10k", "--preset", "tiny",
+                    "--out", str(tmp_path), "--dry-run")
+    assert r.returncode == 0 and f"{tmp_path}/point/random/seed0" in r.stdout, r.stdout
 
 
 def test_a_run_begun_under_its_old_long_name_is_resumed_there(tmp_path):
