@@ -107,16 +107,21 @@ class RunSpec:
 
     def result_key(self) -> dict[str, Any]:
         """What determines the result (not threads: CPU results do not depend on them here): the
-        settings that differ from the algorithm class's defaults, and the settings schema's
-        version, so that a new setting with a default leaves every finished run's key alone."""
+        settings that differ from the algorithm class's defaults, the settings schema's version
+        (so that a new setting with a default leaves every finished run's key alone), and the
+        task's version once it has been raised."""
         cls, settings = self.settings()
         defaults = dataclasses.asdict(cls.Settings())
         changed = {k: v for k, v in dataclasses.asdict(settings).items() if k not in defaults or defaults[k] != v}
-        return {
+        key = {
             "algo": self.algo, "task": self.task, "seed": self.seed, "budget": self.budget,
             "settings": changed, "schema": SETTINGS_SCHEMA, "eval_every": self.eval_every,
             "eval_episodes": self.eval_episodes, "device": self.device,
         }
+        version = tasks.get_task(self.task).version
+        if version != 1:  # a task changed since its first version: only its runs are affected
+            key["task_version"] = version
+        return key
 
     def result_hash(self) -> str:
         blob = json.dumps(self.result_key(), sort_keys=True, default=str)

@@ -49,3 +49,13 @@ def test_a_run_made_before_the_schema_is_reported_as_conflicting(tmp_path):
     results.write_status(run_dir, state="finished", hash=old_hash, steps=4000)
     todo, done, conflicts = executor.plan([spec], tmp_path)
     assert not done and [s for s, _ in conflicts] == [spec]
+
+
+def test_a_changed_task_changes_only_its_own_runs_hashes(monkeypatch):
+    from harness import tasks
+
+    point, swimmer = _spec().result_hash(), RunSpec("trpo", "swimmer", 0, 4000, (), 1000, 2).result_hash()
+    monkeypatch.setitem(tasks._TASKS, "point", dataclasses.replace(tasks.get_task("point"), version=2))
+    assert _spec().result_hash() != point  # point's runs are now of another task
+    assert RunSpec("trpo", "swimmer", 0, 4000, (), 1000, 2).result_hash() == swimmer
+    assert "task_version" not in RunSpec("trpo", "swimmer", 0, 4000, (), 1000, 2).result_key()

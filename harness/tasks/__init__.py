@@ -28,6 +28,10 @@ class TaskSpec:
     description: str = ""
     control_dt: float | None = None
     differences: str = ""  # from rllab, for the README's task table
+    # Raised when the task's physics, observation, reward or termination change, so that finished
+    # runs of this task (and only of it) stop counting as results of the current task. From 2 on
+    # it is part of the runs' result hash; 1 leaves every earlier hash as it was.
+    version: int = 1
 
     @property
     def has_reward_fn(self) -> bool:
