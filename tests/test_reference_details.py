@@ -218,6 +218,7 @@ RLLAB_MODELS = {
     "hopper": ([200, 200, 200], 0.02, RK4, 100, True, {0.0, 1.0}, {(0.8, 0.8, 0.01, 0.5, 2.0)}),
     "walker2d": ([150, 100, 100, 150, 100, 100], 0.005, EULER, 100, True, {0.0, 0.01}, {(0.9, 0.95, 0.001, 0.5, 2.0)}),
     "ant": ([150] * 8, 0.02, RK4, 100, True, {0.0, 1.0}, {(0.8, 0.8, 0.01, 0.5, 2.0)}),
+    "humanoid": ([100] * 6 + [20] * 4, 0.01, RK4, 100, True, {0.0, 1.0}, {(0.9, 0.95, 0.001, 0.5, 2.0)}),
 }
 
 
@@ -242,6 +243,42 @@ def test_an_action_beyond_the_range_gives_the_torque_limit(name):
     inner = env.unwrapped
     torque = inner.data.actuator_force * inner.model.actuator_gear[:, 0]  # force in actuation units × gear
     np.testing.assert_allclose(torque, RLLAB_MODELS[name][0], rtol=1e-9)  # the control clamped to ctrlrange
+
+
+def test_humanoid_is_rllabs_simple_humanoid():
+    model = get_task("humanoid").make_env().unwrapped.model
+    assert (model.nq, model.nv, model.nu) == (17, 16, 10)
+    # rllab's inertials, plus the two feet from their spheres (radius 0.075, density 1000)
+    feet = 2 * 1000 * 4 / 3 * math.pi * 0.075**3
+    rllab_mass = 8.32208 + 7.88854 + 2 * (5.37761 + 3.10016 + 1.59406) + feet
+    np.testing.assert_allclose(model.body_mass.sum(), rllab_mass, rtol=1e-9)
+    hinges = model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
+    assert hinges.sum() == 10
+    np.testing.assert_array_equal(model.dof_damping[6:], 1.0)  # rllab's default; gymnasium's hips: 5
+    np.testing.assert_allclose(model.jnt_stiffness[1:], [10, 20, 0, 10, 20, 0, 1, 1, 1, 1])
+    np.testing.assert_allclose(model.jnt_range[3], [-1.3, -0.0349066])  # the right knee, in radians
+    floor = model.geom("floor").id
+    robot = np.arange(model.ngeom) != floor
+    assert (model.geom_conaffinity[robot] == 0).all()  # no self-collisions, as in rllab
+    np.testing.assert_allclose(model.geom_margin, 0.1)
+    np.testing.assert_allclose(model.geom_friction, [[1.0, 0.5, 0.5]] * model.ngeom)
+    assert model.ntendon == 0
+
+
+def test_humanoid_stays_finite_under_extreme_actions():
+    # gymnasium's full humanoid at rllab's dt 0.01 RK4 reached joint speeds of 100-10^7 rad/s under
+    # this drive (2 of these 40 episodes; seen in a learning run, issue 17). 100 rad/s is far beyond
+    # anything a limb can do (rllab's hopper calls |state| >= 100 unhealthy too).
+    env = get_task("humanoid").make_env().unwrapped
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for episode in range(40):
+        env.reset(seed=1000 + episode)
+        for t in range(500):  # on after falling: the lying body's contacts must stay stable too
+            sign = np.sign(rng.standard_normal(10)) if episode % 2 else np.full(10, 1.0 if t % 2 else -1.0)
+            obs = env.step(3.0 * sign)[0]
+            worst = max(worst, float(np.abs(obs[17:33]).max()))
+    assert np.isfinite(worst) and worst < 100.0
 
 
 def test_limited_entropy_slope_is_negative_at_sigma_3():

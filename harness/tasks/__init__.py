@@ -76,6 +76,8 @@ _ENV_IDS = {
     "swimmer": "Swimmer", "halfcheetah": "HalfCheetah", "hopper": "Hopper",
     "walker2d": "Walker2d", "ant": "Ant", "humanoid": "Humanoid",
 }
+# TaskSpec.version of the tasks whose physics changed after their first results.
+_VERSIONS = {"humanoid": 2}  # 2: rllab's simple humanoid (1 was gymnasium's full humanoid)
 for _name, _cls in ENVS.items():
     _layout = rewards.layout(_name)
     _obs_dim = _layout["com_velocity"][1]
@@ -83,10 +85,11 @@ for _name, _cls in ENVS.items():
     register(
         TaskSpec(
             name=_name, env_id=f"slbo/{_ENV_IDS[_name]}-v0", obs_dim=_obs_dim,
-            act_dim={"swimmer": 2, "halfcheetah": 6, "hopper": 3, "walker2d": 6, "ant": 8, "humanoid": 17}[_name],
+            act_dim={"swimmer": 2, "halfcheetah": 6, "hopper": 3, "walker2d": 6, "ant": 8, "humanoid": 10}[_name],
             horizon=500, reward_fn=rewards.REWARDS[_name], termination_fn=rewards.TERMINATIONS[_name],
             obs_layout=_layout, description=f"rllab-style {_ENV_IDS[_name]}",
             control_dt=PHYSICS[_name].control_dt, differences=PHYSICS[_name].differences,
+            version=_VERSIONS.get(_name, 1),
         ),
         f"{_cls.__module__}:{_cls.__name__}",
     )

@@ -13,10 +13,10 @@ from typing import Callable
 
 import torch
 
-# (nq, nv) of gymnasium's models; the observation is qpos, qvel, [rotation 9], COM pos 3, COM vel 3.
+# (nq, nv) of the models (Humanoid: rllab's simple humanoid); the observation is qpos, qvel, [rotation 9], COM pos 3, COM vel 3.
 SIZES = {
     "swimmer": (5, 5), "halfcheetah": (9, 9), "hopper": (6, 6),
-    "walker2d": (9, 9), "ant": (15, 14), "humanoid": (24, 23),
+    "walker2d": (9, 9), "ant": (15, 14), "humanoid": (17, 16),
 }
 
 

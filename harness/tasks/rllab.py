@@ -18,12 +18,15 @@ from __future__ import annotations
 import dataclasses
 import os
 import warnings
+from typing import Callable
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from gymnasium.utils import EzPickle
+
+from harness.tasks import simple_humanoid
 
 ASSETS = os.path.join(os.path.dirname(gym.__file__), "envs", "mujoco", "assets")
 
@@ -42,6 +45,8 @@ class TaskPhysics:
     warmstart: bool = True  # rllab's Swimmer has <flag warmstart="disable"/>
     armature: float | None = None  # every joint's armature (None: the model's own)
     solimp: tuple[float, ...] | None = None  # every geom's solimp (None: the model's own)
+    # edits the model's structure first (Humanoid: gymnasium's full humanoid into rllab's simple one)
+    edit: Callable[[mujoco.MjSpec], None] | None = None
     differences: str = ""
 
     @property
@@ -78,9 +83,10 @@ PHYSICS: dict[str, TaskPhysics] = {
         solimp=(0.8, 0.8, 0.01, 0.5, 2.0),  # rllab's default geom solimp ".8 .8 .01" (gymnasium: MuJoCo's)
     ),
     "humanoid": TaskPhysics(
-        "humanoid.xml", 0.01, "rk4", 1,
-        differences="gymnasium's full humanoid (24 qpos, 23 qvel, 17 actuators) instead of "
-        "rllab's simple humanoid (17 qpos, 16 qvel, 10 actuators); observation 53, not 39",
+        "humanoid.xml", 0.01, "rk4", 1, edit=simple_humanoid.to_simple_humanoid,
+        torques=simple_humanoid.TORQUES,  # hips and knees 100, shoulders 20 (gymnasium: ±0.4 × gear 25-300)
+        differences="rllab's simple humanoid rebuilt from gymnasium's full one (harness/tasks/simple_humanoid.py); "
+        "joints keep gymnasium's names (hip_x, hip_y for rllab's hip1, hip3)",
     ),
 }
 
@@ -89,6 +95,8 @@ _INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtInte
 
 def apply_rllab_physics(spec: mujoco.MjSpec, physics: TaskPhysics) -> None:
     """Set rllab's simulation settings and model parameters on gymnasium's model before compiling."""
+    if physics.edit is not None:
+        physics.edit(spec)
     spec.option.timestep = physics.timestep
     spec.option.integrator = _INTEGRATORS[physics.integrator]
     if physics.iterations is not None:
