@@ -263,7 +263,8 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
     for note in notes:
         click.echo(f"harness: note: {note}", err=True)
     todo, done, conflicts = executor.plan(specs, out_path)
-    hours = estimate_seconds(todo) / 3600
+    resumed = {s.run_name: executor.samples_done(s, out_path) for s in todo}
+    hours = estimate_seconds(todo, resumed) / 3600
     if hours >= 0.05:  # a grid of minutes needs no estimate
         click.echo(f"{len(todo)} run(s) to run: estimated {hours:.1f} core-hours at the measured speeds, "
                    f"about {hours / max(workers, 1):.1f} h on {workers} worker(s)")
@@ -271,9 +272,13 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
         fail("not started (pass --yes to start without asking)")
     if dry_run:
         marks = {s.run_name: "skip (finished)" for s in done}
+        marks.update({s.run_name: f"resume ({resumed[s.run_name]:,} of {s.budget:,} done)" for s in todo
+                      if resumed[s.run_name]})
+        marks.update({s.run_name: "run (unfinished one, other settings: kept aside)" for s in todo
+                      if executor.begun_with_other_settings(s, out_path)})
         marks.update({s.run_name: "CONFLICT (finished with other settings)" for s, _ in conflicts})
         for s in specs:
-            click.echo(f"{marks.get(s.run_name, 'run'):<40} {out_path / s.run_name}")
+            click.echo(f"{marks.get(s.run_name, 'run'):<48} {out_path / s.run_name}")
         click.echo(f"{len(specs)} runs: {len(todo)} to run, {len(done)} finished, {len(conflicts)} conflicting")
         return
     if conflicts and not force:

@@ -89,6 +89,22 @@ def plan(specs: list[RunSpec], out: Path) -> tuple[list[RunSpec], list[RunSpec],
     return todo, done, conflicts
 
 
+def samples_done(spec: RunSpec, out: Path) -> int:
+    """Samples an unfinished run of these very settings has behind it: its checkpoint resumes there."""
+    run_dir = out / spec.run_name
+    status = results.read_status(run_dir)
+    if not status or status.get("hash") != spec.result_hash() or not (run_dir / results.CHECKPOINT).exists():
+        return 0
+    steps = status.get("checkpoint_steps", status.get("steps"))  # runs before checkpoint_steps: steps
+    return max(steps or 0, 0)
+
+
+def begun_with_other_settings(spec: RunSpec, out: Path) -> bool:
+    """An unfinished run in this run's directory with another result hash (kept aside when it starts)."""
+    status = results.read_status(out / spec.run_name)
+    return bool(status) and status.get("state") != "finished" and status.get("hash") not in (None, spec.result_hash())
+
+
 def set_aside(run_dir: Path) -> Path:
     """Keep a finished run that --force replaces: rename it, never delete it."""
     target = run_dir.with_name(f"{run_dir.name}.replaced-{time.strftime('%Y%m%d-%H%M%S')}")

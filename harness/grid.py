@@ -322,9 +322,11 @@ def keep_legacy_names(specs: list[RunSpec], out: Path) -> tuple[list[RunSpec], i
     return kept, n
 
 
-def estimate_seconds(specs: list[RunSpec]) -> float:
-    """Core-seconds the runs need at the measured speeds (unknown algorithms: 1 ms a sample)."""
-    return sum(s.budget * SECONDS_PER_SAMPLE.get(s.algo, 1e-3) for s in specs)
+def estimate_seconds(specs: list[RunSpec], done: dict[str, int] | None = None) -> float:
+    """Core-seconds the runs need at the measured speeds (unknown algorithms: 1 ms a sample); `done`
+    (run name -> samples) is what interrupted runs have behind them and resume from."""
+    done = done or {}
+    return sum(max(s.budget - done.get(s.run_name, 0), 0) * SECONDS_PER_SAMPLE.get(s.algo, 1e-3) for s in specs)
 
 
 def relative_cost(spec: RunSpec) -> float:

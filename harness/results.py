@@ -129,7 +129,7 @@ STATUS_TYPES: dict[str, tuple[type, ...]] = {
     "last_return": _NUMBER + (type(None),), "last_det_return": _NUMBER + (type(None),),
     "wall_time": _NUMBER + (type(None),), "started": _NUMBER, "updated": _NUMBER,
     "samples_per_second": _NUMBER + (type(None),), "hash": (str,), "host": _OPTIONAL_STR,
-    "error": _OPTIONAL_STR, "traceback": _OPTIONAL_STR, "eval_sha256": (str,),
+    "error": _OPTIONAL_STR, "traceback": _OPTIONAL_STR, "eval_sha256": (str,), "checkpoint_steps": (int,),
 }
 
 

@@ -152,6 +152,8 @@ def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True) -> 
             # Another `harness run` finished it between our plan and our lock.
             return {"run": spec.run_name, "state": "finished", "last_return": status.get("last_return", float("nan")),
                     "wall_time": status.get("wall_time", 0.0), "steps": status.get("steps"), "already": True}
+        if status and status.get("hash") not in (None, spec.result_hash()):
+            notes += _set_aside_other_settings(run_dir, status)
         return _execute_locked(spec, run_dir, in_worker, notes)
     except results.UnsafeFile as e:
         reason = f"{e.filename} {e.strerror}"
@@ -179,6 +181,18 @@ def _set_aside_unknown(run_dir: Path, problem: str) -> list[str]:
                 kept.append(results.set_aside(run_dir / name).name)
     return [f"status.json was unusable ({problem}); treated as unknown and run again, keeping "
             + ", ".join(kept)]
+
+
+def _set_aside_other_settings(run_dir: Path, status: dict[str, Any]) -> list[str]:
+    """An unfinished run begun with other settings or an older task version (another result hash)
+    cannot be resumed: keep its files under other names, so that starting this one loses none of
+    its partial results."""
+    names = (results.STATUS, results.CONFIG, results.CHECKPOINT, results.EVAL_CSV, results.DIAGNOSTICS_CSV,
+             results.LOG)
+    tag = f"hash-{status.get('hash')}"
+    kept = [results.set_aside(run_dir / name, tag).name for name in names if (run_dir / name).exists()]
+    return [f"an unfinished run with other settings (result hash {status.get('hash')}, "
+            f"{status.get('steps', '?')} samples) was here; the run starts over, keeping " + ", ".join(kept)]
 
 
 def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[str]) -> dict[str, Any]:
@@ -325,12 +339,13 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
                                     f"{ckpt[f'{key}_rows']}; restore the file, or delete checkpoint.pt to start over")
                 appender.keep_first(ckpt[f"{key}_rows"])
         start = time.time() - ckpt["wall_time"]
-        results.write_status(run_dir, "running", steps=algo.samples)
+        results.write_status(run_dir, "running", steps=algo.samples, checkpoint_steps=algo.samples)
         print(f"run {spec.run_name}: resumed from its checkpoint at {algo.samples} samples", file=log)
     else:
         evals.keep_first(0)
         diagnostics.keep_first(0)
         start = time.time()
+        results.write_status(run_dir, "running", checkpoint_steps=0)
         print(f"run {spec.run_name}: {spec.algo} on {spec.task}, seed {spec.seed}, {spec.budget} samples", file=log)
     for n in notes:
         print(f"note: {n}", file=log)
@@ -360,6 +375,7 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
         save_checkpoint(run_dir, {"hash": spec.result_hash(), "algo": state, "eval_rows": evals.rows_written,
                                   "diagnostics_rows": diagnostics.rows_written, "wall_time": time.time() - start,
                                   "eval_csv": evals.snapshot(), "diagnostics_csv": diagnostics.snapshot()})
+        results.write_status(run_dir, "running", checkpoint_steps=algo.samples)  # where a resume starts
 
     last = evaluate_now() if not ckpt else float("nan")
     while algo.samples < spec.budget:

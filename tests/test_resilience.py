@@ -140,3 +140,50 @@ def test_ctrl_c_marks_runs_interrupted_and_the_rerun_resumes(tmp_path):
     assert resumed.returncode == 0
     for seed in (0, 1):
         assert "resumed from its checkpoint" in (tmp_path / f"point/trpo/seed{seed}/run.log").read_text()
+
+
+def _interrupt(run_dir: Path, steps: int) -> None:
+    """Make a finished run look like one stopped at `steps` with its checkpoint (as SIGKILL leaves it)."""
+    status = json.loads((run_dir / "status.json").read_text())
+    status.update(state="running", steps=steps, checkpoint_steps=steps, pid=None)
+    (run_dir / "status.json").write_text(json.dumps(status))
+    (run_dir / "checkpoint.pt").write_bytes(b"")
+
+
+def test_an_unfinished_run_with_other_settings_is_kept_aside_not_overwritten(tmp_path):
+    # The budget is in the result hash but not in the run's directory name (a task version is alike).
+    base = ["run", "--algos", "random", "--envs", "point", "--eval-every", "500", "--eval-episodes", "2",
+            "--executor", "serial", "--out", str(tmp_path)]
+    assert subprocess.run(_cli(*base, "--steps", "1500"), capture_output=True).returncode == 0
+    run_dir = tmp_path / "point/random/seed0"
+    old_rows = _eval_rows(run_dir / "eval.csv")
+    _interrupt(run_dir, 1000)
+    plan = subprocess.run(_cli(*base, "--steps", "1500", "--dry-run"), capture_output=True, text=True).stdout
+    assert "resume (1,000 of 1,500 done)" in plan  # the same settings resume from the checkpoint
+    plan = subprocess.run(_cli(*base, "--steps", "1000", "--dry-run"), capture_output=True, text=True).stdout
+    assert "other settings: kept aside" in plan
+    rerun = subprocess.run(_cli(*base, "--steps", "1000"), capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stderr
+    assert "with other settings" in (run_dir / "run.log").read_text()
+    (kept,) = run_dir.glob("eval.csv.hash-*")
+    assert _eval_rows(kept) == old_rows  # the partial run's results, intact
+    assert [r["steps"] for r in _eval_rows(run_dir / "eval.csv")] == ["0", "500", "1000"]
+    assert list(run_dir.glob("checkpoint.pt.hash-*")) and list(run_dir.glob("status.json.hash-*"))
+
+
+def test_the_estimate_leaves_out_what_interrupted_runs_have_done(tmp_path):
+    from harness import executor
+    from harness.grid import SECONDS_PER_SAMPLE, RunSpec, estimate_seconds
+
+    spec = RunSpec("slbo", "point", 0, 100_000, (), 10_000, 10)
+    run_dir = tmp_path / spec.run_name
+    run_dir.mkdir(parents=True)
+    (run_dir / "status.json").write_text(json.dumps({"state": "interrupted", "hash": spec.result_hash(),
+                                                      "steps": 50_000, "checkpoint_steps": 40_000}))
+    assert executor.samples_done(spec, tmp_path) == 0  # no checkpoint: it starts over
+    (run_dir / "checkpoint.pt").write_bytes(b"")
+    assert executor.samples_done(spec, tmp_path) == 40_000  # where the checkpoint resumes, not the last eval
+    done = {spec.run_name: executor.samples_done(spec, tmp_path)}
+    assert estimate_seconds([spec], done) == pytest.approx(60_000 * SECONDS_PER_SAMPLE["slbo"])
+    other = RunSpec("slbo", "point", 0, 200_000, (), 10_000, 10)  # same directory, another hash
+    assert executor.samples_done(other, tmp_path) == 0 and executor.begun_with_other_settings(other, tmp_path)
