@@ -73,12 +73,18 @@ def read_eval(path: Path) -> tuple[pd.DataFrame | None, str | None]:
     return df.assign(run_dir=str(run_dir)), None
 
 
-def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None = None) -> pd.DataFrame:
+SUPERSEDED = " (superseded)"
+
+
+def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None = None,
+               superseded: Callable[[Path], str | None] | None = None) -> pd.DataFrame:
     """Every evaluation row below `dirs`, one tidy frame, with `label` and `run_dir` columns.
 
     The same run (task, algo, variant, seed) found in several directories is kept once: the copy
     that reached the most steps. A run whose eval.csv is damaged is skipped, and `on_skip` hears
-    which and why."""
+    which and why. `superseded(run_dir)` (the CLI passes `harness.grid.superseded`) says why a run
+    was made by code that has since changed what it computes; such runs keep their rows under the
+    label "<label> (superseded)", never pooled with today's, and `on_skip` hears how many."""
     frames = []
     for d in map(Path, dirs):
         if not d.is_dir():
@@ -91,15 +97,21 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
             if problem and on_skip:
                 on_skip(f"skipped {p.parent}: {problem}")
             if df is not None and not df.empty:
-                found.append(df)
+                found.append(df.assign(superseded=bool(superseded and superseded(p.parent))))
         if not found:
             raise NoResults(f"no results in {d} (expected run directories holding {results.EVAL_CSV})")
+        old = [f for f in found if f["superseded"].iat[0]]
+        if old and on_skip:
+            why = superseded(Path(old[0]["run_dir"].iat[0]))
+            on_skip(f"{len(old)} run(s) below {d} are labelled{SUPERSEDED}: {why} (e.g. {old[0]['run_dir'].iat[0]})")
         frames += found
     df = pd.concat(frames, ignore_index=True)
     df["variant"] = df["variant"].fillna("").astype(str)
-    df["label"] = [label(a, v) for a, v in zip(df["algo"], df["variant"])]
-    last = df.groupby(RUN_KEYS + ["run_dir"])["steps"].max().reset_index()
-    keep = last.sort_values("steps").groupby(RUN_KEYS).tail(1)["run_dir"]
+    df["label"] = [label(a, v) + (SUPERSEDED if old else "")
+                   for a, v, old in zip(df["algo"], df["variant"], df["superseded"])]
+    keys = RUN_KEYS + ["superseded"]
+    last = df.groupby(keys + ["run_dir"])["steps"].max().reset_index()
+    keep = last.sort_values("steps").groupby(keys).tail(1)["run_dir"]
     return df[df["run_dir"].isin(set(keep))].sort_values(RUN_KEYS + ["steps"]).reset_index(drop=True)
 
 

@@ -15,7 +15,7 @@ import click
 
 import algos
 from harness import results, tasks
-from harness.grid import MAX_SEED, GridError, build_grid, keep_legacy_names, parse_count, parse_overrides
+from harness.grid import MAX_SEED, GridError, build_grid, keep_legacy_names, parse_count, parse_overrides, superseded
 
 
 def fail(message: str) -> typing.NoReturn:
@@ -389,7 +389,7 @@ def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_epi
         if failed:
             click.echo(f"{len(failed)} run(s) failed; the figure shows the others", err=True)
     try:
-        df = analysis.load_evals([folder], warn)
+        df = analysis.load_evals([folder], warn, superseded)
     except analysis.NoResults as e:
         fail(str(e))
     df = df[~df["run_dir"].str.contains("/reference/")]
@@ -397,7 +397,7 @@ def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_epi
     df = df[df["label"].isin(names)].assign(label=lambda d: d["label"].map(names))
     reference = None
     if spec.reference and (folder / "reference").is_dir():
-        ref = analysis.load_evals([folder / "reference"], warn)
+        ref = analysis.load_evals([folder / "reference"], warn, superseded)
         column = analysis.MODES[mode]
         final = ref.sort_values("steps").groupby(analysis.RUN_KEYS).tail(1)
         reference = final.groupby("task")[column].mean().to_dict()
@@ -434,7 +434,7 @@ def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None
                 except ValueError:
                     fail(f"--reach {item!r} must be TASK=RETURN, e.g. halfcheetah=1000")
         out_dir = _writable_dir(out or directories[0], "--out")
-        tables = compare.compare(list(directories), budgets, mode, reference, reach, warn)
+        tables = compare.compare(list(directories), budgets, mode, reference, reach, warn, superseded)
     except (GridError, compare.NoResults) as e:
         fail(str(e))
     click.echo(compare.format_terminal(tables))
@@ -456,7 +456,7 @@ def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode) -> N
 
     _writable_file(out_stem, "--out")
     try:
-        df = analysis.load_evals(list(directories), warn)
+        df = analysis.load_evals(list(directories), warn, superseded)
     except analysis.NoResults as e:
         fail(str(e))
     for column, text, name in (("task", env_text, "--envs"), ("algo", algo_text, "--algos")):
@@ -482,7 +482,7 @@ def collect_cmd(directory, output) -> None:
 
     path = _writable_file(output or str(Path(directory) / "evaluations.csv"), "--output")
     try:
-        df = analysis.load_evals([directory], warn)
+        df = analysis.load_evals([directory], warn, superseded)
     except analysis.NoResults as e:
         fail(str(e))
     df.drop(columns=["label"]).to_csv(path, index=False)

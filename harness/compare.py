@@ -86,8 +86,9 @@ def reach_table(df: pd.DataFrame, column: str, thresholds: dict[str, float]) -> 
 
 
 def compare(dirs: list[str], budgets: list[int] | None, mode: str, reference: str,
-            reach: dict[str, float] | None, on_skip: Callable[[str], None] | None = None) -> dict[str, pd.DataFrame | str]:
-    df = analysis.load_evals(dirs, on_skip)
+            reach: dict[str, float] | None, on_skip: Callable[[str], None] | None = None,
+            superseded: Callable[[Path], str | None] | None = None) -> dict[str, pd.DataFrame | str]:
+    df = analysis.load_evals(dirs, on_skip, superseded)
     column = analysis.MODES[mode]
     reached = int(df["steps"].max())
     if budgets:

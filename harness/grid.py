@@ -333,3 +333,39 @@ def relative_cost(spec: RunSpec) -> float:
     """Rough cost for scheduling the longest runs first."""
     per_sample = SECONDS_PER_SAMPLE.get(spec.algo, 1e-3)
     return spec.budget * per_sample * (1 + tasks.get_task(spec.task).obs_dim / 100)
+
+
+
+def superseded(run_dir: Path) -> str | None:
+    """Why a run's result no longer stands for what today's code computes, or None.
+
+    A run records its result hash in config.json. When the hash its spec gives today differs only
+    by an older settings schema or an older version of its task (e.g. humanoid 1, the full humanoid),
+    the code has since changed what those settings compute: the run belongs to an older algorithm
+    or task. Runs that cannot be judged give None: no config.json, an algorithm or task not
+    registered here (a plugin not loaded), or a hash of the format before SETTINGS_SCHEMA 2 (those
+    runs' READMEs say what they are)."""
+    try:
+        config = json.loads((run_dir / "config.json").read_text())
+        recorded = config["hash"]
+        spec = RunSpec.from_dict(config["spec"])
+        if spec.algo not in algos.names() or spec.task not in tasks.names():
+            return None
+        key = spec.result_key()
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+    def digest(k: dict[str, Any]) -> str:
+        return hashlib.sha256(json.dumps(k, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    if digest(key) == recorded:
+        return None
+    version = key.pop("task_version", 1)
+    for schema in range(SETTINGS_SCHEMA, 1, -1):
+        for old_version in range(version, 0, -1):
+            old = {**key, "schema": schema} | ({"task_version": old_version} if old_version != 1 else {})
+            if (schema, old_version) != (SETTINGS_SCHEMA, version) and digest(old) == recorded:
+                what = ([f"settings schema {schema} (today {SETTINGS_SCHEMA})"] if schema != SETTINGS_SCHEMA else []) + \
+                       ([f"{spec.task} version {old_version} (today {version})"] if old_version != version else [])
+                return "made by older code: " + ", ".join(what)
+    return None

@@ -166,3 +166,39 @@ def test_compare_says_why_when_the_reference_has_no_runs(synthetic):
         assert isinstance(tables[name], str) and "no `mb-trpo` runs" in tables[name], tables[name]
         assert "random, sac" in tables[name] and "trpo" in tables[name]  # the labels that are there
     assert not isinstance(tables["returns"], str) and len(tables["returns"])
+
+
+def _config(run: Path, spec, recorded: str) -> None:
+    import json
+
+    (run / "config.json").write_text(json.dumps({"spec": spec.to_dict(), "hash": recorded}))
+
+
+def test_runs_of_an_older_task_version_are_labelled_superseded_not_pooled(tmp_path):
+    # humanoid became rllab's simple humanoid (version 2): a run of version 1 is another task.
+    import hashlib
+    import json
+
+    from harness.grid import RunSpec, superseded
+
+    root = tmp_path / "r"
+    for seed, version in ((0, 1), (1, 2)):
+        write_run(root, "humanoid", "trpo", seed, [0, 5000], [10.0, 100.0 * version])
+        spec = RunSpec("trpo", "humanoid", seed, 5000, (), 5000, 5)
+        key = spec.result_key()
+        assert key.pop("task_version") == 2
+        v1 = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        _config(root / "humanoid/trpo" / f"seed{seed}", spec, v1 if version == 1 else spec.result_hash())
+    assert "humanoid version 1 (today 2)" in superseded(root / "humanoid/trpo/seed0")
+    assert superseded(root / "humanoid/trpo/seed1") is None
+    _config(root / "humanoid/trpo/seed1", RunSpec("trpo", "humanoid", 1, 5000, (), 5000, 5), "0123456789abcdef")
+    assert superseded(root / "humanoid/trpo/seed1") is None  # a hash it cannot explain: not judged
+    _config(root / "humanoid/trpo/seed1", RunSpec("trpo", "humanoid", 1, 5000, (), 5000, 5),
+            RunSpec("trpo", "humanoid", 1, 5000, (), 5000, 5).result_hash())
+
+    r = CliRunner().invoke(main, ["compare", str(root), "--out", str(tmp_path / "cmp")])
+    assert r.exit_code == 0, r.output
+    assert "1 run(s) below" in r.output and "labelled (superseded)" in r.output
+    returns = pd.read_csv(tmp_path / "cmp" / "compare_returns.csv").set_index("algorithm")
+    assert returns.loc["trpo", "mean"] == 200.0 and returns.loc["trpo", "seeds"] == 1  # not pooled
+    assert returns.loc["trpo (superseded)", "mean"] == 100.0
