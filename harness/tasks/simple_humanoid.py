@@ -103,7 +103,7 @@ def to_simple_humanoid(spec: mujoco.MjSpec) -> None:
         if joint.type == mujoco.mjtJoint.mjJNT_HINGE:
             joint.armature, joint.margin = 1.0, 0.01
             joint.damping = [1.0, 0.0, 0.0]  # MuJoCo 4: linear, then higher-order coefficients
-    for rllab_name, (name, axis, limits, stiffness) in JOINTS.items():
+    for name, axis, limits, stiffness in JOINTS.values():
         joint = spec.joint(name)
         joint.axis, joint.range, joint.stiffness = list(axis), list(limits), [stiffness, 0.0, 0.0]
         if name.endswith("knee"):
