@@ -127,7 +127,9 @@ class Progress:
         self.start = time.time()
         self.last = self.start
         self.finished: dict[str, dict[str, Any]] = {}
-        self.initial = self._steps()  # samples of resumed runs: not counted in samples/s
+        # samples of resumed runs at the start: not counted in samples/s
+        self.at_start = {s.run_name: self._status_steps(s) for s in specs}
+        self.initial = sum(self.at_start.values())
         self.bar = None
         if self.live and specs:
             from tqdm import tqdm
@@ -156,14 +158,26 @@ class Progress:
         else:
             self.say(f"{summary['state']} {summary['run']}: {summary.get('error')}")
 
-    def _steps(self) -> int:
+    def _status_steps(self, spec: RunSpec) -> int:
+        return (results.read_status(self.out / spec.run_name) or {}).get("steps", 0) or 0
+
+    def _elsewhere(self, spec: RunSpec) -> bool:
+        """Finished or being run by another process: its samples are not this grid's work."""
+        done = self.finished.get(spec.run_name)
+        return bool(done) and (done["state"] == "busy" or bool(done.get("already")))
+
+    def _steps(self, ours: bool = False) -> int:
         steps = 0
         for s in self.specs:
+            if ours and self._elsewhere(s):
+                continue
             done = self.finished.get(s.run_name)
             if done and done["state"] == "finished":
                 steps += s.budget
             elif not done:
-                steps += (results.read_status(self.out / s.run_name) or {}).get("steps", 0) or 0
+                steps += self._status_steps(s)
+            else:  # failed, or busy elsewhere: what it had when this grid began
+                steps += self.at_start[s.run_name]
         return steps
 
     def tick(self, running: int, force: bool = False) -> None:
@@ -179,8 +193,11 @@ class Progress:
             self.bar.set_postfix_str(counts, refresh=False)
             self.bar.update(max(steps, self.initial) - self.bar.n)
             return
-        rate = (steps - self.initial) / max(now - self.start, 1e-9)
-        eta = (self.total - steps) / rate if rate > 0 else float("inf")
+        # the rate and the ETA count only the samples this grid makes itself
+        made = self._steps(ours=True) - sum(self.at_start[s.run_name] for s in self.specs if not self._elsewhere(s))
+        rate = made / max(now - self.start, 1e-9)
+        left = sum(s.budget - self._status_steps(s) for s in self.specs if s.run_name not in self.finished)
+        eta = left / rate if rate > 0 else float("inf")
         eta_text = f"{eta / 60:.1f} min" if eta != float("inf") else "?"
         self.echo(f"[{counts}] {rate:,.0f} samples/s, ETA {eta_text}")
 
