@@ -288,7 +288,9 @@ class _StageDiagnostics:
             surrogate_improvement=mean("surrogate_improvement"), steps_accepted=mean("step_accepted"),
             value_loss=last.get("value_loss", float("nan")), imagined_return=mean("imagined_return"),
             # fraction of steps that end an episode: imagined (termination function on the model's
-            # predictions, or a non-finite one) against the stage's real data
+            # predictions, or a non-finite one) against the stage's real data, which was collected
+            # with OU noise on top of the sampled action (imagined rollouts have no OU noise), so a
+            # noisier policy: the real rate runs higher than the imagined one for that reason alone
             imagined_terminals=mean("imagined_terminals"),
             real_terminals=getattr(algo, "_real_terminal_rate", float("nan")),
             entropy_coef=entropy_coef,
