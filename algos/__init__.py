@@ -31,7 +31,7 @@ REGISTRY: dict[str, tuple[str, str, dict[str, Any]]] = {
 # entry runs its defaults under that preset.
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "tiny": {
-        "trpo": {"samples_per_update": 250},
+        "trpo": {"samples_per_update": 250, "n_envs": 1},
         "sac": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32]},
         # the toy point task has no SAC-paper reward scale; 5 as for the MuJoCo tasks
         "sac-v1": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32], "reward_scale": 5.0},

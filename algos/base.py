@@ -71,6 +71,14 @@ class Algorithm(ABC):
     # act(obs, deterministic=True) repeats itself (False only for a policy that is random by design)
     deterministic_act: ClassVar[bool] = True
 
+    @classmethod
+    def result_version(cls, task: str) -> int:
+        """The version of what this algorithm's code computes on `task`. Raise it (for the tasks it
+        affects) when a code change, not a setting, changes the results that runs made before it
+        hold; from 2 on it is part of the runs' result hash, so those runs stop counting as today's
+        and are reported as made by older code. 1 leaves every earlier hash as it was."""
+        return 1
+
     def __init__(self, task: Task, settings: Settings, seed: int, device: str = "cpu") -> None:
         settings.validate()
         if self.needs_reward_fn and task.reward_fn is None:

@@ -16,14 +16,21 @@ Humanoid, as the SAC paper lists). Per gradient step, on a minibatch from the re
 
 A time-out at the horizon is not a terminal: its target bootstraps from V'(s').
 
-Deliberate differences from the SAC authors' code (haarnoja/sac): the first `learning_starts`
-(5,000) steps take uniform random actions, as for `sac` (their sampler used the initial policy);
-no L2 regulariser (1e-3) on the policy's pre-tanh mean and log-std.
+The swimmer's scale, 25, is the SAC authors' code's for rllab's swimmer, the task we run
+(haarnoja/sac, examples/variants.py, `swimmer-rllab`; the SAC paper lists none). Humanoid keeps the
+paper's 20: the code's 10 is for rllab's full 21-DoF humanoid, not the simple one. A task outside
+the table needs `reward_scale` set explicitly.
 
-The swimmer has no SAC-paper reward scale; ours is 50 (`REWARD_SCALE`): its per-step rewards are
-about a tenth of HalfCheetah's (v ~ 0.1-0.7 against 3-6), so 10 x 5 keeps the ratio of reward to
-entropy bonus that the SAC paper tuned for the other locomotion tasks. A task outside the table
-needs `reward_scale` set explicitly.
+Deliberate differences from the SAC authors' code (haarnoja/sac), each a setting:
+- warm-up (`learning_starts`): 5,000 uniform random steps, then one update per step, as for `sac`.
+  Their code explores uniformly for 1,000 steps (10,000 on halfcheetah and ant) and starts updating
+  once the buffer holds 1,000, during the uniform phase too. Only the first evaluations see this.
+- update order (`update_order`, critic-then-actor only): the SAC paper's Algorithm 1 (V and Q
+  steps, then the policy step against the updated Qs). Their code runs the five training ops in
+  one session call from the same parameters; for `sac` that order learned about half as fast
+  early on (algos/sac.py), so ours is the stronger, paper-text baseline.
+- the policy loss uses min(Q1, Q2), as the paper writes it; their code uses Q1 alone.
+- no L2 regulariser (1e-3) on the policy's pre-tanh mean and log-std.
 """
 
 from __future__ import annotations
@@ -38,9 +45,9 @@ from algos.base import AlgorithmError, Task, field
 from algos.replay import Batch
 from algos.sac import SAC, SACSettings, TwinQ
 
-# The SAC paper's reward scales (Appendix D, Table 2); swimmer is our choice (module docstring).
+# The SAC paper's reward scales (Appendix D, Table 2); swimmer's is the SAC code's (module docstring).
 REWARD_SCALE: dict[str, float] = {
-    "hopper": 5.0, "walker2d": 5.0, "halfcheetah": 5.0, "ant": 5.0, "humanoid": 20.0, "swimmer": 50.0,
+    "hopper": 5.0, "walker2d": 5.0, "halfcheetah": 5.0, "ant": 5.0, "humanoid": 20.0, "swimmer": 25.0,
 }
 
 
@@ -63,7 +70,7 @@ class SACv1Settings(SACSettings):
     init_alpha: float = field(1.0, "the fixed temperature; 1 with the reward scale as the SAC paper writes it")
     reward_scale: float | None = field(
         None, "rewards are multiplied by this in the Q target; None means the per-task table REWARD_SCALE "
-        "(5: hopper, walker2d, halfcheetah, ant; 20: humanoid; 50: swimmer, our choice)",
+        "(5: hopper, walker2d, halfcheetah, ant; 20: humanoid; 25: swimmer, the SAC code's)",
     )
     value_hidden: list[int] = field([256, 256], "hidden layer sizes of the value network V (and its target)")
 
@@ -82,6 +89,11 @@ class SACv1(SAC):
 
     name = "sac-v1"
     Settings = SACv1Settings
+
+    @classmethod
+    def result_version(cls, task: str) -> int:
+        """2 on swimmer: its reward scale became the SAC code's 25 (it was 50, our choice)."""
+        return 2 if task == "swimmer" else 1
 
     def __init__(self, task: Task, settings: SACv1Settings, seed: int, device: str = "cpu") -> None:
         if settings.reward_scale is None and task.name not in REWARD_SCALE:

@@ -1,11 +1,24 @@
 """Model-free TRPO (Schulman et al. 2015) with the SLBO paper's settings: every 4000 real samples,
 one TRPO update (GAE, natural-gradient step under a KL trust region, value fit).
 
-Data collection runs one env without interruption: an episode may span updates (the batch's last
-transition is then bootstrapped like a time-out) and `learn` calls (the partial batch is kept).
+The batch is the reference's (its MF mode: 8 envs x 500 steps, all reset before every update):
+`n_envs` columns of samples_per_update / n_envs steps, each from a fresh reset. An episode that
+ends inside a column is followed by a new one; a column's last step is a time-out (bootstrapped)
+and its unfinished episode does not go on, so no episode spans two updates. With one env, the columns
+run one after the other; the policy does not change within a batch, so the data are those of the
+reference's lockstep envs. `batch_layout = "continuous"` (the code's version 1) runs one env
+without interruption instead: an episode may span updates, its cut bootstrapped like a time-out.
+On tasks that never terminate early (swimmer, halfcheetah) a 500-step episode fills a column, so
+the two layouts give the same batches and the same results.
+
 Actions are sampled from the Gaussian policy and go to the env and into the batch unclipped, as in
 the reference (the env's affine map and MuJoCo's ctrlrange clamp bound the torque; the
 log-probabilities of the sampled actions are what the surrogate uses).
+
+The state normaliser is updated from every batch, before the update that uses it. The reference's
+MF mode updates it once per 20 updates (80k samples), from 10k extra OU-noised real steps per stage
+that it uses for nothing else and that its 8M does not count; here every real sample is counted
+and trained on.
 
 Checkpoints: `state_dict` holds the networks, the value fitter's Adam moments, the normaliser,
 every RNG (collection noise, acting noise, value-fit shuffling), the partial batch and the real
@@ -22,7 +35,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from algos.base import Algorithm, AlgorithmError, Task
+import dataclasses
+
+from algos.base import Algorithm, AlgorithmError, Task, field
 from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy
 from algos.common.trpo_step import TransitionBatch, TRPOSettings, trpo_update
@@ -30,11 +45,39 @@ from algos.common.value import ValueFunction, make_value_fitter
 from algos.env_state import get_env_state, set_env_state
 
 
+BATCH_LAYOUTS = ("columns", "continuous")
+# Tasks on which the two layouts make the same batches: no early termination, and episodes (500
+# steps; the toy point's 50) that fill the columns exactly.
+_NEVER_TERMINATE = ("swimmer", "halfcheetah", "point")
+
+
+@dataclasses.dataclass
+class ModelFreeTRPOSettings(TRPOSettings):
+    batch_layout: str = field(
+        "columns", "columns: n_envs columns from fresh resets per batch, as the reference; "
+        "continuous: one env runs on across updates (the code's version 1)")
+    n_envs: int = field(8, "columns per batch with batch_layout=columns (the reference: 8 envs x 500 steps)")
+
+    def validate(self) -> None:
+        super().validate()
+        if self.batch_layout not in BATCH_LAYOUTS:
+            raise AlgorithmError(f"batch_layout must be one of {BATCH_LAYOUTS}, not {self.batch_layout!r}")
+        if self.n_envs < 1 or self.samples_per_update % self.n_envs:
+            raise AlgorithmError(f"n_envs ({self.n_envs}) must be >= 1 and divide samples_per_update "
+                                 f"({self.samples_per_update}): a batch is n_envs columns of equal length")
+
+
 class TRPO(Algorithm):
     name = "trpo"
-    Settings = TRPOSettings
+    Settings = ModelFreeTRPOSettings
 
-    def __init__(self, task: Task, settings: TRPOSettings, seed: int, device: str = "cpu") -> None:
+    @classmethod
+    def result_version(cls, task: str) -> int:
+        """2: the reference's batch columns (session 8); the same results as 1 on tasks that never
+        terminate early."""
+        return 1 if task in _NEVER_TERMINATE else 2
+
+    def __init__(self, task: Task, settings: ModelFreeTRPOSettings, seed: int, device: str = "cpu") -> None:
         super().__init__(task, settings, seed, device)
         if self.device.type != "cpu":
             raise AlgorithmError("TRPO runs on the CPU (its networks are latency-bound, not FLOP-bound)")
@@ -64,6 +107,8 @@ class TRPO(Algorithm):
             "terminals": np.zeros(k, bool), "timeouts": np.zeros(k, bool),
         }
         self._n = 0
+        # steps left in the current column (batch_layout=columns); 0: the next step starts one
+        self._column_left = 0
         self._episode_return = 0.0
         self._episode_length = 0
         self._finished_returns: list[float] = []  # episodes completed since the last update
@@ -74,15 +119,24 @@ class TRPO(Algorithm):
         buf, env, k = self._buf, self.env, self.settings.samples_per_update
         obs_b, act_b, rew_b, next_b = buf["obs"], buf["actions"], buf["rewards"], buf["next_obs"]
         term_b, tout_b = buf["terminals"], buf["timeouts"]
+        columns = self.settings.batch_layout == "columns"
+        column = k // self.settings.n_envs
         for _ in range(n_samples):
+            if columns and self._column_left == 0:  # a column starts from a fresh reset
+                self._column_left = column
+                self._obs = None
             if self._obs is None:
                 self._obs, _ = env.reset(seed=self._first_reset_seed)
                 self._first_reset_seed = None
             action = self._actor.sample(self._obs, self.collect_rng)
             next_obs, reward, terminated, truncated, _ = env.step(action)
+            if columns:
+                self._column_left -= 1
+            # the column's end cuts its episode: bootstrapped like a time-out, not a finished episode
+            cut = columns and self._column_left == 0 and not (terminated or truncated)
             i = self._n
             obs_b[i], act_b[i], rew_b[i], next_b[i] = self._obs, action, reward, next_obs
-            term_b[i], tout_b[i] = terminated, truncated and not terminated
+            term_b[i], tout_b[i] = terminated, (truncated or cut) and not terminated
             self._n += 1
             self.samples += 1
             self._episode_return += float(reward)
@@ -90,6 +144,7 @@ class TRPO(Algorithm):
             if terminated or truncated:
                 self._finished_returns.append(self._episode_return)
                 self._finished_lengths.append(self._episode_length)
+            if terminated or truncated or cut:
                 self._episode_return, self._episode_length = 0.0, 0
                 self._obs = None
             else:
@@ -143,6 +198,7 @@ class TRPO(Algorithm):
             "episode_return": self._episode_return,
             "episode_length": self._episode_length,
             "first_reset_seed": self._first_reset_seed,
+            "column_left": self._column_left,
             "partial_batch": {key: torch.from_numpy(v[: self._n]) for key, v in self._buf.items()},
             "finished_returns": list(self._finished_returns),
             "finished_lengths": list(self._finished_lengths),
@@ -160,6 +216,7 @@ class TRPO(Algorithm):
         self.act_rng.bit_generator.state = state["act_rng"]
         set_env_state(self.env, state["env"])
         self._first_reset_seed = state["first_reset_seed"]
+        self._column_left = int(state.get("column_left", 0))  # absent: a checkpoint of version 1
         partial = state["partial_batch"]
         self._n = int(partial["obs"].shape[0])
         for key, value in partial.items():

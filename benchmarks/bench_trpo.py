@@ -24,7 +24,7 @@ import torch
 
 torch.set_num_threads(1)
 
-from algos.trpo import TRPO, TRPOSettings  # noqa: E402
+from algos.trpo import TRPO, ModelFreeTRPOSettings  # noqa: E402
 from algos.common.trpo_step import TransitionBatch, trpo_update  # noqa: E402
 from harness.runner import evaluate  # noqa: E402
 from harness.tasks import get_task  # noqa: E402
@@ -32,7 +32,7 @@ from harness.tasks import get_task  # noqa: E402
 
 def time_one_update(task_name: str, repeats: int = 10) -> list[float]:
     """Seconds per trpo_update on one real 4000-sample batch (collected by the initial policy)."""
-    algo = TRPO(get_task(task_name), TRPOSettings(samples_per_update=4001), seed=0)
+    algo = TRPO(get_task(task_name), ModelFreeTRPOSettings(samples_per_update=4001, n_envs=1), seed=0)
     algo.learn(4000)  # fills the partial batch without updating
     batch = TransitionBatch(**{k: torch.from_numpy(v[:4000].copy()) for k, v in algo._buf.items()})
     algo.normaliser.update(batch.obs)
@@ -45,7 +45,7 @@ def time_one_update(task_name: str, repeats: int = 10) -> list[float]:
 
 
 def ours_steps_per_second(task_name: str, samples: int) -> tuple[float, float]:
-    algo = TRPO(get_task(task_name), TRPOSettings(), seed=0)
+    algo = TRPO(get_task(task_name), ModelFreeTRPOSettings(), seed=0)
     start = time.perf_counter()
     algo.learn(samples)
     elapsed = time.perf_counter() - start
@@ -71,7 +71,7 @@ def sb3_steps_per_second(task_name: str, samples: int) -> float:
 def curves(task_names: list[str], seeds: int, points: list[int]) -> None:
     for task_name in task_names:
         for seed in range(seeds):
-            algo = TRPO(get_task(task_name), TRPOSettings(total_samples=points[-1]), seed=seed)
+            algo = TRPO(get_task(task_name), ModelFreeTRPOSettings(total_samples=points[-1]), seed=seed)
             row = []
             for target in points:
                 algo.learn(target - algo.samples)

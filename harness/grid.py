@@ -109,7 +109,7 @@ class RunSpec:
         """What determines the result (not threads: CPU results do not depend on them here): the
         settings that differ from the algorithm class's defaults, the settings schema's version
         (so that a new setting with a default leaves every finished run's key alone), and the
-        task's version once it has been raised."""
+        task's version and the algorithm's code version on it once they have been raised."""
         cls, settings = self.settings()
         defaults = dataclasses.asdict(cls.Settings())
         changed = {k: v for k, v in dataclasses.asdict(settings).items() if k not in defaults or defaults[k] != v}
@@ -121,6 +121,9 @@ class RunSpec:
         version = tasks.get_task(self.task).version
         if version != 1:  # a task changed since its first version: only its runs are affected
             key["task_version"] = version
+        algo_version = cls.result_version(self.task)
+        if algo_version != 1:  # the algorithm's code changed what it computes on this task
+            key["algo_version"] = algo_version
         return key
 
     def result_hash(self) -> str:
@@ -340,8 +343,9 @@ def superseded(run_dir: Path) -> str | None:
     """Why a run's result no longer stands for what today's code computes, or None.
 
     A run records its result hash in config.json. When the hash its spec gives today differs only
-    by an older settings schema or an older version of its task (e.g. humanoid 1, the full humanoid),
-    the code has since changed what those settings compute: the run belongs to an older algorithm
+    by an older settings schema, an older version of its task (e.g. humanoid 1, the full humanoid) or
+    an older code version of its algorithm on that task (`Algorithm.result_version`), the code has
+    since changed what those settings compute: the run belongs to an older algorithm
     or task. Runs that cannot be judged give None: no config.json, an algorithm or task not
     registered here (a plugin not loaded), or a hash of the format before SETTINGS_SCHEMA 2 (those
     runs' READMEs say what they are)."""
@@ -361,11 +365,17 @@ def superseded(run_dir: Path) -> str | None:
     if digest(key) == recorded:
         return None
     version = key.pop("task_version", 1)
-    for schema in range(SETTINGS_SCHEMA, 1, -1):
-        for old_version in range(version, 0, -1):
-            old = {**key, "schema": schema} | ({"task_version": old_version} if old_version != 1 else {})
-            if (schema, old_version) != (SETTINGS_SCHEMA, version) and digest(old) == recorded:
-                what = ([f"settings schema {schema} (today {SETTINGS_SCHEMA})"] if schema != SETTINGS_SCHEMA else []) + \
-                       ([f"{spec.task} version {old_version} (today {version})"] if old_version != version else [])
-                return "made by older code: " + ", ".join(what)
+    algo_version = key.pop("algo_version", 1)
+    for schema, old_version, old_algo in itertools.product(
+            range(SETTINGS_SCHEMA, 1, -1), range(version, 0, -1), range(algo_version, 0, -1)):
+        if (schema, old_version, old_algo) == (SETTINGS_SCHEMA, version, algo_version):
+            continue
+        old = {**key, "schema": schema} | ({"task_version": old_version} if old_version != 1 else {}) | \
+              ({"algo_version": old_algo} if old_algo != 1 else {})
+        if digest(old) == recorded:
+            what = ([f"settings schema {schema} (today {SETTINGS_SCHEMA})"] if schema != SETTINGS_SCHEMA else []) + \
+                   ([f"{spec.task} version {old_version} (today {version})"] if old_version != version else []) + \
+                   ([f"{spec.algo}'s code version {old_algo} on {spec.task} (today {algo_version})"]
+                    if old_algo != algo_version else [])
+            return "made by older code: " + ", ".join(what)
     return None

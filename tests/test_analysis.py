@@ -202,3 +202,24 @@ def test_runs_of_an_older_task_version_are_labelled_superseded_not_pooled(tmp_pa
     returns = pd.read_csv(tmp_path / "cmp" / "compare_returns.csv").set_index("algorithm")
     assert returns.loc["trpo", "mean"] == 200.0 and returns.loc["trpo", "seeds"] == 1  # not pooled
     assert returns.loc["trpo (superseded)", "mean"] == 100.0
+
+
+def test_runs_of_an_older_algorithm_code_version_are_labelled_superseded(tmp_path):
+    # TRPO's batches became the reference's columns (version 2) where episodes end early; on
+    # halfcheetah the batches, and so its runs, are the same as before.
+    import hashlib
+    import json
+
+    from harness.grid import RunSpec, superseded
+
+    assert "algo_version" not in RunSpec("trpo", "halfcheetah", 0, 5000, (), 5000, 5).result_key()
+    spec = RunSpec("trpo", "walker2d", 0, 5000, (), 5000, 5)
+    key = spec.result_key()
+    assert key.pop("algo_version") == 2
+    v1 = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    root = tmp_path / "r"
+    write_run(root, "walker2d", "trpo", 0, [0, 5000], [10.0, 100.0])
+    _config(root / "walker2d/trpo/seed0", spec, v1)
+    assert "trpo's code version 1 on walker2d (today 2)" in superseded(root / "walker2d/trpo/seed0")
+    _config(root / "walker2d/trpo/seed0", spec, spec.result_hash())
+    assert superseded(root / "walker2d/trpo/seed0") is None

@@ -31,7 +31,7 @@ def _small(algo: str) -> list[str]:
         sets = ["samples_per_stage=500", "n_inner=2", "n_model=10", "n_policy=2", "imagined_rollouts=4",
                 "imagined_horizon=50", "model_hidden=[32,32]"]
     elif algo == "trpo":
-        sets = ["samples_per_update=250"]
+        sets = ["samples_per_update=250", "n_envs=2"]  # columns of 125 steps: cut mid-episode
     elif algo == "sac":
         sets = ["learning_starts=200", "batch_size=32"]
     else:

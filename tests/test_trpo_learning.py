@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from algos.trpo import TRPO, TRPOSettings
+from algos.trpo import TRPO, ModelFreeTRPOSettings
 from harness.runner import evaluate
 from harness.tasks import get_task
 
@@ -14,7 +14,7 @@ torch.set_num_threads(1)
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_trpo_learns_point(seed):
-    algo = TRPO(get_task("point"), TRPOSettings(), seed=seed)
+    algo = TRPO(get_task("point"), ModelFreeTRPOSettings(), seed=seed)
     algo.learn(40_000)  # 10 updates of 4000 samples
     rows = algo.pop_diagnostics()
     assert len(rows) == 10 and algo.samples == 40_000

@@ -20,7 +20,7 @@ from algos.common.trpo_step import (
     make_fisher_vector_product, mean_kl, policy_params, policy_step, trpo_update,
 )
 from algos.common.value import ValueFitter, ValueFunction
-from algos.trpo import TRPO, TRPOSettings
+from algos.trpo import TRPO, ModelFreeTRPOSettings
 from harness.tasks import get_task
 
 torch.set_num_threads(1)
@@ -261,7 +261,7 @@ def test_trpo_update_diagnostics_and_shared_normaliser():
 
 # --- TRPO: seeding, acting, checkpoints -----------------------------------------------------
 def _small_trpo(seed: int) -> TRPO:
-    return TRPO(get_task("point"), TRPOSettings(samples_per_update=500), seed=seed)
+    return TRPO(get_task("point"), ModelFreeTRPOSettings(samples_per_update=500, n_envs=2), seed=seed)
 
 
 def _params(algo: TRPO) -> torch.Tensor:
@@ -302,7 +302,64 @@ def test_acting_does_not_move_the_learning_stream_and_seed_reproduces():
 
 
 def test_entropy_bonus_switches_off_after_budget_fraction():
-    algo = TRPO(get_task("point"), TRPOSettings(entropy_coef=0.005, total_samples=1000, samples_per_update=100), seed=0)
+    algo = TRPO(get_task("point"), ModelFreeTRPOSettings(entropy_coef=0.005, total_samples=1000, samples_per_update=100, n_envs=1), seed=0)
     algo.learn(1000)
     coefs = [row["entropy_coef"] for row in algo.pop_diagnostics()]
     assert coefs == [0.005] * 4 + [0.0] * 6  # updates at 100..400 are before 500 = half the budget
+
+
+# --- the reference's batch layout: n_envs columns from fresh resets ---------------------------
+def _columns_trpo(task: str, layout: str, seed: int = 0) -> TRPO:
+    return TRPO(get_task(task), ModelFreeTRPOSettings(batch_layout=layout), seed=seed)
+
+
+def test_columns_start_from_resets_and_end_in_time_outs():
+    algo = _columns_trpo("walker2d", "columns")
+    algo.learn(3999)  # the whole batch but its last step: nothing updated yet
+    buf, n = algo._buf, algo._n
+    assert n == 3999
+    starts = np.flatnonzero(buf["terminals"][:n] | buf["timeouts"][:n]) + 1  # where a new episode begins
+    assert set(range(500, 3501, 500)) <= set(starts)  # every column boundary starts one
+    assert all(buf["timeouts"][i - 1] or buf["terminals"][i - 1] for i in range(500, 3501, 500))
+    # walker2d falls over within 500 steps under the initial policy: episodes end inside columns
+    assert buf["terminals"][:n].sum() > 8
+    # a column's first state is a fresh reset, not the previous column's next state
+    assert not any(np.array_equal(buf["obs"][i], buf["next_obs"][i - 1]) for i in range(500, 3501, 500))
+    # a cut episode is not a finished one: only terminals and true time-outs are reported
+    algo.learn(1)
+    row = algo.pop_diagnostics()[-1]
+    assert row["episodes"] == int(buf["terminals"][:4000].sum())
+
+
+def test_columns_and_continuous_are_the_same_without_early_termination():
+    # halfcheetah never terminates: its 500-step episodes fill the columns exactly (results of
+    # version 1 stand there, `TRPO.result_version`)
+    a, b = _columns_trpo("halfcheetah", "columns"), _columns_trpo("halfcheetah", "continuous")
+    a.learn(8000)
+    b.learn(8000)
+    assert torch.equal(_params(a), _params(b))
+    a2, b2 = _columns_trpo("walker2d", "columns"), _columns_trpo("walker2d", "continuous")
+    a2.learn(4000)
+    b2.learn(4000)
+    assert not torch.equal(_params(a2), _params(b2))
+
+
+def test_columns_checkpoint_mid_column_continues_identically():
+    a = _columns_trpo("walker2d", "columns")
+    a.learn(1234)
+    buffer = io.BytesIO()
+    torch.save(a.state_dict(), buffer)
+    buffer.seek(0)
+    b = _columns_trpo("walker2d", "columns", seed=5)
+    b.load_state_dict(torch.load(buffer))
+    a.learn(3000)
+    b.learn(3000)
+    assert torch.equal(_params(a), _params(b))
+
+
+@pytest.mark.parametrize("bad", [{"n_envs": 3}, {"n_envs": 0}, {"batch_layout": "lockstep"}])
+def test_bad_batch_layout_is_refused(bad):
+    from algos.base import AlgorithmError
+
+    with pytest.raises(AlgorithmError, match="n_envs|batch_layout"):
+        TRPO(get_task("point"), ModelFreeTRPOSettings(**bad), seed=0)
