@@ -134,3 +134,19 @@ def test_fast_paths_refuse_other_architectures_and_the_reference_runs_them(monke
     with pytest.raises(TypeError, match="kernels=reference"):
         make_value_fitter(relu_value, 1e-3, "fast")
     assert isinstance(make_value_fitter(relu_value, 1e-3, "reference"), ReferenceValueFitter)
+
+
+def test_value_fit_dropping_the_last_partial_minibatch_matches_its_twin():
+    # the reference's iterator yields only whole minibatches: 300 samples -> 4 of 64 per epoch
+    torch.manual_seed(0)
+    value_fn = ValueFunction(RunningNormaliser(5), (16, 16))
+    twin, kept = copy.deepcopy(value_fn), copy.deepcopy(value_fn)
+    obs_n, targets = torch.randn(300, 5), torch.randn(300)
+    fast, plain = ValueFitter(value_fn), ReferenceValueFitter(twin)
+    for fitter in (fast, plain):
+        fitter.fit(obs_n, targets, 2, 64, torch.Generator().manual_seed(3), drop_last=True)
+    assert fast.steps == plain.steps == 2 * 4
+    for a, b in zip(value_fn.parameters(), twin.parameters()):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
+    ValueFitter(kept).fit(obs_n, targets, 2, 64, torch.Generator().manual_seed(3))
+    assert not torch.equal(next(kept.parameters()), next(value_fn.parameters()))

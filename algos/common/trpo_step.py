@@ -61,6 +61,9 @@ class TRPOSettings(Settings):
     value_lr: float = field(1e-3, "Adam learning rate of the value fit")
     value_epochs: int = field(5, "epochs of the value fit per update")
     value_batch_size: int = field(64, "minibatch size of the value fit")
+    value_drop_last: bool = field(
+        False, "skip each epoch's last, partial minibatch, as the reference's iterator does (310 Adam steps a "
+        "fit on 4,000 samples); False keeps it (315)")
     entropy_coef: float = field(0.0, "entropy bonus coefficient in the surrogate (0 for model-free TRPO)")
     entropy_kind: str = field("plain", "entropy bonus: 'plain' Gaussian entropy or the reference's 'limited' entropy")
     entropy_off_fraction: float = field(0.5, "fraction of total_samples after which the entropy coefficient is 0")
@@ -355,7 +358,7 @@ def trpo_update(
     values_t = both_values[:n]
     value_loss_before = (values_t - targets).pow(2).mean().item()
     fit_start = time.perf_counter()
-    value_fitter.fit(obs_n, targets, config.value_epochs, config.value_batch_size, generator)
+    value_fitter.fit(obs_n, targets, config.value_epochs, config.value_batch_size, generator, config.value_drop_last)
     seconds_value_fit = time.perf_counter() - fit_start
     with torch.no_grad():
         new_values = value_fn.value_normalised(obs_n)

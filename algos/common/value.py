@@ -81,8 +81,10 @@ class ValueFitter:
         epochs: int = 5,
         batch_size: int = 64,
         generator: torch.Generator | None = None,
+        drop_last: bool = False,
     ) -> None:
-        """Fit V(obs_n) to targets; `obs_n` is already normalised (the normaliser does not move)."""
+        """Fit V(obs_n) to targets; `obs_n` is already normalised (the normaliser does not move).
+        `drop_last`: skip each epoch's last, partial minibatch (the reference's iterator)."""
         params = [p for lin in self.linears for p in (lin.weight, lin.bias)]
         flat = self.layout.from_params(torch.cat([p.detach().reshape(-1) for p in params]))
         grad = torch.empty_like(flat)
@@ -101,6 +103,8 @@ class ValueFitter:
             # Gather once per epoch, feature-major; minibatches are column slices made in one call.
             xs = x_all[perm].t().contiguous().split(batch_size, 1)
             ys = targets[perm][None].split(batch_size, 1)
+            if drop_last and n % batch_size:
+                xs, ys = xs[:-1], ys[:-1]
             for x_t, y_t in zip(xs, ys):
                 mb = self._minibatch(x_t.shape[1])
                 # forward; the output layer returns d(mean (V - y)^2)/dV = (2/B)(V - y) directly
@@ -122,7 +126,7 @@ class ValueFitter:
                                    beta1=beta1, beta2=beta2, weight_decay=0.0, eps=self.eps, amsgrad=False,
                                    maximize=False)
         # Counted in Python: a float32 step tensor stops counting exactly beyond 2**24 steps.
-        self.steps += epochs * -(-n // batch_size)
+        self.steps += epochs * (n // batch_size if drop_last else -(-n // batch_size))
         torch.nn.utils.vector_to_parameters(self.layout.to_params(flat), params)
 
     def state_dict(self) -> dict[str, Any]:
@@ -149,12 +153,14 @@ class ReferenceValueFitter:
         self.steps = 0
 
     def fit(self, obs_n: torch.Tensor, targets: torch.Tensor, epochs: int = 5, batch_size: int = 64,
-            generator: torch.Generator | None = None) -> None:
+            generator: torch.Generator | None = None, drop_last: bool = False) -> None:
         n = obs_n.shape[0]
         targets = targets.reshape(-1).float()
         for _ in range(epochs):
             perm = torch.randperm(n, generator=generator)
             for idx in perm.split(batch_size):
+                if drop_last and idx.numel() < batch_size:
+                    break
                 loss = (self.value_fn.value_normalised(obs_n[idx]) - targets[idx]).pow(2).mean()
                 self.optimiser.zero_grad(set_to_none=True)
                 loss.backward()
