@@ -74,6 +74,9 @@ class SACSettings(Settings):
         "uniform random actions for this many first env steps, then one gradient step per env step "
         "(5000 as in CleanRL; the SAC authors used 1000-10000 depending on the task)",
     )
+    random_steps: int | None = field(
+        None, "uniform random actions for this many first env steps; None means learning_starts. The SAC "
+        "authors' code: 1000 (10000 on halfcheetah and ant) with learning_starts 1000")
     gradient_steps: int = field(1, "gradient steps per env step once learning has started")
     policy_hidden: list[int] = field([32, 32], "policy hidden layer sizes (the paper: same 2 x 32 as SLBO)")
     policy_activation: str = field("tanh", "policy hidden activation: tanh (the paper's, SLBO's policy) or relu")
@@ -99,6 +102,8 @@ class SACSettings(Settings):
             raise AlgorithmError(f"batch_size {self.batch_size} must be at most buffer_size {self.buffer_size}")
         if self.learning_starts < 1:
             raise AlgorithmError("learning_starts must be >= 1 (the first update needs one stored transition)")
+        if self.random_steps is not None and self.random_steps < 0:
+            raise AlgorithmError(f"random_steps must be >= 0 or None (= learning_starts), not {self.random_steps}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -296,7 +301,8 @@ class SAC(Algorithm):
 
     def _explore(self, obs: np.ndarray) -> np.ndarray:
         """The behaviour action: uniform during warm-up, then a policy sample (training RNG)."""
-        if self.samples < self.settings.learning_starts:
+        s = self.settings
+        if self.samples < (s.learning_starts if s.random_steps is None else s.random_steps):
             return self.np_rng.uniform(-1.0, 1.0, self.task.act_dim).astype(np.float32)
         with torch.no_grad():
             x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)

@@ -22,9 +22,10 @@ paper's 20: the code's 10 is for rllab's full 21-DoF humanoid, not the simple on
 the table needs `reward_scale` set explicitly.
 
 Deliberate differences from the SAC authors' code (haarnoja/sac), each a setting:
-- warm-up (`learning_starts`): 5,000 uniform random steps, then one update per step, as for `sac`.
-  Their code explores uniformly for 1,000 steps (10,000 on halfcheetah and ant) and starts updating
-  once the buffer holds 1,000, during the uniform phase too. Only the first evaluations see this.
+- warm-up (`learning_starts`, `random_steps`): 5,000 uniform random steps, then one update per
+  step, as for `sac`. Their code explores uniformly for 1,000 steps (10,000 on halfcheetah and ant)
+  and starts updating once the buffer holds 1,000, during the uniform phase too
+  (`learning_starts=1000 random_steps=10000`). Only the first evaluations see this.
 - update order (`update_order`, critic-then-actor only): the SAC paper's Algorithm 1 (V and Q
   steps, then the policy step against the updated Qs). Their code runs the five training ops in
   one session call from the same parameters; for `sac` that order learned about half as fast

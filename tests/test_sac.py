@@ -293,3 +293,15 @@ def test_settings_refuse_unknown_activation_and_order():
     with pytest.raises(Exception, match="update_order"):
         _agent(update_order="actor-first")
     assert isinstance(_agent().policy.net[1], torch.nn.Tanh)  # the paper's tanh policy by default
+
+
+def test_random_steps_can_outlast_the_start_of_learning():
+    # the SAC authors' warm-up: updates from learning_starts (100) on, uniform actions until random_steps
+    for random_steps, first_policy_action in ((150, 150), (None, SMALL["learning_starts"])):
+        agent = _agent(random_steps=random_steps)
+        acted_at = []
+        sample = agent.policy.sample
+        agent.policy.sample = lambda x, gen: (acted_at.append(agent.samples), sample(x, gen))[1]
+        agent.learn(200)
+        assert agent.updates == 200 - SMALL["learning_starts"] + 1
+        assert acted_at[0] == first_policy_action and len(acted_at) == 200 - first_policy_action
