@@ -216,9 +216,13 @@ class TRPO(Algorithm):
         self.act_rng.bit_generator.state = state["act_rng"]
         set_env_state(self.env, state["env"])
         self._first_reset_seed = state["first_reset_seed"]
-        self._column_left = int(state.get("column_left", 0))  # absent: a checkpoint of version 1
         partial = state["partial_batch"]
         self._n = int(partial["obs"].shape[0])
+        if "column_left" in state:
+            self._column_left = int(state["column_left"])
+        else:  # a checkpoint of version 1 (halfcheetah, swimmer): its batches are whole columns
+            column = self.settings.samples_per_update // self.settings.n_envs
+            self._column_left = -self._n % column
         for key, value in partial.items():
             self._buf[key][: self._n] = value.numpy()
         self._obs = None if state["obs"] is None else state["obs"].numpy()
