@@ -21,7 +21,7 @@ The swimmer's scale, 25, is the SAC authors' code's for rllab's swimmer, the tas
 paper's 20: the code's 10 is for rllab's full 21-DoF humanoid, not the simple one. A task outside
 the table needs `reward_scale` set explicitly.
 
-Deliberate differences from the SAC authors' code (haarnoja/sac), each a setting:
+Deliberate differences from the SAC authors' code (haarnoja/sac):
 - warm-up (`learning_starts`, `random_steps`): 5,000 uniform random steps, then one update per
   step, as for `sac`. Their code explores uniformly for 1,000 steps (10,000 on halfcheetah and ant)
   and starts updating once the buffer holds 1,000, during the uniform phase too

@@ -62,7 +62,7 @@ class ModelFreeTRPOSettings(TRPOSettings):
         super().validate()
         if self.batch_layout not in BATCH_LAYOUTS:
             raise AlgorithmError(f"batch_layout must be one of {BATCH_LAYOUTS}, not {self.batch_layout!r}")
-        if self.n_envs < 1 or self.samples_per_update % self.n_envs:
+        if self.batch_layout == "columns" and (self.n_envs < 1 or self.samples_per_update % self.n_envs):
             raise AlgorithmError(f"n_envs ({self.n_envs}) must be >= 1 and divide samples_per_update "
                                  f"({self.samples_per_update}): a batch is n_envs columns of equal length")
 
@@ -120,7 +120,7 @@ class TRPO(Algorithm):
         obs_b, act_b, rew_b, next_b = buf["obs"], buf["actions"], buf["rewards"], buf["next_obs"]
         term_b, tout_b = buf["terminals"], buf["timeouts"]
         columns = self.settings.batch_layout == "columns"
-        column = k // self.settings.n_envs
+        column = k // self.settings.n_envs if columns else 0
         for _ in range(n_samples):
             if columns and self._column_left == 0:  # a column starts from a fresh reset
                 self._column_left = column
@@ -220,7 +220,7 @@ class TRPO(Algorithm):
         self._n = int(partial["obs"].shape[0])
         if "column_left" in state:
             self._column_left = int(state["column_left"])
-        else:  # a checkpoint of version 1 (halfcheetah, swimmer): its batches are whole columns
+        elif self.settings.batch_layout == "columns":  # a checkpoint of version 1 (halfcheetah, swimmer)
             column = self.settings.samples_per_update // self.settings.n_envs
             self._column_left = -self._n % column
         for key, value in partial.items():

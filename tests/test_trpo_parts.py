@@ -377,3 +377,7 @@ def test_a_version_1_checkpoint_on_halfcheetah_resumes_as_the_columns_run():
     resumed.learn(3525)
     straight.learn(8000)
     assert torch.equal(_params(resumed), _params(straight))
+
+
+def test_continuous_layout_takes_any_batch_size():
+    TRPO(get_task("point"), ModelFreeTRPOSettings(batch_layout="continuous", samples_per_update=250), seed=0).learn(300)
