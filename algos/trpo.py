@@ -17,8 +17,9 @@ log-probabilities of the sampled actions are what the surrogate uses).
 
 The state normaliser is updated from every batch, before the update that uses it. The reference's
 MF mode updates it once per 20 updates (80k samples), from 10k extra OU-noised real steps per stage
-that it uses for nothing else and that its 8M does not count; here every real sample is counted
-and trained on.
+that it uses for nothing else and that its 8M does not count: `normaliser_update = "stage"` does
+that (a separate env whose episodes run on across stages, OU noise never reset), and counts those
+steps as samples, so a budget of 9M holds the reference's 8M of TRPO batches.
 
 Checkpoints: `state_dict` holds the networks, the value fitter's Adam moments, the normaliser,
 every RNG (collection noise, acting noise, value-fit shuffling), the partial batch and the real
@@ -42,10 +43,12 @@ from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy
 from algos.common.trpo_step import TransitionBatch, TRPOSettings, trpo_update
 from algos.common.value import ValueFunction, make_value_fitter
+from algos.dataset import OUNoise
 from algos.env_state import get_env_state, set_env_state
 
 
 BATCH_LAYOUTS = ("columns", "continuous")
+NORMALISER_UPDATES = ("batch", "stage")
 # Tasks on which the two layouts make the same batches: no early termination, and episodes (500
 # steps; the toy point's 50) that fill the columns exactly.
 _NEVER_TERMINATE = ("swimmer", "halfcheetah", "point")
@@ -57,6 +60,14 @@ class ModelFreeTRPOSettings(TRPOSettings):
         "columns", "columns: n_envs columns from fresh resets per batch, as the reference; "
         "continuous: one env runs on across updates (the code's version 1)")
     n_envs: int = field(8, "columns per batch with batch_layout=columns (the reference: 8 envs x 500 steps)")
+    normaliser_update: str = field(
+        "batch", "batch: the state normaliser learns from every batch before its update; stage: the reference's "
+        "MF mode, from stage_collect OU-noised real steps (counted as samples) before every stage_updates updates")
+    stage_updates: int = field(20, "TRPO updates per stage with normaliser_update=stage (the reference: 20)")
+    stage_collect: int = field(10_000, "OU-noised real steps per stage that only update the normaliser "
+                               "(normaliser_update=stage; the reference: 10,000)")
+    ou_theta: float = field(0.15, "OU noise mean reversion of the stage collection (normaliser_update=stage)")
+    ou_sigma: float = field(0.3, "OU noise scale of the stage collection (normaliser_update=stage)")
 
     def validate(self) -> None:
         super().validate()
@@ -65,6 +76,10 @@ class ModelFreeTRPOSettings(TRPOSettings):
         if self.batch_layout == "columns" and (self.n_envs < 1 or self.samples_per_update % self.n_envs):
             raise AlgorithmError(f"n_envs ({self.n_envs}) must be >= 1 and divide samples_per_update "
                                  f"({self.samples_per_update}): a batch is n_envs columns of equal length")
+        if self.normaliser_update not in NORMALISER_UPDATES:
+            raise AlgorithmError(f"normaliser_update must be one of {NORMALISER_UPDATES}, not {self.normaliser_update!r}")
+        if self.normaliser_update == "stage" and (self.stage_updates < 1 or self.stage_collect < 1):
+            raise AlgorithmError("normaliser_update=stage needs stage_updates >= 1 and stage_collect >= 1")
 
 
 class TRPO(Algorithm):
@@ -114,6 +129,18 @@ class TRPO(Algorithm):
         self._finished_returns: list[float] = []  # episodes completed since the last update
         self._finished_lengths: list[int] = []
 
+        # --- normaliser_update=stage: the reference's separate collection runner (its own env,
+        # episodes running on across stages) with OU noise that is never reset
+        self._stage_collect_left = 0  # collection steps left in this stage
+        self._stage_updates_left = 0  # updates left in this stage; both 0: a stage starts
+        self._stage_obs: list[np.ndarray] = []
+        if settings.normaliser_update == "stage":
+            self.noise_rng = np.random.default_rng([seed, 2])
+            self.noise = OUNoise(task.act_dim, self.noise_rng, settings.ou_theta, settings.ou_sigma)
+            self.stage_env = task.make_env()
+            self._stage_first_reset_seed: int | None = seed + 1
+            self._stage_env_obs: np.ndarray | None = None
+
     # --- learning -------------------------------------------------------------------------
     def learn(self, n_samples: int) -> None:
         buf, env, k = self._buf, self.env, self.settings.samples_per_update
@@ -121,7 +148,11 @@ class TRPO(Algorithm):
         term_b, tout_b = buf["terminals"], buf["timeouts"]
         columns = self.settings.batch_layout == "columns"
         column = k // self.settings.n_envs if columns else 0
+        stages = self.settings.normaliser_update == "stage"
         for _ in range(n_samples):
+            if stages and self._stage_updates_left == 0:
+                self._stage_collect_step()
+                continue
             if columns and self._column_left == 0:  # a column starts from a fresh reset
                 self._column_left = column
                 self._obs = None
@@ -152,6 +183,26 @@ class TRPO(Algorithm):
             if self._n == k:
                 self._update()
 
+    def _stage_collect_step(self) -> None:
+        """normaliser_update=stage: one OU-noised real step of the stage's collection; at its end
+        the normaliser learns from the collected states and the stage's updates begin."""
+        s = self.settings
+        if self._stage_collect_left == 0:
+            self._stage_collect_left = s.stage_collect
+        if self._stage_env_obs is None:
+            self._stage_env_obs, _ = self.stage_env.reset(seed=self._stage_first_reset_seed)
+            self._stage_first_reset_seed = None
+        action = self._actor.sample(self._stage_env_obs, self.noise_rng) + self.noise()
+        next_obs, _, terminated, truncated, _ = self.stage_env.step(action)
+        self._stage_obs.append(self._stage_env_obs)
+        self._stage_env_obs = None if (terminated or truncated) else next_obs
+        self.samples += 1
+        self._stage_collect_left -= 1
+        if self._stage_collect_left == 0:
+            self.normaliser.update(np.stack(self._stage_obs))
+            self._stage_obs = []
+            self._stage_updates_left = s.stage_updates
+
     def entropy_coef(self) -> float:
         """The entropy bonus, switched off after `entropy_off_fraction` of the budget."""
         s = self.settings
@@ -160,7 +211,10 @@ class TRPO(Algorithm):
     def _update(self) -> None:
         start = time.perf_counter()
         batch = TransitionBatch(**{key: torch.from_numpy(v[: self._n]) for key, v in self._buf.items()})
-        self.normaliser.update(batch.obs)  # real data only, before the update that uses it
+        if self.settings.normaliser_update == "batch":
+            self.normaliser.update(batch.obs)  # real data only, before the update that uses it
+        else:
+            self._stage_updates_left -= 1
         diagnostics = trpo_update(
             self.policy, self.value_fn, self.value_fitter, batch, self.settings, self.entropy_coef(), self.fit_generator
         )
@@ -199,10 +253,19 @@ class TRPO(Algorithm):
             "episode_length": self._episode_length,
             "first_reset_seed": self._first_reset_seed,
             "column_left": self._column_left,
+            "stage_collect_left": self._stage_collect_left,
+            "stage_updates_left": self._stage_updates_left,
+            "stage_obs": [torch.from_numpy(np.asarray(o).copy()) for o in self._stage_obs],
             "partial_batch": {key: torch.from_numpy(v[: self._n]) for key, v in self._buf.items()},
             "finished_returns": list(self._finished_returns),
             "finished_lengths": list(self._finished_lengths),
         }
+        if self.settings.normaliser_update == "stage":
+            state["stage_collection"] = {
+                "noise_rng": self.noise_rng.bit_generator.state, "noise": torch.from_numpy(self.noise.x.copy()),
+                "env": get_env_state(self.stage_env), "first_reset_seed": self._stage_first_reset_seed,
+                "obs": None if self._stage_env_obs is None else torch.from_numpy(np.asarray(self._stage_env_obs).copy()),
+            }
         return copy.deepcopy(state)  # no aliasing with live parameters or buffers
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -229,4 +292,14 @@ class TRPO(Algorithm):
         self._episode_return, self._episode_length = float(state["episode_return"]), int(state["episode_length"])
         self._finished_returns = list(state["finished_returns"])
         self._finished_lengths = list(state["finished_lengths"])
+        self._stage_collect_left = int(state.get("stage_collect_left", 0))
+        self._stage_updates_left = int(state.get("stage_updates_left", 0))
+        self._stage_obs = [o.numpy() for o in state.get("stage_obs", [])]
+        if self.settings.normaliser_update == "stage":
+            c = state["stage_collection"]
+            self.noise_rng.bit_generator.state = c["noise_rng"]
+            self.noise.x[:] = c["noise"].numpy()
+            set_env_state(self.stage_env, c["env"])
+            self._stage_first_reset_seed = c["first_reset_seed"]
+            self._stage_env_obs = None if c["obs"] is None else c["obs"].numpy()
         self._actor = self.policy.actor(self.settings.kernels)

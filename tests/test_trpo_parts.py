@@ -381,3 +381,35 @@ def test_a_version_1_checkpoint_on_halfcheetah_resumes_as_the_columns_run():
 
 def test_continuous_layout_takes_any_batch_size():
     TRPO(get_task("point"), ModelFreeTRPOSettings(batch_layout="continuous", samples_per_update=250), seed=0).learn(300)
+
+
+# --- normaliser_update=stage: the reference's MF normaliser ----------------------------------
+def _stage_trpo(seed: int = 0) -> TRPO:
+    return TRPO(get_task("walker2d"), ModelFreeTRPOSettings(
+        normaliser_update="stage", samples_per_update=400, n_envs=2, stage_updates=2, stage_collect=300), seed=seed)
+
+
+def test_stage_normaliser_learns_only_from_the_stage_collection():
+    algo = _stage_trpo()
+    algo.learn(299)
+    assert algo.normaliser.count.item() == 0 and not algo.pop_diagnostics()  # collecting: nothing learned yet
+    algo.learn(1)
+    assert algo.normaliser.count.item() == 300  # the collection's states, once
+    mean = algo.normaliser.mean.clone()
+    algo.learn(800)  # the stage's two updates: the normaliser does not move
+    assert len(algo.pop_diagnostics()) == 2 and torch.equal(algo.normaliser.mean, mean)
+    algo.learn(300)  # the next stage's collection, counted as samples
+    assert algo.normaliser.count.item() == 600 and algo.samples == 1400
+
+
+def test_stage_normaliser_checkpoint_mid_collection_continues_identically():
+    a = _stage_trpo()
+    a.learn(1250)  # inside the second stage's collection
+    buffer = io.BytesIO()
+    torch.save(a.state_dict(), buffer)
+    buffer.seek(0)
+    b = _stage_trpo(seed=9)
+    b.load_state_dict(torch.load(buffer))
+    a.learn(1000)
+    b.learn(1000)
+    assert torch.equal(_params(a), _params(b)) and torch.equal(a.normaliser.mean, b.normaliser.mean)
