@@ -255,7 +255,7 @@ class TRPO(Algorithm):
             "column_left": self._column_left,
             "stage_collect_left": self._stage_collect_left,
             "stage_updates_left": self._stage_updates_left,
-            "stage_obs": [torch.from_numpy(np.asarray(o).copy()) for o in self._stage_obs],
+            "stage_obs": torch.from_numpy(np.stack(self._stage_obs) if self._stage_obs else np.zeros((0, self.task.obs_dim))),
             "partial_batch": {key: torch.from_numpy(v[: self._n]) for key, v in self._buf.items()},
             "finished_returns": list(self._finished_returns),
             "finished_lengths": list(self._finished_lengths),
@@ -294,7 +294,7 @@ class TRPO(Algorithm):
         self._finished_lengths = list(state["finished_lengths"])
         self._stage_collect_left = int(state.get("stage_collect_left", 0))
         self._stage_updates_left = int(state.get("stage_updates_left", 0))
-        self._stage_obs = [o.numpy() for o in state.get("stage_obs", [])]
+        self._stage_obs = list(state["stage_obs"].numpy()) if "stage_obs" in state else []
         if self.settings.normaliser_update == "stage":
             c = state["stage_collection"]
             self.noise_rng.bit_generator.state = c["noise_rng"]
