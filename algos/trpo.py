@@ -15,7 +15,7 @@ Actions are sampled from the Gaussian policy and go to the env and into the batc
 the reference (the env's affine map and MuJoCo's ctrlrange clamp bound the torque; the
 log-probabilities of the sampled actions are what the surrogate uses).
 
-The state normaliser is updated from every batch, before the update that uses it. The reference's
+By default the state normaliser is updated from every batch, before the update that uses it. The reference's
 MF mode updates it once per 20 updates (80k samples), from 10k extra OU-noised real steps per stage
 that it uses for nothing else and that its 8M does not count: `normaliser_update = "stage"` does
 that (a separate env whose episodes run on across stages, OU noise never reset), and counts those
@@ -30,13 +30,12 @@ as the uninterrupted one.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from typing import Any
 
 import numpy as np
 import torch
-
-import dataclasses
 
 from algos.base import Algorithm, AlgorithmError, Task, field
 from algos.common.normaliser import RunningNormaliser
