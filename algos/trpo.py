@@ -15,11 +15,12 @@ Actions are sampled from the Gaussian policy and go to the env and into the batc
 the reference (the env's affine map and MuJoCo's ctrlrange clamp bound the torque; the
 log-probabilities of the sampled actions are what the surrogate uses).
 
-By default the state normaliser is updated from every batch, before the update that uses it. The reference's
-MF mode updates it once per 20 updates (80k samples), from 10k extra OU-noised real steps per stage
-that it uses for nothing else and that its 8M does not count: `normaliser_update = "stage"` does
-that (a separate env whose episodes run on across stages, OU noise never reset), and counts those
-steps as samples, so a budget of 9M holds the reference's 8M of TRPO batches.
+By default the state normaliser is updated from every batch, before the update that uses it.
+The reference's MF mode updates it once per 20 updates (80k samples), from 10k extra OU-noised
+real steps per stage that it uses for nothing else and that its 8M does not count:
+`normaliser_update = "stage"` does that (a separate env whose episodes run on across stages, OU
+noise never reset), and counts those steps as samples, so a budget of 9M holds the reference's 8M
+of TRPO batches.
 
 Checkpoints: `state_dict` holds the networks, the value fitter's Adam moments, the normaliser,
 every RNG (collection noise, acting noise, value-fit shuffling), the partial batch and the real
