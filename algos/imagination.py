@@ -141,47 +141,51 @@ def resampled(states: np.ndarray, rng: np.random.Generator) -> ResetFn:
     return lambda k: states[rng.integers(len(states), size=k)]
 
 
+# How many steps run between looks for ended rollouts. A look costs about LOOK_COST steps; an
+# end found in a block of B costs the (B - 1) / 2 steps after it on average, redone. With e ends
+# per step the cost per step is LOOK_COST / B + e (B - 1) / 2, least at B = sqrt(2 LOOK_COST / e).
+# e is estimated as the rollouts go, from a prior of one end in 64 steps (B = 8); once SLBO learns,
+# 0.1-0.6% of a rollout's steps end (e = 0.008-0.05 for 8 rollouts, B = 4-11).
+LOOK_COST, PRIOR_STEPS_PER_END, MAX_CHECK_EVERY = 0.5, 64, 64
+
+
 @torch.no_grad()
 def imagine(policy: GaussianPolicy, model: DynamicsModel, resets: ResetFn, reward_fn: RewardFn,
             termination_fn: TerminationFn | None, n_rollouts: int, horizon: int,
-            rng: np.random.Generator) -> TransitionBatch:
+            rng: np.random.Generator, check_every: int | None = None) -> TransitionBatch:
     """`resets(k)`: k raw start states (e.g. `FreshResets`); `rng` draws the actions' noise.
     `termination_fn` None: the task never terminates early (only non-finite predictions end a rollout).
 
-    A non-finite prediction is looked for after every step. For a task that never terminates, that
-    per-step check (~5 µs of a ~70 µs step) is replaced by one check of the finished rollouts; if
-    it finds one, the rollouts are redone from the same starts and random state with the per-step
-    check, so the result is exactly the per-step one (without terminations, no start is drawn
-    after the first)."""
-    f = _FusedStep(policy, model)
-    starts = resets(n_rollouts)
-    if termination_fn is None:
-        rng_state = rng.bit_generator.state
-        batch = _rollouts(f, starts, resets, reward_fn, None, horizon, rng, check_every_step=False)
-        if batch is not None:
-            return batch
-        rng.bit_generator.state = rng_state
-    batch = _rollouts(f, starts, resets, reward_fn, termination_fn, horizon, rng, check_every_step=True)
-    assert batch is not None
-    return batch
+    A rollout ends where the task says it terminates or where the model's prediction is not finite;
+    it restarts from a fresh start state on the next step. Looking for ends after every step
+    costs as many kernels as the step itself (the termination test in raw units, the finiteness
+    sum), so the steps run in blocks and each block is looked at once, its termination test one
+    batched call. A block with an end at step t keeps steps up to t, ends and restarts the rollouts
+    there exactly as a per-step look would, and runs again from t + 1: rows of a matmul do not
+    depend on each other's values, so the result is the per-step one bit for bit, as the tests
+    check. Blocks follow how often rollouts end (`LOOK_COST`); a task that never terminates starts
+    with the whole horizon. `check_every`: a fixed block length instead (1: after every step)."""
+    return _rollouts(_FusedStep(policy, model), resets(n_rollouts), resets, reward_fn, termination_fn, horizon,
+                     rng, check_every)
 
 
 def _rollouts(f: _FusedStep, starts: np.ndarray, resets: ResetFn, reward_fn: RewardFn,
               termination_fn: TerminationFn | None, horizon: int, rng: np.random.Generator,
-              check_every_step: bool) -> TransitionBatch | None:
-    """The rollouts; None when `check_every_step` is off and a prediction is not finite."""
+              check_every: int | None = None) -> TransitionBatch:
     (n_rollouts, obs_dim), act_dim = starts.shape, f.w_action.shape[0]
 
     def normalised(raw: np.ndarray) -> torch.Tensor:  # with the column of ones
         x = (torch.from_numpy(np.asarray(raw, dtype=np.float32)) - f.mean) / f.std
         return torch.cat([x, torch.ones(len(x), 1)], 1)
 
-    def draw_resets(k: int) -> torch.Tensor:
-        return normalised(resets(k))
+    def unnormalised(x: torch.Tensor) -> torch.Tensor:  # (..., d + 1) -> (..., d) raw units
+        return x[..., :obs_dim] * f.std + f.mean
 
-    # Sampled action = mean(s) + σ·ε; the policy's last bias goes in with the noise.
-    actions = torch.from_numpy(rng.standard_normal((horizon, n_rollouts, act_dim), dtype=np.float32))
-    actions.mul_(f.action_std).add_(f.policy_last_bias)
+    # Sampled action = mean(s) + σ·ε; the policy's last bias goes in with the noise. A step adds
+    # the mean in place; the noise is kept for the steps that are redone.
+    noise = torch.from_numpy(rng.standard_normal((horizon, n_rollouts, act_dim), dtype=np.float32))
+    noise.mul_(f.action_std).add_(f.policy_last_bias)
+    actions = noise.clone()
     # Normalised states, plus the column of ones; states[t + 1] follows states[t].
     states = torch.empty((horizon + 1, n_rollouts, obs_dim + 1))
     states[0] = normalised(starts)
@@ -191,7 +195,7 @@ def _rollouts(f: _FusedStep, starts: np.ndarray, resets: ResetFn, reward_fn: Rew
     # small kernel. Each hidden layer's activations go into the first columns of a buffer whose
     # last column is one (the next layer's bias).
     state_at, action_at = states.unbind(0), actions.unbind(0)
-    states_np = states.numpy()  # the divergence check's sum: numpy's costs half of torch's at this size
+    states_np = states.numpy()  # the finiteness sum: numpy's costs half of torch's at this size
     z = torch.empty((n_rollouts, f.w_in.shape[1]))
     z_policy, z_model = z[:, : f.policy_hidden], z[:, f.policy_hidden :]
     policy_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.policy_layers]  # inputs of hidden layers 2...
@@ -200,7 +204,8 @@ def _rollouts(f: _FusedStep, starts: np.ndarray, resets: ResetFn, reward_fn: Rew
     model_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.model_hidden + [f.w_out]]
     model_pre = [torch.empty((n_rollouts, w.shape[1])) for w in f.model_hidden]
     clipped = torch.empty((n_rollouts, act_dim))
-    for t in range(horizon):
+
+    def step(t: int) -> None:
         s, a, s_next = state_at[t], action_at[t], state_at[t + 1]
         torch.mm(s, f.w_in, out=z)
         x = policy_out if not f.policy_layers else policy_in[0][1]
@@ -217,20 +222,57 @@ def _rollouts(f: _FusedStep, starts: np.ndarray, resets: ResetFn, reward_fn: Rew
         s_next.clamp_(f.clip_low, f.clip_high)
         if f.clip_factor is not None:
             s_next.mul_(f.clip_factor)
-        done = None
+
+    def first_end(t0: int, t1: int) -> tuple[int, torch.Tensor, torch.Tensor] | None:
+        """The first step in [t0, t1) where a rollout ends: (step, ended rows, diverged rows)."""
+        ended = diverged = None
+        if not math.isfinite(states_np[t0 + 1 : t1 + 1].sum()):  # inf or NaN anywhere shows
+            ended = diverged = ~torch.isfinite(states[t0 + 1 : t1 + 1]).all(-1)
         if termination_fn is not None:
-            done = termination_fn(s[:, :obs_dim] * f.std + f.mean, a, s_next[:, :obs_dim] * f.std + f.mean)
-        if check_every_step and not math.isfinite(states_np[t + 1].sum()):  # inf or NaN anywhere shows
-            # A model that diverges ends its rollout rather than feeding inf/NaN to TRPO.
-            diverged = ~torch.isfinite(s_next).all(-1)
-            s_next[diverged] = s[diverged]
-            done = diverged if done is None else done | diverged
-        if done is not None and done.any():
-            terminals[t] = done
-            predicted_at_end[t] = (done, s_next[done].clone())
-            s_next[done] = draw_resets(int(done.sum()))
-    if not check_every_step and not math.isfinite(states_np.sum()):
-        return None
+            k = t1 - t0
+            raw = unnormalised(states[t0 : t1 + 1])  # (k + 1, n, d): the block's states and next states
+            done = termination_fn(raw[:-1].reshape(k * n_rollouts, obs_dim),
+                                  actions[t0:t1].reshape(k * n_rollouts, act_dim),
+                                  raw[1:].reshape(k * n_rollouts, obs_dim)).reshape(k, n_rollouts)
+            ended = done if ended is None else done | ended
+        if ended is None:
+            return None
+        steps_with_end = ended.numpy().any(1)  # numpy: cheaper than torch's reductions at this size
+        if not steps_with_end.any():
+            return None
+        i = int(steps_with_end.argmax())
+        return t0 + i, ended[i], (diverged[i] if diverged is not None else torch.zeros_like(ended[i]))
+
+    high = horizon if termination_fn is None else MAX_CHECK_EVERY
+    n_ends = 0
+
+    def block_length(t: int) -> int:
+        if check_every is not None:
+            return check_every
+        if termination_fn is None and n_ends == 0:
+            return horizon
+        ends_per_step = (n_ends + 1) / (t + PRIOR_STEPS_PER_END)
+        return max(1, min(high, round(math.sqrt(2 * LOOK_COST / ends_per_step))))
+
+    t = 0
+    while t < horizon:
+        t_end = min(t + block_length(t), horizon)
+        for u in range(t, t_end):
+            step(u)
+        end = first_end(t, t_end)
+        if end is None:
+            t = t_end
+            continue
+        t, done, diverged = end
+        s, s_next = state_at[t], state_at[t + 1]
+        # A model that diverges ends its rollout rather than feeding inf/NaN to TRPO; the step
+        # stays where it was.
+        s_next[diverged] = s[diverged]
+        terminals[t] = done
+        predicted_at_end[t] = (done, s_next[done].clone())
+        s_next[done] = normalised(resets(int(done.sum())))
+        actions[t + 1 : t_end] = noise[t + 1 : t_end]  # the steps after the end are redone
+        t, n_ends = t + 1, n_ends + 1
     states = states[..., :obs_dim]
     next_states = states[1:].clone()
     for t, (rows, predicted) in predicted_at_end.items():

@@ -38,3 +38,10 @@ def test_bench_slbo_prints_a_stage():
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "seconds per stage" in r.stdout
+
+
+def test_bench_imagine_checks_the_blocks_against_the_per_step_look():
+    r = subprocess.run([sys.executable, str(BENCH / "bench_imagine.py"), "--tasks", "hopper", "--repeats", "1"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout  # it exits non-zero when the batches differ
+    assert r.stdout.splitlines()[1].startswith("hopper")

@@ -15,7 +15,7 @@ from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy
 from algos.dataset import OUNoise, TransitionDataset
 from algos.dynamics import DynamicsModel, ModelTrainer, criterion_of
-from algos.imagination import FreshResets, _FusedStep, _rollouts, imagine, resampled
+from algos.imagination import FreshResets, imagine, resampled
 from harness.tasks import get_task
 
 
@@ -180,30 +180,38 @@ def test_a_diverging_model_ends_its_rollouts_with_finite_data():
     torch.testing.assert_close(batch.next_obs, batch.obs)  # a diverged step stays where it was
 
 
+@pytest.mark.parametrize("task_name", ["halfcheetah", "hopper"])
 @pytest.mark.parametrize("blow_up", [False, True])
-def test_checking_finished_rollouts_once_gives_the_per_step_result(blow_up):
-    # A task that never terminates checks for non-finite predictions once, after the rollouts;
-    # when there is one, it redoes them with the per-step check: the batch is the per-step one.
-    task = get_task("halfcheetah")
+def test_looking_for_ends_in_blocks_gives_the_per_step_result(task_name, blow_up):
+    # Imagined steps run in blocks, each looked at once for terminations and non-finite
+    # predictions; a block with an end is redone from the step after it. Looking after every step
+    # (check_every=1) is the plain way: the batches must be equal bit for bit.
+    task = get_task(task_name)
     torch.manual_seed(0)
     norm = RunningNormaliser(task.obs_dim)
     starts = np.random.default_rng(0).standard_normal((6, task.obs_dim)).astype(np.float32)
+    if task_name == "hopper":
+        starts[:, 1] += 1.25  # healthy heights, so rollouts run a while before they fall
     model = DynamicsModel(norm, task.act_dim, (16,))
     policy = GaussianPolicy(norm, task.act_dim)
-    if blow_up:  # from a reset state the prediction is finite (then clipped to ±100); from a
-        # clipped one the hidden layer overflows to inf and the output is inf - inf = NaN: every
-        # rollout diverges at its second step, restarts, and so on
-        with torch.no_grad():
+    with torch.no_grad():
+        if blow_up:  # from a reset state the prediction is finite (then clipped to ±100); from a
+            # clipped one the hidden layer overflows to inf and the output is inf - inf = NaN: every
+            # rollout diverges at its second step, restarts, and so on
             model.net[0].weight.normal_().mul_(1e36)
             model.net[-1].weight.normal_()
-    batch = imagine(policy, model, resampled(starts, np.random.default_rng(2)), task.reward_fn, None, 3, 100,
-                    np.random.default_rng(3))
-    resets = resampled(starts, np.random.default_rng(2))
-    per_step = _rollouts(_FusedStep(policy, model), resets(3), resets, task.reward_fn, None, 100,
-                         np.random.default_rng(3), check_every_step=True)
-    assert bool(batch.terminals.any()) == blow_up and not batch.terminals.all()
-    for got, want in zip(batch, per_step):
-        torch.testing.assert_close(got, want, rtol=0, atol=0)
+        else:
+            model.net[-1].weight.normal_(0.0, 0.02)  # states drift: some rollouts end, not all
+    batches = [imagine(policy, model, resampled(starts, np.random.default_rng(2)), task.reward_fn,
+                       task.termination_fn, 3, 100, np.random.default_rng(3), check_every=k)
+               for k in (1, None, 7, 100)]
+    per_step = batches[0]
+    assert per_step.terminals.any() == (blow_up or task.termination_fn is not None)
+    if not blow_up:  # (hopper's test fails every clipped prediction: a blow-up ends every step)
+        assert not per_step.terminals.all()
+    for batch in batches[1:]:
+        for got, want in zip(batch, per_step):
+            torch.testing.assert_close(got, want, rtol=0, atol=0)
 
 
 def test_variants_have_the_papers_settings():

@@ -67,19 +67,30 @@ REWARDS: dict[str, LocomotionReward] = {
 _INF = float("inf")
 
 
-def _box(lower: list[float], upper: list[float]) -> tuple[torch.Tensor, torch.Tensor]:
-    return torch.tensor(lower, dtype=torch.float64), torch.tensor(upper, dtype=torch.float64)
+class _Box:
+    """Bounds lower < x < upper, kept in float64 and rounded to x's dtype (as the scalars would
+    be) once per dtype and device, not on every call."""
+
+    def __init__(self, lower: list[float], upper: list[float]) -> None:
+        self.lower, self.upper = torch.tensor(lower, dtype=torch.float64), torch.tensor(upper, dtype=torch.float64)
+        self._rounded: dict[tuple[torch.dtype, torch.device], tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def bounds(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        key = (x.dtype, x.device)
+        if key not in self._rounded:
+            self._rounded[key] = (self.lower.to(x), self.upper.to(x))
+        return self._rounded[key]
 
 
-def _outside(x: torch.Tensor, box: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-    lower, upper = (b.to(x) for b in box)  # the bounds rounded as the scalars would be in x's dtype
+def _outside(x: torch.Tensor, box: _Box) -> torch.Tensor:
+    lower, upper = box.bounds(x)
     return ~((x > lower) & (x < upper)).all(-1)
 
 
 # hopper: all of qpos, qvel finite, |qpos[3:], qvel| < 100, height > 0.7, |pitch| < 0.2
-_HOPPER = _box([-_INF, 0.7, -0.2] + [-100.0] * 9, [_INF, _INF, 0.2] + [100.0] * 9)
+_HOPPER = _Box([-_INF, 0.7, -0.2] + [-100.0] * 9, [_INF, _INF, 0.2] + [100.0] * 9)
 # walker2d: 0.8 < height < 2, -1 < pitch < 1
-_WALKER2D = _box([0.8, -1.0], [2.0, 1.0])
+_WALKER2D = _Box([0.8, -1.0], [2.0, 1.0])
 
 
 def hopper_done(obs, action, next_obs):
