@@ -303,14 +303,27 @@ def build_grid(
     return specs
 
 
-# Seconds per real sample on one idle core of the development machine, evaluation included, for
-# the cost estimates `harness run` and `harness figure` print before starting, and for scheduling
-# the longest runs first. From the benchmarks (README, "Speed"): an SLBO stage ≈ 76 s per 10k
-# samples (benchmarks/bench_slbo.py), MB-TRPO ≈ 2,000 model steps + 200 TRPO updates ≈ 30 s a
-# stage, SAC ≈ 100 env steps/s with its gradient steps (bench_sac.py; sac-v1 0.8x that), TRPO
-# ≈ 20k env steps/s (bench_trpo.py) plus ~10 evaluations of 10 episodes.
-SECONDS_PER_SAMPLE = {"random": 1e-4, "trpo": 1.5e-4, "sac": 1e-2, "sac-v1": 1.25e-2, "slbo": 8e-3,
-                      "slbo-mse": 8e-3, "mb-trpo": 3.2e-3}
+# Seconds per real sample of one run of a grid that fills the development machine (2 runs on its
+# 2 cores), evaluation included, per (1 + obs_dim / 100) of the task: for the cost estimates
+# `harness run` and `harness figure` print before starting, and for scheduling the longest runs
+# first. From the runs' eval.csv wall times (results/curated/tasks17 and headline1m, sessions 6-9):
+# SLBO 101-115 s a stage of 10k on halfcheetah and walker2d (obs 24), 130-160 s on humanoid (39)
+# and ant (44); SAC (sac-v1) 1.1-1.3e-2 s a sample on walker2d, 1.4-1.8e-2 on humanoid and ant;
+# TRPO 2e-4 on walker2d, 3-5e-4 on humanoid and ant. Alone on an idle core, runs take 0.7-0.8x
+# this (benchmarks/, README "Speed"). MB-TRPO ≈ 2,000 model steps + 200 TRPO updates a stage.
+SECONDS_PER_SAMPLE = {"random": 1e-4, "trpo": 2e-4, "sac": 8e-3, "sac-v1": 1e-2, "slbo": 9e-3,
+                      "slbo-mse": 9e-3, "mb-trpo": 3.5e-3}
+
+
+def spec_seconds(spec: RunSpec, samples: int | None = None) -> float:
+    """Estimated seconds for `samples` of the run (default: its budget); unknown algorithms or
+    tasks (plugins): 1 ms a sample."""
+    per_sample = SECONDS_PER_SAMPLE.get(spec.algo, 1e-3)
+    try:
+        per_sample *= 1 + tasks.get_task(spec.task).obs_dim / 100
+    except KeyError:
+        pass
+    return (spec.budget if samples is None else samples) * per_sample
 
 
 def keep_legacy_names(specs: list[RunSpec], out: Path) -> tuple[list[RunSpec], int]:
@@ -326,17 +339,15 @@ def keep_legacy_names(specs: list[RunSpec], out: Path) -> tuple[list[RunSpec], i
 
 
 def estimate_seconds(specs: list[RunSpec], done: dict[str, int] | None = None) -> float:
-    """Core-seconds the runs need at the measured speeds (unknown algorithms: 1 ms a sample); `done`
-    (run name -> samples) is what interrupted runs have behind them and resume from."""
+    """Core-seconds the runs need at the measured speeds; `done` (run name -> samples) is what
+    interrupted runs have behind them and resume from."""
     done = done or {}
-    return sum(max(s.budget - done.get(s.run_name, 0), 0) * SECONDS_PER_SAMPLE.get(s.algo, 1e-3) for s in specs)
+    return sum(spec_seconds(s, max(s.budget - done.get(s.run_name, 0), 0)) for s in specs)
 
 
 def relative_cost(spec: RunSpec) -> float:
     """Rough cost for scheduling the longest runs first."""
-    per_sample = SECONDS_PER_SAMPLE.get(spec.algo, 1e-3)
-    return spec.budget * per_sample * (1 + tasks.get_task(spec.task).obs_dim / 100)
-
+    return spec_seconds(spec)
 
 
 def superseded(run_dir: Path) -> str | None:

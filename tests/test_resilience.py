@@ -173,7 +173,7 @@ def test_an_unfinished_run_with_other_settings_is_kept_aside_not_overwritten(tmp
 
 def test_the_estimate_leaves_out_what_interrupted_runs_have_done(tmp_path):
     from harness import executor
-    from harness.grid import SECONDS_PER_SAMPLE, RunSpec, estimate_seconds
+    from harness.grid import RunSpec, estimate_seconds, spec_seconds
 
     spec = RunSpec("slbo", "point", 0, 100_000, (), 10_000, 10)
     run_dir = tmp_path / spec.run_name
@@ -184,6 +184,6 @@ def test_the_estimate_leaves_out_what_interrupted_runs_have_done(tmp_path):
     (run_dir / "checkpoint.pt").write_bytes(b"")
     assert executor.samples_done(spec, tmp_path) == 40_000  # where the checkpoint resumes, not the last eval
     done = {spec.run_name: executor.samples_done(spec, tmp_path)}
-    assert estimate_seconds([spec], done) == pytest.approx(60_000 * SECONDS_PER_SAMPLE["slbo"])
+    assert estimate_seconds([spec], done) == pytest.approx(spec_seconds(spec) * 0.6)
     other = RunSpec("slbo", "point", 0, 200_000, (), 10_000, 10)  # same directory, another hash
     assert executor.samples_done(other, tmp_path) == 0 and executor.begun_with_other_settings(other, tmp_path)
