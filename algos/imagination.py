@@ -13,7 +13,8 @@ layer are one matmul, the model's last layer has its output de-normalisation and
 re-normalisation of the next state folded into its weights, the action noise is drawn for the
 whole rollout at once, states are written in place into one (horizon + 1) buffer, and biases are
 weight rows against a column of ones (plain matmuls), and the model's ±100 clip is one clamp.
-States return to raw units once, at the end, for the rewards, dones and TRPO. A step is 12 kernels; the 500x500 matmul at batch 8 is
+States return to raw units for the termination test once per block of steps (`imagine`), and for
+the rewards and TRPO once, at the end. A step is 12 kernels; the 500x500 matmul at batch 8 is
 ~30 µs of a ~65 µs step and runs near this CPU's peak, and the same loop written in C++ against
 the same kernels measured ~20% faster, so the rest is mostly the small kernels themselves.
 """
@@ -145,7 +146,8 @@ def resampled(states: np.ndarray, rng: np.random.Generator) -> ResetFn:
 # end found in a block of B costs the (B - 1) / 2 steps after it on average, redone. With e ends
 # per step the cost per step is LOOK_COST / B + e (B - 1) / 2, least at B = sqrt(2 LOOK_COST / e).
 # e is estimated as the rollouts go, from a prior of one end in 64 steps (B = 8); once SLBO learns,
-# 0.1-0.6% of a rollout's steps end (e = 0.008-0.05 for 8 rollouts, B = 4-11).
+# 0.1-0.6% of a rollout's steps end (e = 0.008-0.05 for 8 rollouts, B = 4-11). LOOK_COST is
+# measured (benchmarks/bench_imagine.py: walker2d's per-step look against the best fixed block).
 LOOK_COST, PRIOR_STEPS_PER_END, MAX_CHECK_EVERY = 0.5, 64, 64
 
 
@@ -158,8 +160,8 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, resets: ResetFn, rewar
 
     A rollout ends where the task says it terminates or where the model's prediction is not finite;
     it restarts from a fresh start state on the next step. Looking for ends after every step
-    costs as many kernels as the step itself (the termination test in raw units, the finiteness
-    sum), so the steps run in blocks and each block is looked at once, its termination test one
+    costs about half a step (the termination test in raw units, the finiteness sum: small
+    kernels), so the steps run in blocks and each block is looked at once, its termination test one
     batched call. A block with an end at step t keeps steps up to t, ends and restarts the rollouts
     there exactly as a per-step look would, and runs again from t + 1: rows of a matmul do not
     depend on each other's values, so the result is the per-step one bit for bit, as the tests
