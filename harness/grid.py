@@ -316,8 +316,8 @@ SECONDS_PER_SAMPLE = {"random": 1e-4, "trpo": 2e-4, "sac": 8e-3, "sac-v1": 1e-2,
 
 
 def spec_seconds(spec: RunSpec, samples: int | None = None) -> float:
-    """Estimated seconds for `samples` of the run (default: its budget); unknown algorithms or
-    tasks (plugins): 1 ms a sample."""
+    """Estimated seconds for `samples` of the run (default: its budget). An algorithm not in the
+    table (a plugin): 1 ms a sample; a task not registered: no observation-size scaling."""
     per_sample = SECONDS_PER_SAMPLE.get(spec.algo, 1e-3)
     try:
         per_sample *= 1 + tasks.get_task(spec.task).obs_dim / 100
