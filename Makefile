@@ -26,8 +26,8 @@ demo: $(STAMP)
 	$(BIN)/harness figure demo --workers 2 --eval-every 2k --eval-episodes 5 --yes
 	$(BIN)/harness compare results/demo
 
-figure1: $(STAMP)  ## the paper's Figure 1 (250 runs: a cluster job; see the README)
-	$(BIN)/harness figure figure1
+figure1: $(STAMP)  ## the paper's Figure 1 (350 runs: a cluster job; see docs/cluster.md); options: ARGS="..."
+	$(BIN)/harness figure figure1 $(ARGS)
 
 bench: $(STAMP)  ## benchmark scripts (not tests): env steps/s
 	$(BIN)/python benchmarks/bench_envs.py

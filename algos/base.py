@@ -3,7 +3,8 @@
 The harness owns the budget, evaluation, logging, checkpoints and parallelism; an algorithm owns
 only learning. The harness builds an algorithm from (task, settings, seed, device), advances it by
 chunks of real environment samples with `learn`, asks it to act with `act`, drains its
-per-iteration diagnostics, and saves/restores it through `state_dict` / `load_state_dict`.
+per-iteration diagnostics, and saves/restores it through `state_dict` / `load_state_dict`. A
+finished run keeps its agent (the acting part alone) through `agent_state` / `load_agent_state`.
 """
 
 from __future__ import annotations
@@ -116,3 +117,19 @@ class Algorithm(ABC):
     @abstractmethod
     def load_state_dict(self, state: dict[str, Any]) -> None:
         ...
+
+    # --- the agent: the acting part, kept when a run finishes ----------------------------------
+    def agent_state(self) -> dict[str, Any]:
+        """What `act` needs (the policy network, its normaliser, the acting RNG), as tensors,
+        numbers, lists and dicts that `torch.load(weights_only=True)` accepts. The harness saves it
+        as the run's agent; `load_agent_state` on an algorithm freshly built from the same task,
+        settings and seed must make `act` answer as this one does. The default is the whole
+        `state_dict`, which works for every algorithm (a plugin's too); an algorithm whose learning
+        state is large (a replay buffer, a model's dataset) overrides both methods with the
+        acting part alone."""
+        return self.state_dict()
+
+    def load_agent_state(self, state: dict[str, Any]) -> None:
+        """Restore what `agent_state` returned, into an algorithm built from the same task,
+        settings and seed; afterwards `act` may be called (learning need not be able to go on)."""
+        self.load_state_dict(state)

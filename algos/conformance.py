@@ -3,7 +3,8 @@ on any registered algorithm (the test suite runs them on every one; `harness che
 plugin). Each check builds the algorithm with its "tiny" preset on a task and raises
 `ConformanceError` with what was wrong.
 
-- `learn(n)` consumes exactly n real samples, across calls of any size;
+- `learn(n)` consumes exactly n real samples, across calls of any size, and after each call
+  `state_dict()` holds only what `torch.load(weights_only=True)` accepts;
 - `act` gives float32 actions of the task's shape, for one observation and a batch, stochastic
   and deterministic (the deterministic one repeatable and not moving the learning stream);
 - a checkpoint is plain data that `torch.load(weights_only=True)` accepts;
@@ -12,6 +13,7 @@ plugin). Each check builds the algorithm with its "tiny" preset on a task and ra
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import io
 from typing import Callable
@@ -48,6 +50,12 @@ def check_learn_takes_exactly_n_samples(name: str, task: str, budget: int) -> No
         done += n
         if algo.samples != done:
             raise ConformanceError(f"{name}: after learn() calls totalling {done} samples, samples = {algo.samples}")
+        # a checkpoint may be taken after any call: each must load with weights_only, or a run
+        # from that point could never resume (and nothing would say so until it tried)
+        problem = weights_only_problem(algo.state_dict())
+        if problem:
+            raise ConformanceError(f"{name}: after {done} samples, state_dict() {problem}, which "
+                                   "torch.load(weights_only=True) refuses: a run could never resume from it")
 
 
 def check_act(name: str, task: str, budget: int) -> None:
@@ -71,14 +79,60 @@ def check_act(name: str, task: str, budget: int) -> None:
         raise ConformanceError(f"{name}: acting between learn() calls changed what it learns")
 
 
+_PLAIN_TYPES = (int, float, str, bool, bytes, complex, type(None))
+_refused_types: dict[type, bool] = {}
+
+
+def _refused(value: object) -> bool:
+    """Whether torch.load(weights_only=True) refuses `value` (tried once per type)."""
+    kind = type(value)
+    if kind not in _refused_types:
+        buffer = io.BytesIO()
+        try:
+            torch.save(value, buffer)
+            buffer.seek(0)
+            torch.load(buffer, weights_only=True)
+            _refused_types[kind] = False
+        except Exception:  # noqa: BLE001 - pickle errors of any kind
+            _refused_types[kind] = True
+    return _refused_types[kind]
+
+
+def weights_only_problem(state: object, path: str = "state") -> str | None:
+    """Where `state` holds something torch.load(weights_only=True) refuses (a numpy array or
+    scalar, a deque, a torch.Generator, any object), e.g. "holds a numpy.ndarray at state['buf']",
+    or None. A checkpoint with one can be written but never loaded: its run could never resume."""
+    if type(state) in _PLAIN_TYPES or isinstance(state, torch.Tensor):  # exact types: np.float64 is a float
+        return None
+    if type(state) in (dict, collections.OrderedDict):
+        for k, v in state.items():
+            found = weights_only_problem(k, f"{path} key {k!r:.40}") or weights_only_problem(v, f"{path}[{k!r:.40}]")
+            if found:
+                return found
+        return None
+    if type(state) in (list, tuple, set):
+        for i, v in enumerate(state):
+            found = weights_only_problem(v, f"{path}[{i}]")
+            if found:
+                return found
+        return None
+    if _refused(state):
+        return f"holds a {type(state).__module__}.{type(state).__qualname__} at {path}"
+    return None
+
+
 def _round_trip(state: dict) -> dict:
+    problem = weights_only_problem(state)
+    if problem:
+        raise ConformanceError(f"state_dict() {problem}, which torch.load(weights_only=True) refuses")
     buffer = io.BytesIO()
     torch.save(state, buffer)
     buffer.seek(0)
     try:
         return torch.load(buffer, weights_only=True)
     except Exception as e:  # noqa: BLE001  (pickle errors of any kind)
-        raise ConformanceError(f"state_dict() is not plain data for torch.load(weights_only=True): {e}") from None
+        text = next((line.strip() for line in str(e).splitlines() if "Unsupported" in line), str(e).splitlines()[0])
+        raise ConformanceError(f"state_dict() is not plain data for torch.load(weights_only=True): {text}") from None
 
 
 def check_resume_equals_uninterrupted(name: str, task: str, budget: int) -> None:

@@ -450,6 +450,17 @@ class SAC(Algorithm):
         self._window_returns = []
         self._window_start = now
 
+    # ---------------------------------------------------------------- the agent (what `act` needs)
+    def agent_state(self) -> dict[str, Any]:
+        """The policy and the acting generator (no critic, optimisers or replay buffer)."""
+        return {"samples": self.samples, "policy": copy.deepcopy(self.policy.state_dict()),
+                "act_gen": self.act_gen.get_state()}
+
+    def load_agent_state(self, state: dict[str, Any]) -> None:
+        self.samples = int(state["samples"])
+        self.policy.load_state_dict(state["policy"])
+        self.act_gen.set_state(state["act_gen"])
+
     # ---------------------------------------------------------------- save / restore
     def state_dict(self) -> dict[str, Any]:
         """A snapshot (copies, not views of the live tensors) of everything learning depends on."""

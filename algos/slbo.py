@@ -222,6 +222,19 @@ class SLBO(Algorithm):
         action = self._actor.mean(obs) if deterministic else self._actor.sample(obs, self.act_rng)
         return action.astype(np.float32)  # unclipped, as collection (the env bounds the torque)
 
+    # --- the agent (what `act` needs) ---------------------------------------------------------
+    def agent_state(self) -> dict[str, Any]:
+        """The policy, its state normaliser and the acting RNG (no model, dataset or value function)."""
+        return copy.deepcopy({"samples": self.samples, "normaliser": self.normaliser.state_dict(),
+                              "policy": self.policy.state_dict(), "act_rng": self.act_rng.bit_generator.state})
+
+    def load_agent_state(self, state: dict[str, Any]) -> None:
+        self.samples = int(state["samples"])
+        self.normaliser.load_state_dict(state["normaliser"])
+        self.policy.load_state_dict(state["policy"])
+        self.act_rng.bit_generator.state = state["act_rng"]
+        self._actor = self.policy.actor(self.settings.kernels)
+
     # --- checkpoints ----------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return copy.deepcopy({
@@ -277,22 +290,23 @@ class _StageDiagnostics:
                   entropy_coef: float, seconds_model: float) -> None:
         algo = self.algo
         last = updates[-1] if updates else {}
-        mean = lambda key: float(np.mean([u[key] for u in updates])) if updates else float("nan")  # noqa: E731
+        # None where there is nothing to average (no data; NaN would read as divergence)
+        mean = lambda key: float(np.mean([u[key] for u in updates])) if updates else None  # noqa: E731
         t_value_fit = sum(u["seconds_value_fit"] for u in updates)
         algo.log(
             stage=algo.stages_done, inner=inner,
-            model_loss_train=float(np.mean(model_losses)) if model_losses else float("nan"),
+            model_loss_train=float(np.mean(model_losses)) if model_losses else None,
             model_loss_recent=algo.model_trainer.loss(self.recent),
             model_loss_unseen=self.unseen_loss,
-            kl=mean("kl"), entropy=last.get("entropy", float("nan")), policy_std=last.get("policy_std", float("nan")),
+            kl=mean("kl"), entropy=last.get("entropy"), policy_std=last.get("policy_std"),
             surrogate_improvement=mean("surrogate_improvement"), steps_accepted=mean("step_accepted"),
-            value_loss=last.get("value_loss", float("nan")), imagined_return=mean("imagined_return"),
+            value_loss=last.get("value_loss"), imagined_return=mean("imagined_return"),
             # fraction of steps that end an episode: imagined (termination function on the model's
             # predictions, or a non-finite one) against the stage's real data, which was collected
             # with OU noise on top of the sampled action (imagined rollouts have no OU noise), so a
             # noisier policy: the real rate runs higher than the imagined one for that reason alone
             imagined_terminals=mean("imagined_terminals"),
-            real_terminals=getattr(algo, "_real_terminal_rate", float("nan")),
+            real_terminals=getattr(algo, "_real_terminal_rate", None),
             entropy_coef=entropy_coef,
             seconds_model=seconds_model, seconds_imagine=sum(u["seconds_imagine"] for u in updates),
             # the policy steps: GAE, natural gradient, line search

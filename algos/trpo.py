@@ -223,8 +223,9 @@ class TRPO(Algorithm):
         returns = self._finished_returns
         self.log(
             **diagnostics,
-            episode_return=float(np.mean(returns)) if returns else float("nan"),
-            episode_length=float(np.mean(self._finished_lengths)) if returns else float("nan"),
+            # None: no episode ended in this batch (no data; NaN would read as divergence)
+            episode_return=float(np.mean(returns)) if returns else None,
+            episode_length=float(np.mean(self._finished_lengths)) if returns else None,
             episodes=len(returns),
             update_seconds=time.perf_counter() - start,
         )
@@ -235,6 +236,19 @@ class TRPO(Algorithm):
         obs = np.asarray(obs, dtype=np.float32)
         action = self._actor.mean(obs) if deterministic else self._actor.sample(obs, self.act_rng)
         return action.astype(np.float32)  # unclipped, as collection
+
+    # --- the agent (what `act` needs) ---------------------------------------------------------
+    def agent_state(self) -> dict[str, Any]:
+        """The policy, its state normaliser and the acting RNG."""
+        return copy.deepcopy({"samples": self.samples, "normaliser": self.normaliser.state_dict(),
+                              "policy": self.policy.state_dict(), "act_rng": self.act_rng.bit_generator.state})
+
+    def load_agent_state(self, state: dict[str, Any]) -> None:
+        self.samples = int(state["samples"])
+        self.normaliser.load_state_dict(state["normaliser"])
+        self.policy.load_state_dict(state["policy"])
+        self.act_rng.bit_generator.state = state["act_rng"]
+        self._actor = self.policy.actor(self.settings.kernels)
 
     # --- checkpoints ----------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -47,7 +48,7 @@ def read_eval(path: Path) -> tuple[pd.DataFrame | None, str | None]:
     if problem:
         return None, problem
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = results.read_bytes(path).decode("utf-8")
     except UnicodeDecodeError:
         return None, f"{results.EVAL_CSV} is not text"
     except OSError as e:
@@ -74,45 +75,139 @@ def read_eval(path: Path) -> tuple[pd.DataFrame | None, str | None]:
 
 
 SUPERSEDED = " (superseded)"
+UNFINISHED = ("failed", "interrupted", "running", "stopped", "stalled")
+
+
+def _names(dirs: list[str], limit: int = 8) -> str:
+    shown = ", ".join(dirs[:limit])
+    return shown + (f" and {len(dirs) - limit} more" if len(dirs) > limit else "")
+
+
+def _run_dirs(d: Path) -> list[Path]:
+    """Every directory below `d` holding an eval.csv or a config.json: every run, damaged or not.
+    Runs replaced with --force are kept aside as seed<N>.replaced-<time>; they are history."""
+    found = {p.parent for name in (results.EVAL_CSV, results.CONFIG) for p in d.glob(f"**/{name}")}
+    return sorted(p for p in found if ".replaced-" not in p.name)
 
 
 def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None = None,
-               superseded: Callable[[Path], str | None] | None = None) -> pd.DataFrame:
-    """Every evaluation row below `dirs`, one tidy frame, with `label` and `run_dir` columns.
+               judge: Callable[[Path], object] | None = None, want: set[str] | None = None) -> pd.DataFrame:
+    """Every evaluation row below `dirs`, one tidy frame, with `label`, `run_dir`, `state`, `hash`
+    and `cell` columns. `on_skip` hears every run left out or marked, by name, and why.
 
-    The same run (task, algo, variant, seed) found in several directories is kept once: the copy
-    that reached the most steps. A run whose eval.csv is damaged is skipped, and `on_skip` hears
-    which and why. `superseded(run_dir)` (the CLI passes `harness.grid.superseded`) says why a run
-    was made by code that has since changed what it computes; such runs keep their rows under the
-    label "<label> (superseded)", never pooled with today's, and `on_skip` hears how many."""
-    frames = []
+    With `judge` (the CLI passes `harness.identity.judge`), runs are pooled only within one cell
+    (the same result key but the seed): runs of one label on one task from cells of other settings
+    are labelled apart (`label [what differs]`), superseded ones `label (superseded)`, and runs
+    with no usable record of what they were are left out. The same run (its result hash) found in
+    several directories is kept once: the copy that reached the most steps. `want`: only runs of
+    these result hashes (a figure's); the others are left out, named where they would have
+    shared a curve. Runs that have not finished are kept up to where they stopped, and named."""
+    frames, unfinished, other_hash = [], [], []
     for d in map(Path, dirs):
         if not d.is_dir():
             raise NoResults(f"{d} is not a directory")
-        # Runs replaced with --force are kept aside as seed<N>.replaced-<time>; they are history.
-        paths = [p for p in sorted(d.glob(f"**/{results.EVAL_CSV}")) if ".replaced-" not in p.parent.name]
         found = []
-        for p in paths:
-            df, problem = read_eval(p)
-            if problem and on_skip:
-                on_skip(f"skipped {p.parent}: {problem}")
-            if df is not None and not df.empty:
-                found.append(df.assign(superseded=bool(superseded and superseded(p.parent))))
-        if not found:
-            raise NoResults(f"no results in {d} (expected run directories holding {results.EVAL_CSV})")
+        for run_dir in _run_dirs(d):
+            ident = judge(run_dir) if judge else None
+            kind = getattr(ident, "kind", "current")
+            if kind == "refused":
+                _say(on_skip, f"left out {run_dir}: {ident.why}")
+                continue
+            if want is not None and getattr(ident, "hash", None) not in want:
+                other_hash.append(run_dir)
+                continue
+            if not os.path.lexists(run_dir / results.EVAL_CSV):
+                status, _ = results.load_status(run_dir)
+                state = (status or {}).get("state", "unknown")
+                _say(on_skip, f"left out {run_dir}: its {results.EVAL_CSV} is missing (state {state})")
+                continue
+            df, problem = read_eval(run_dir / results.EVAL_CSV)
+            if problem:
+                _say(on_skip, f"left out {run_dir}: {problem}")
+                continue
+            if df.empty:
+                _say(on_skip, f"left out {run_dir}: no evaluation rows yet")
+                continue
+            status, _ = results.load_status(run_dir)
+            state = (status or {}).get("state", "unknown")
+            if state == "running" and not results.is_locked(run_dir):
+                state = "stopped"
+            if state != "finished":
+                unfinished.append(f"{run_dir} ({state} at {int(df['steps'].max()):,})")
+            if kind == "unjudged":
+                _say(on_skip, f"{run_dir}: {ident.why}")
+            found.append(df.assign(superseded=kind == "superseded", state=state,
+                                   hash=getattr(ident, "hash", ""), cell=getattr(ident, "cell", ""),
+                                   _key=[getattr(ident, "key", ())] * len(df), _why=getattr(ident, "why", "")))
         old = [f for f in found if f["superseded"].iat[0]]
-        if old and on_skip:
-            why = superseded(Path(old[0]["run_dir"].iat[0]))
-            on_skip(f"{len(old)} run(s) below {d} are labelled{SUPERSEDED}: {why} (e.g. {old[0]['run_dir'].iat[0]})")
+        if old:
+            _say(on_skip, f"{len(old)} run(s) below {d} are labelled{SUPERSEDED}: {old[0]['_why'].iat[0]} "
+                          f"(e.g. {old[0]['run_dir'].iat[0]})")
         frames += found
+    if not frames:
+        raise NoResults(f"no results in {', '.join(map(str, dirs))} (expected run directories holding "
+                        f"{results.EVAL_CSV}{' of the result hashes asked for' if want is not None else ''})")
     df = pd.concat(frames, ignore_index=True)
     df["variant"] = df["variant"].fillna("").astype(str)
     df["label"] = [label(a, v) + (SUPERSEDED if old else "")
                    for a, v, old in zip(df["algo"], df["variant"], df["superseded"])]
-    keys = RUN_KEYS + ["superseded"]
-    last = df.groupby(keys + ["run_dir"])["steps"].max().reset_index()
-    keep = last.sort_values("steps").groupby(keys).tail(1)["run_dir"]
-    return df[df["run_dir"].isin(set(keep))].sort_values(RUN_KEYS + ["steps"]).reset_index(drop=True)
+    if judge:  # one copy of each run: its hash
+        last = df.groupby(["hash", "run_dir"])["steps"].max().reset_index()
+        keep = last.sort_values("steps", kind="stable").groupby("hash").tail(1)["run_dir"]
+    else:
+        keys = RUN_KEYS + ["superseded"]
+        last = df.groupby(keys + ["run_dir"])["steps"].max().reset_index()
+        keep = last.sort_values("steps", kind="stable").groupby(keys).tail(1)["run_dir"]
+    df = df[df["run_dir"].isin(set(keep))]
+    if judge:
+        df = _label_cells_apart(df, on_skip)
+    if other_hash and want is not None:
+        # Named where a run of another hash would have joined a curve (same task and label).
+        wanted = set(zip(df["task"], df["label"]))
+        clash = []
+        for run_dir in other_hash:
+            try:
+                row = pd.read_csv(io.BytesIO(results.read_bytes(run_dir / results.EVAL_CSV)), nrows=1, dtype={"variant": str}, keep_default_na=False)
+                if (row["task"].iat[0], label(row["algo"].iat[0], row["variant"].iat[0])) in wanted:
+                    clash.append(str(run_dir))
+            except (OSError, ValueError, KeyError, IndexError, pd.errors.ParserError):
+                pass
+        if clash:
+            _say(on_skip, f"left out {len(clash)} run(s) of another result hash than the one asked for "
+                          f"(other settings, budget or evaluation protocol; never pooled): {_names(clash)}")
+        rest = len(other_hash) - len(clash)
+        if rest:
+            _say(on_skip, f"left out {rest} other run(s) below {', '.join(map(str, dirs))} that are not asked for")
+    if unfinished:
+        _say(on_skip, f"{len(unfinished)} run(s) have not finished and count up to where they stopped: "
+                      f"{_names(unfinished)}")
+    return df.drop(columns=["_key", "_why"]).sort_values(RUN_KEYS + ["steps"]).reset_index(drop=True)
+
+
+def _say(on_skip: Callable[[str], None] | None, message: str) -> None:
+    if on_skip:
+        on_skip(message)
+
+
+def _label_cells_apart(df: pd.DataFrame, on_skip: Callable[[str], None] | None) -> pd.DataFrame:
+    """Runs of one label on one task from several cells: the cell with the most runs keeps the
+    label, the others get `label [how their settings differ]`: never pooled."""
+    from harness.identity import difference  # noqa: PLC0415 (imports the registry: only when judging)
+
+    df = df.copy()
+    for (task, lab), group in df.groupby(["task", "label"], sort=True):
+        runs = group.drop_duplicates("run_dir")
+        if runs["cell"].nunique() < 2:
+            continue
+        counts = runs.groupby("cell", sort=False).size().sort_values(ascending=False, kind="stable")
+        base = runs.loc[runs["cell"] == counts.index[0], "_key"].iat[0]
+        for cell in counts.index[1:]:
+            key = runs.loc[runs["cell"] == cell, "_key"].iat[0]
+            new = f"{lab} [{difference(key, base)}]"
+            df.loc[(df["task"] == task) & (df["label"] == lab) & (df["cell"] == cell), "label"] = new
+            _say(on_skip, f"{task} {lab}: {counts[cell]} run(s) of other settings are labelled {new!r}, not pooled "
+                          f"(e.g. {runs.loc[runs['cell'] == cell, 'run_dir'].iat[0]})")
+    return df
 
 
 def on_grid(df: pd.DataFrame, column: str, grid: np.ndarray | None = None) -> pd.DataFrame:
@@ -182,8 +277,12 @@ def returns_at(df: pd.DataFrame, column: str, budget: int) -> pd.DataFrame:
 
 
 def last_common_step(df: pd.DataFrame) -> int:
-    """The largest step every run reached."""
-    return int(df.groupby(RUN_KEYS)["steps"].max().min())
+    """The largest step every finished run reached (every run, when none has finished): a failed
+    or interrupted run does not pull the default budget down to where it stopped."""
+    runs = df.groupby("run_dir").agg(steps=("steps", "max"), state=("state", "first")) if "state" in df \
+        else df.groupby("run_dir").agg(steps=("steps", "max")).assign(state="unknown")
+    finished = runs[runs["state"] == "finished"]
+    return int((finished if len(finished) else runs)["steps"].min())
 
 
 def samples_to_reach(df: pd.DataFrame, column: str, threshold: float) -> pd.Series:

@@ -15,7 +15,7 @@ import click
 
 import algos
 from harness import results, tasks
-from harness.grid import MAX_SEED, GridError, build_grid, keep_legacy_names, parse_count, parse_overrides, superseded
+from harness.grid import MAX_SEED, GridError, build_grid, keep_legacy_names, parse_count, parse_overrides
 
 
 def fail(message: str) -> typing.NoReturn:
@@ -78,6 +78,10 @@ class OneLineErrors(click.Group):
     def main(self, *args, **kwargs):
         kwargs["standalone_mode"] = False
         try:
+            algos.check_plugins()  # a broken $HARNESS_PLUGINS: one line for every command
+        except algos.PluginError as e:
+            fail(str(e))
+        try:
             code = super().main(*args, **kwargs)
         except click.exceptions.NoArgsIsHelpError as e:  # `harness` alone: the help, as click prints it
             click.echo(e.ctx.get_help(), err=True)
@@ -95,6 +99,8 @@ class OneLineErrors(click.Group):
 
 
 @click.group(cls=OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__import__("harness").__version__, "--version", prog_name="harness",
+                      message="%(prog)s %(version)s")
 def main() -> None:
     """Model-based and model-free RL side by side on the SLBO paper's tasks."""
 
@@ -177,42 +183,41 @@ def _seed_list(seeds: str | None, seed_list: str | None) -> list[int]:
     return list(range(n))
 
 
-@main.command("run")
-@click.option("--algos", "algo_text", required=True, help="Comma-separated algorithms, e.g. slbo,sac (see `harness list`).")
-@click.option("--envs", "env_text", default=",".join(tasks.PAPER_TASKS), show_default=True, help="Comma-separated tasks.")
-@click.option("--seeds", default="1", show_default=True, help="Number of seeds N: runs seeds 0..N-1.")
-@click.option("--seed-list", default=None, help="Explicit seeds instead of --seeds, e.g. 0,3,7.")
-@click.option("--steps", default="1M", show_default=True, help="Real-sample budget per run: 1M, 200k, 50000.")
-@click.option("--workers", type=int, default=os.cpu_count() or 1, show_default=True, help="Parallel runs.")
-@click.option("--threads", type=int, default=1, show_default=True, help="Torch threads per worker.")
-@click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present.")
-@click.option("--out", default="results", show_default=True, type=click.Path(file_okay=False), help="Output directory.")
-@click.option("--set", "sets", multiple=True, metavar="ALGO.FIELD=V[,V...]",
-              help="Override a setting; several comma-separated values sweep it as another grid axis.")
-@click.option("--eval-every", default="10k", show_default=True, help="Evaluate every this many real samples.")
-@click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode).")
-@click.option("--executor", "backend", type=click.Choice(["process", "serial", "dask"]), default="process",
-              show_default=True, help="process: spawned process pool; serial: in this process (debugging); "
-              "dask: a Dask cluster (local on 127.0.0.1, or --address).")
-@click.option("--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT.")
-@click.option("--dashboard", default=None, metavar="HOST:PORT",
-              help="With --executor dask (local cluster): serve Dask's dashboard there; default: none.")
-@click.option("--dry-run", is_flag=True, help="Print the grid and what would be skipped; run nothing.")
-@click.option("--force", is_flag=True, help="Also replace finished runs made with other settings (old ones are kept aside).")
-@click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour.")
-@click.option("--preset", default=None, metavar="NAME",
-              help="Named settings for every algorithm (tiny: seconds a run, for trying things; demo: make demo's); "
-                   "--set wins over them.")
-def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, device, out, sets, eval_every,
-            eval_episodes, backend, address, dashboard, dry_run, force, yes, preset) -> None:
-    """Run a grid of algorithms × tasks × seeds (× swept settings); finished runs are skipped."""
+def grid_options(f):
+    """The options `harness run` and `harness figure` share: one meaning, one set of checks."""
+    options = [
+        click.option("--workers", type=int, default=os.cpu_count() or 1, show_default=True,
+                     help="Runs in parallel (one process each)."),
+        click.option("--threads", type=int, default=1, show_default=True,
+                     help="Torch threads per worker (other than 1: part of the result hash, since the returns change)."),
+        click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present."),
+        click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode)."),
+        click.option("--executor", "backend", type=click.Choice(["process", "serial", "dask"]), default="process",
+                     show_default=True, help="process: spawned process pool; serial: in this process (debugging); "
+                     "dask: a Dask cluster (local on 127.0.0.1, or --address)."),
+        click.option("--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT."),
+        click.option("--dashboard", default=None, metavar="HOST:PORT",
+                     help="With --executor dask (local cluster): serve Dask's dashboard there; default: none."),
+        click.option("--dry-run", is_flag=True, help="Print the plan and its cost; run and write nothing."),
+        click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour."),
+        click.option("--preset", default=None, metavar="NAME",
+                     help="Named settings for every algorithm (tiny: seconds a run, for trying things; demo: "
+                          "make demo's); --set and a figure's own settings win over them."),
+    ]
+    for option in reversed(options):
+        f = option(f)
+    return f
+
+
+def _check_grid_options(workers, threads, device, eval_episodes, backend, address, dashboard, preset) -> None:
     from harness import executor
-    from harness.grid import estimate_seconds
 
     if workers <= 0:
         fail(f"--workers must be positive, got {workers}")
     if threads <= 0:
         fail(f"--threads must be positive, got {threads}")
+    if eval_episodes <= 0:
+        fail(f"--eval-episodes must be positive, got {eval_episodes}")
     if address and backend != "dask":
         fail("--address needs --executor dask")
     if dashboard and (backend != "dask" or address):
@@ -231,6 +236,93 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
 
         if not torch.cuda.is_available():
             fail(f"--device {device}: no CUDA device is available here; use --device cpu")
+    if preset is not None and preset not in algos.PRESETS:
+        fail(f"unknown preset {preset!r}; valid: {', '.join(algos.PRESETS)}")
+
+
+def _confirm_cost(todo: list, resumed: dict[str, int], workers: int, yes: bool, dry_run: bool, what: str = "") -> None:
+    """Print the estimate (core-hours, and hours on the runs that can run at once: never more
+    than the runs there are, never less than the longest run) and ask before a grid above an hour.
+    Without a terminal to ask on, a grid above an hour is not started (exit 2) unless --yes."""
+    from harness.grid import estimate_seconds, spec_seconds
+
+    core = estimate_seconds(todo, resumed)
+    if not todo:
+        return
+    parallel = min(workers, len(todo))
+    longest = max(spec_seconds(s, max(s.budget - resumed.get(s.run_name, 0), 0)) for s in todo)
+    hours = max(core / parallel, longest) / 3600
+    if core / 3600 >= 0.05:  # a grid of minutes needs no estimate
+        click.echo(f"{what}{len(todo)} run(s) to run: estimated {core / 3600:.1f} core-hours at the measured speeds, "
+                   f"about {hours:.1f} h on {parallel} worker(s)")
+    if hours <= 1 or yes or dry_run:
+        return
+    if not sys.stdin.isatty():
+        fail(f"not started: the grid is estimated at {hours:.1f} h (pass --yes to start it without asking)")
+    if not click.confirm("start?", default=False):
+        fail("not started (pass --yes to start without asking)")
+
+
+def _plan_marks(specs: list, out_path: Path) -> tuple[list, list, list, dict[str, str], dict[str, int]]:
+    """(to run, finished, conflicting, {run name: what the dry run says}, {run name: samples done})."""
+    from harness import executor
+
+    todo, done, conflicts = executor.plan(specs, out_path)
+    resumed = {s.run_name: executor.samples_done(s, out_path) for s in todo}
+    marks = {s.run_name: "skip (finished)" for s in done}
+    marks.update({s.run_name: f"resume ({resumed[s.run_name]:,} of {s.budget:,} done)" for s in todo
+                  if resumed[s.run_name]})
+    marks.update({s.run_name: "run (unfinished one, other settings: kept aside)" for s in todo
+                  if executor.begun_with_other_settings(s, out_path)})
+    marks.update({s.run_name: "CONFLICT (finished with other settings)" for s, _ in conflicts})
+    return todo, done, conflicts, marks, resumed
+
+
+def _run_groups(groups: list[tuple[list, Path]], opts: dict, force: bool = False) -> list[str]:
+    """Run each (specs, output directory) group through the executor; the failed runs' names.
+    SIGTERM (kill, a scheduler's stop) is handled as Ctrl-C: runs marked interrupted, workers stopped."""
+    from harness import executor
+
+    signal.signal(signal.SIGTERM, _terminate)
+    failed, busy = [], []
+    try:
+        for specs, out_path in groups:
+            if not specs:
+                continue
+            outcome = executor.run_grid(specs, out_path, workers=opts["workers"], threads=opts["threads"],
+                                        backend=opts["backend"], force=force, echo=click.echo,
+                                        address=opts["address"], dashboard=opts["dashboard"])
+            failed += outcome["failed"]
+            busy += outcome["busy"]
+    except KeyboardInterrupt as e:
+        terminated = isinstance(e, executor.Terminated)
+        click.echo(f"{'terminated' if terminated else 'interrupted'}; rerun the same command to resume", err=True)
+        sys.exit(143 if terminated else 130)
+    except executor.DaskUnavailable as e:
+        fail(str(e))
+    except OSError as e:
+        _stop_on_disk_full(e)
+    if busy:
+        click.echo(f"{len(busy)} run(s) were running in another process and were left to it", err=True)
+    return failed
+
+
+@main.command("run")
+@click.option("--algos", "algo_text", required=True, help="Comma-separated algorithms, e.g. slbo,sac (see `harness list`).")
+@click.option("--envs", "env_text", default=",".join(tasks.PAPER_TASKS), show_default=True, help="Comma-separated tasks.")
+@click.option("--seeds", default="1", show_default=True, help="Number of seeds N: runs seeds 0..N-1.")
+@click.option("--seed-list", default=None, help="Explicit seeds instead of --seeds, e.g. 0,3,7.")
+@click.option("--steps", default="1M", show_default=True, help="Real-sample budget per run: 1M, 200k, 50000.")
+@click.option("--out", default="results", show_default=True, type=click.Path(file_okay=False), help="Output directory.")
+@click.option("--set", "sets", multiple=True, metavar="ALGO.FIELD=V[,V...]",
+              help="Override a setting; several comma-separated values sweep it as another grid axis.")
+@click.option("--eval-every", default="10k", show_default=True, help="Evaluate every this many real samples.")
+@click.option("--force", is_flag=True, help="Also replace finished runs made with other settings (old ones are kept aside).")
+@grid_options
+def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every, force, **opts) -> None:
+    """Run a grid of algorithms × tasks × seeds (× swept settings); finished runs are skipped."""
+    _check_grid_options(**{k: opts[k] for k in _GRID_CHECKED})
+    preset = opts["preset"]
     notes: list[str] = []
     algo_names = _unique(_csv_list(algo_text), "--algos", notes)
     env_names = _unique(_csv_list(env_text), "--envs", notes)
@@ -244,15 +336,13 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
         overrides = parse_overrides(sets, algo_names, notes) if sets else {}
         named = {a: set(fields) for a, fields in overrides.items()}  # what the user set: in run names
         if preset is not None:
-            if preset not in algos.PRESETS:
-                fail(f"unknown preset {preset!r}; valid: {', '.join(algos.PRESETS)}")
             for a in algo_names:
                 if a in algos.names():
                     for key, value in algos.preset(a, preset).items():
                         overrides.setdefault(a, {}).setdefault(key, [value])
         seed_values = _unique(_seed_list(seeds, seed_list), "--seed-list", notes)
         specs = build_grid(algo_names, env_names, seed_values, budget, overrides, every,
-                           eval_episodes, device, threads, preset=preset, named=named)
+                           opts["eval_episodes"], opts["device"], opts["threads"], preset=preset, named=named)
     except GridError as e:
         fail(str(e))
     out_path = _writable_dir(out, "--out")
@@ -262,21 +352,9 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
                      "(named with every setting)")
     for note in notes:
         click.echo(f"harness: note: {note}", err=True)
-    todo, done, conflicts = executor.plan(specs, out_path)
-    resumed = {s.run_name: executor.samples_done(s, out_path) for s in todo}
-    hours = estimate_seconds(todo, resumed) / 3600
-    if hours >= 0.05:  # a grid of minutes needs no estimate
-        click.echo(f"{len(todo)} run(s) to run: estimated {hours:.1f} core-hours at the measured speeds, "
-                   f"about {hours / max(workers, 1):.1f} h on {workers} worker(s)")
-    if hours / max(workers, 1) > 1 and not (yes or dry_run) and not click.confirm("start?", default=False):
-        fail("not started (pass --yes to start without asking)")
-    if dry_run:
-        marks = {s.run_name: "skip (finished)" for s in done}
-        marks.update({s.run_name: f"resume ({resumed[s.run_name]:,} of {s.budget:,} done)" for s in todo
-                      if resumed[s.run_name]})
-        marks.update({s.run_name: "run (unfinished one, other settings: kept aside)" for s in todo
-                      if executor.begun_with_other_settings(s, out_path)})
-        marks.update({s.run_name: "CONFLICT (finished with other settings)" for s, _ in conflicts})
+    todo, done, conflicts, marks, resumed = _plan_marks(specs, out_path)
+    _confirm_cost(todo, resumed, opts["workers"], opts["yes"], opts["dry_run"])
+    if opts["dry_run"]:
         for s in specs:
             click.echo(f"{marks.get(s.run_name, 'run'):<48} {out_path / s.run_name}")
         click.echo(f"{len(specs)} runs: {len(todo)} to run, {len(done)} finished, {len(conflicts)} conflicting")
@@ -286,25 +364,14 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, workers, threads, devi
         fail(f"{len(conflicts)} finished run(s) in {out} were made with other settings or an older settings "
              f"schema (e.g. {first}); "
              "use another --out, or --force to replace them (the old runs are kept aside)")
-    # SIGTERM (kill, a scheduler's stop) is handled as Ctrl-C: runs marked interrupted, workers stopped.
-    signal.signal(signal.SIGTERM, _terminate)
-    try:
-        outcome = executor.run_grid(specs, out_path, workers=workers, threads=threads, backend=backend,
-                                    force=force, echo=click.echo, address=address, dashboard=dashboard)
-    except KeyboardInterrupt as e:
-        terminated = isinstance(e, executor.Terminated)
-        click.echo(f"{'terminated' if terminated else 'interrupted'}; rerun the same command to resume", err=True)
-        sys.exit(143 if terminated else 130)
-    except executor.DaskUnavailable as e:
-        fail(str(e))
-    except OSError as e:
-        _stop_on_disk_full(e)
-    if outcome["busy"]:
-        click.echo(f"{len(outcome['busy'])} run(s) were running in another process and were left to it", err=True)
-    if outcome["failed"]:
-        click.echo(f"{len(outcome['failed'])} run(s) failed: " + ", ".join(outcome["failed"]), err=True)
+    failed = _run_groups([(specs, out_path)], opts, force)
+    if failed:
+        click.echo(f"{len(failed)} run(s) failed: " + ", ".join(failed), err=True)
         click.echo("see each run's status.json and run.log; rerun the same command to retry them", err=True)
         sys.exit(1)
+
+
+_GRID_CHECKED = ("workers", "threads", "device", "eval_episodes", "backend", "address", "dashboard", "preset")
 
 
 def _terminate(signum, frame) -> None:
@@ -325,6 +392,25 @@ def _stop_on_disk_full(e: OSError) -> typing.NoReturn:
     sys.exit(1)
 
 
+def _finished_runs(dirs: list[Path]) -> dict[str, Path]:
+    """result hash -> run directory, for every finished run below `dirs` whose eval.csv is intact
+    (the first found, in the order given)."""
+    from harness import identity
+
+    index: dict[str, Path] = {}
+    for d in dirs:
+        for run_dir in results.find_runs(d):
+            if ".replaced-" in run_dir.name:
+                continue
+            status, problem = results.load_status(run_dir)
+            if problem or not status or status.get("state") != "finished" or results.eval_problem(run_dir, status):
+                continue
+            ident = identity.judge(run_dir)
+            if ident.kind == "current" and status.get("hash") == ident.hash:
+                index.setdefault(ident.hash, run_dir)
+    return index
+
+
 @main.command("figure")
 @click.argument("name")
 @click.option("--budget", default=None, help="Scale the budget down (e.g. 100k); the title says so.")
@@ -332,17 +418,20 @@ def _stop_on_disk_full(e: OSError) -> typing.NoReturn:
 @click.option("--envs", "env_text", default=None,
               help="These tasks instead of the figure's (others are allowed; the title says so).")
 @click.option("--out", default="results", show_default=True, help="Experiments land in OUT/NAME.")
-@click.option("--workers", type=int, default=os.cpu_count() or 1, show_default=True)
+@click.option("--from", "from_dirs", multiple=True, metavar="DIR",
+              help="Reuse the finished runs below DIR (curated or cluster results) whose result hash is the one "
+                   "the figure needs; runs of other hashes are never pooled. Repeatable.")
 @click.option("--eval-every", default=None, help="Default: budget / 20, at most 10k.")
-@click.option("--eval-episodes", type=int, default=10, show_default=True)
 @click.option("--band", type=click.Choice(["std", "se", "ci95"]), default="std", show_default=True)
 @click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
 @click.option("--draw-only", is_flag=True, help="Draw from the runs that exist; run nothing.")
-@click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour.")
-def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_episodes, band, mode, draw_only, yes) -> None:
-    """Run the missing runs of a paper figure, then draw it (PNG + PDF in OUT/NAME)."""
-    from harness import analysis, executor, figures, plots
+@grid_options
+def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, mode, draw_only, **opts) -> None:
+    """Run the missing runs of a paper figure (`harness run` with the figure's grid), then draw it:
+    OUT/NAME/NAME.png and .pdf, the aggregate figure, the compare tables and, for figure1, claims.md."""
+    from harness import figures
 
+    _check_grid_options(**{k: opts[k] for k in _GRID_CHECKED})
     if name not in figures.FIGURES:
         fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
     spec = figures.FIGURES[name]
@@ -355,70 +444,164 @@ def figure_cmd(name, budget, seeds, env_text, out, workers, eval_every, eval_epi
         unknown = [t for t in task_names if t not in tasks.names()]
         if unknown:
             fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
-        beyond = [t for t in task_names if t not in spec.tasks]  # allowed (a scaled-down try); the title says so
         every = parse_count(eval_every, "--eval-every") if eval_every else max(min(10_000, steps // 20), 1)
-        curve_runs, ref_runs = figures.runs_for(spec, steps, n_seeds, every, eval_episodes, task_names)
+        curve_runs, dotted_runs = figures.runs_for(spec, steps, list(range(n_seeds)), every, opts["eval_episodes"],
+                                                   task_names, opts["device"], opts["threads"], opts["preset"])
     except GridError as e:
         fail(str(e))
+    sources = []
+    for d in from_dirs:
+        if not Path(d).is_dir():
+            fail(f"--from {d}: not a directory (give a folder of runs, e.g. results/curated/figure1-100k/runs)")
+        sources.append(Path(d))
     folder = _writable_dir(out, "--out") / name
     curve_runs = keep_legacy_names(curve_runs, folder)[0]
-    ref_runs = keep_legacy_names(ref_runs, folder / "reference")[0]
-    scaled = steps != spec.budget or n_seeds != spec.seeds or task_names != spec.tasks
-    title = spec.title + (f" (scaled down: {steps:,} samples, {n_seeds} seed(s); full figure: {spec.budget:,}, "
-                          f"{spec.seeds})" if scaled else "")
-    if beyond:
-        title += f"; {', '.join(beyond)} not in the paper's figure"
+    dotted_dir = folder / figures.DOTTED_DIR
+    reuse = _finished_runs(sources) if sources else {}
+    groups = [([s for s in group if s.result_hash() not in reuse], sub)
+              for group, sub in ((curve_runs, folder), (dotted_runs, dotted_dir))]
+    total = len(curve_runs) + len(dotted_runs)
+    reused = total - sum(len(g) for g, _ in groups)
     if not draw_only:
-        todo = [s for group, sub in ((curve_runs, folder), (ref_runs, folder / "reference"))
-                for s in executor.plan(group, sub)[0]]
-        hours = figures.estimate_seconds(todo) / 3600
-        click.echo(f"{name}: {len(curve_runs) + len(ref_runs)} runs, {len(todo)} to run; estimated "
-                   f"{hours:.1f} core-hours, about {hours / max(workers, 1):.1f} h on {workers} worker(s)")
-        if hours / max(workers, 1) > 1 and not yes and not click.confirm("start?", default=False):
-            sys.exit(1)
-        failed = []
-        for group, sub in ((curve_runs, folder), (ref_runs, folder / "reference")):
-            if not group:
-                continue
-            if executor.plan(group, sub)[2]:
-                fail(f"finished runs in {sub} were made with other settings; use another --out")
-            try:
-                failed += executor.run_grid(group, sub, workers=workers, echo=click.echo)["failed"]
-            except OSError as e:
-                _stop_on_disk_full(e)
+        plans = [(_plan_marks(group, sub), group, sub) for group, sub in groups]
+        todo = [s for (plan, _, _) in plans for s in plan[0]]
+        resumed = {k: v for (plan, _, _) in plans for k, v in plan[4].items()}
+        click.echo(f"{name}: {total} runs ({len(curve_runs)} curve runs, {len(dotted_runs)} for the dotted line); "
+                   f"{reused} reused from --from, {len(todo)} to run")
+        _confirm_cost(todo, resumed, opts["workers"], opts["yes"], opts["dry_run"], f"{name}: ")
+        if opts["dry_run"]:
+            for s in curve_runs + dotted_runs:
+                if s.result_hash() in reuse:
+                    click.echo(f"{'reuse':<48} {reuse[s.result_hash()]}")
+            for (_, _, _, marks, _), group, sub in plans:
+                for s in group:
+                    click.echo(f"{marks.get(s.run_name, 'run'):<48} {sub / s.run_name}")
+            click.echo(f"executor: {opts['backend']}" + (f" at {opts['address']}" if opts["address"] else "")
+                       + f", {min(opts['workers'], max(len(todo), 1))} worker(s); nothing was run or written")
+            return
+        for (_, _, conflicts, _, _), _, sub in plans:
+            if conflicts:
+                fail(f"{len(conflicts)} finished run(s) in {sub} were made with other settings "
+                     f"(e.g. {conflicts[0][0].run_name}); use another --out")
+        failed = _run_groups(groups, opts)
         if failed:
             click.echo(f"{len(failed)} run(s) failed; the figure shows the others", err=True)
+    _draw_figure(spec, name, folder, sources, curve_runs, dotted_runs, steps, n_seeds, task_names, band, mode)
+
+
+def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dotted_runs, steps: int,
+                 n_seeds: int, task_names: tuple[str, ...], band: str, mode: str) -> None:
+    """The figure, its aggregate figure, compare tables and claims, from exactly the runs it asked for."""
+    from harness import analysis, claims, compare, figures, identity, plots
+
+    outputs = [folder / f"{name}{suffix}" for suffix in (".png", ".pdf")]
+    outputs += [folder / f"{name}_aggregate{suffix}" for suffix in (".png", ".pdf")]
+    outputs += [folder / "claims.md"] + [folder / f for f in compare.OUTPUT_FILES]
+    _refuse_unsafe_outputs(outputs)
+    title = figures.title(spec, steps, n_seeds, task_names)
     try:
-        df = analysis.load_evals([folder], warn, superseded)
+        df = analysis.load_evals([d for d in [folder] if d.is_dir()] + sources, warn, identity.judge,
+                                 want={s.result_hash() for s in curve_runs})
     except analysis.NoResults as e:
         fail(str(e))
-    df = df[~df["run_dir"].str.contains("/reference/")]
-    names = {data: figures.curve_label(c) for c in spec.curves for data in figures.data_labels(c)}
-    df = df[df["label"].isin(names)].assign(label=lambda d: d["label"].map(names))
-    reference = None
-    if spec.reference and (folder / "reference").is_dir():
-        ref = analysis.load_evals([folder / "reference"], warn, superseded)
-        column = analysis.MODES[mode]
-        final = ref.sort_values("steps").groupby(analysis.RUN_KEYS).tail(1)
-        reference = final.groupby("task")[column].mean().to_dict()
+    column = analysis.MODES[mode]
+    dotted = None
+    if dotted_runs:
+        try:
+            ref = analysis.load_evals([d for d in [folder / figures.DOTTED_DIR] if d.is_dir()] + sources, warn,
+                                      identity.judge, want={s.result_hash() for s in dotted_runs})
+            final = ref.sort_values("steps").groupby("run_dir").tail(1)
+            dotted = final.groupby("task")[column].mean().to_dict()
+        except analysis.NoResults:
+            warn(f"no runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
+    names = {figures.data_label(c): figures.curve_label(c) for c in spec.curves}
+    try:
+        _draw_outputs(spec, name, folder, df, names, dotted, steps, task_names, title, band, mode, column)
+    except OSError as e:
+        _output_failed(e)
+
+
+def _draw_outputs(spec, name, folder, df, names, dotted, steps, task_names, title, band, mode, column) -> None:
+    from harness import analysis, claims, compare, figures, plots
+
+    order = plots.paper_order(list(task_names))
     curves = [(figures.curve_label(c), c.algo) for c in spec.curves]
-    paths = plots.draw(df, list(task_names), curves, title, folder / name, band, mode, reference,
-                       spec.reference.name if spec.reference else "")
-    for p in paths:
+    shown = df[df["label"].isin(names)].assign(label=lambda d: d["label"].map(names))
+    dotted_label = spec.dotted.name if spec.dotted else ""
+    for p in plots.draw(shown, order, curves, title, folder / name, band, mode, dotted, dotted_label):
         click.echo(f"wrote {p}")
+    at = analysis.returns_at(df[df["label"].isin(names)], column, steps)
+    scores = compare.normalised_scores(at, "trpo")
+    if isinstance(scores, str) or not scores:
+        warn(f"no aggregate figure: {scores or 'no algorithm has runs on every task'}")
+    else:
+        scores = {names[lab]: s for lab, s in scores.items()}
+        for p in plots.draw_aggregate(scores, curves, f"{title}\nscores normalised per task: random 0, TRPO 1, "
+                                      f"at {steps:,} samples; {mode} evaluation", folder / f"{name}_aggregate"):
+            click.echo(f"wrote {p}")
+    reached = int(df["steps"].max())
+    tables = compare.tables(df[df["label"].isin(names)], [b for b in (0, steps // 2, steps) if b <= reached],
+                            mode, "trpo", None)
+    for p in compare.write(tables, folder):
+        click.echo(f"wrote {p}")
+    if {"slbo", "slbo-mse", "trpo"} <= set(names):
+        table, overall = claims.judge(df, column, steps, dotted, order)
+        path = folder / "claims.md"
+        with results.atomic_file(path) as f:
+            f.write(claims.markdown(table, overall, f"From the runs of `{title}` ({mode} evaluation)."))
+        click.echo(f"wrote {path}")
+        for claim, verdict in overall.items():
+            click.echo(f"claim {claim}: {verdict}")
+
+
+def _refuse_unsafe_outputs(paths: list[Path]) -> None:
+    """Refuse (one line, nothing written) an output file that is a symbolic link or not a regular
+    file, or that lies inside a run directory (a run's own files are never overwritten)."""
+    for path in paths:
+        if os.path.islink(path):
+            fail(f"{path} is a symbolic link; refusing to write through it (remove it or choose another output)")
+        if os.path.lexists(path) and not path.is_file():
+            fail(f"{path} exists and is not a regular file; choose another output")
+        run = _run_dir_holding(path)
+        if run is not None:
+            fail(f"{path} is inside the run directory {run}; write reader outputs outside run directories")
+
+
+def _run_dir_holding(path: Path) -> Path | None:
+    """The run directory (one holding config.json, status.json or eval.csv) that `path` would be
+    written into, if any."""
+    parent = Path(os.path.abspath(path)).parent
+    for d in [parent, *parent.parents]:
+        if any(os.path.lexists(d / f) for f in (results.CONFIG, results.STATUS)):
+            return d
+    if os.path.lexists(parent / results.EVAL_CSV):
+        return parent
+    return None
+
+
+def _output_failed(e: OSError) -> typing.NoReturn:
+    """A reader's output could not be written (full disk, read-only): one line; no partial file
+    is left (outputs are written to a temp file and renamed)."""
+    where = f" {e.filename}" if e.filename else ""
+    click.echo(f"harness: error: cannot write{where}: {e.strerror or e}", err=True)
+    sys.exit(1)
 
 
 @main.command("compare")
 @click.argument("directories", nargs=-1, required=True)
 @click.option("--at", "at_text", default=None, help="Budgets to compare at, e.g. 100k,200k (default: the last common one).")
 @click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
-@click.option("--reference", default="trpo", show_default=True, help="Algorithm whose score is 1 in normalised scores.")
+@click.option("--normalise-by", "--reference", "reference", default="trpo", show_default=True,
+              help="Algorithm whose score is 1 in normalised scores (random's is 0).")
 @click.option("--reach", "reach_items", multiple=True, metavar="TASK=RETURN",
               help="Samples needed to reach RETURN on TASK (default: the reference's final mean return).")
-@click.option("--out", default=None, help="Where to write compare_*.csv and compare.md (default: the first directory).")
+@click.option("--out", default=".", show_default=True,
+              help="Where to write compare_*.csv and compare.md (never into a run directory).")
 def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None:
-    """Compare algorithms across result directories: per-task returns, IQM, P(improvement)."""
-    from harness import compare
+    """Compare algorithms across result directories: per-task returns, IQM, P(improvement).
+    Runs are pooled only with runs of the same settings (result hash but the seed): others are
+    labelled apart, and every run left out or unfinished is named."""
+    from harness import compare, identity
 
     try:
         budgets = [parse_count(b, "--at") for b in _csv_list(at_text)] or None
@@ -433,12 +616,17 @@ def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None
                     reach[task] = float(value)
                 except ValueError:
                     fail(f"--reach {item!r} must be TASK=RETURN, e.g. halfcheetah=1000")
-        out_dir = _writable_dir(out or directories[0], "--out")
-        tables = compare.compare(list(directories), budgets, mode, reference, reach, warn, superseded)
+        out_dir = _writable_dir(out, "--out")
+        _refuse_unsafe_outputs([out_dir / f for f in compare.OUTPUT_FILES])
+        tables = compare.compare(list(directories), budgets, mode, reference, reach, warn, identity.judge)
     except (GridError, compare.NoResults) as e:
         fail(str(e))
     click.echo(compare.format_terminal(tables))
-    for p in compare.write(tables, out_dir):
+    try:
+        paths = compare.write(tables, out_dir)
+    except OSError as e:
+        _output_failed(e)
+    for p in paths:
         click.echo(f"wrote {p}")
 
 
@@ -450,13 +638,19 @@ def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None
 @click.option("--title", default="Learning curves", show_default=True)
 @click.option("--band", type=click.Choice(["std", "se", "ci95"]), default="std", show_default=True)
 @click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
-def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode) -> None:
-    """Learning curves (one panel per task) of whatever runs lie below DIRECTORIES."""
-    from harness import analysis, plots
+@click.option("--dotted", "dotted_dir", default=None, metavar="DIR",
+              help="Draw the mean final return of the runs below DIR as a dotted line on each panel "
+                   "(e.g. TRPO after 8x the samples).")
+@click.option("--dotted-label", default=None, help="The dotted line's legend (default: its runs' algorithm and budget).")
+def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode, dotted_dir, dotted_label) -> None:
+    """Learning curves (one panel per task, in the paper's order) of whatever runs lie below DIRECTORIES."""
+    from harness import analysis, identity, plots
 
-    _writable_file(out_stem, "--out")
+    stem = _writable_file(out_stem, "--out")
+    _refuse_unsafe_outputs([stem.with_suffix(".png"), stem.with_suffix(".pdf")])
     try:
-        df = analysis.load_evals(list(directories), warn, superseded)
+        df = analysis.load_evals(list(directories), warn, identity.judge)
+        ref = analysis.load_evals([dotted_dir], warn, identity.judge) if dotted_dir else None
     except analysis.NoResults as e:
         fail(str(e))
     for column, text, name in (("task", env_text, "--envs"), ("algo", algo_text, "--algos")):
@@ -468,25 +662,43 @@ def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode) -> N
         if wanted:
             df = df[df[column].isin(wanted)]
     curves = list(df[["label", "algo"]].drop_duplicates().itertuples(index=False, name=None))
-    tasks = list(dict.fromkeys(df["task"]))
-    for p in plots.draw(df, tasks, curves, title, Path(out_stem), band, mode):
-        click.echo(f"wrote {p}")
+    dotted = None
+    if ref is not None:
+        final = ref.sort_values("steps").groupby("run_dir").tail(1)
+        if final["label"].nunique() > 1:
+            fail(f"--dotted {dotted_dir}: holds runs of {final['label'].nunique()} curves "
+                 f"({', '.join(sorted(final['label'].unique()))}); give a folder of one")
+        dotted = final.groupby("task")[analysis.MODES[mode]].mean().to_dict()
+        if dotted_label is None:
+            dotted_label = f"{final['label'].iat[0]} at {int(final['steps'].max()):,} samples"
+    try:
+        for p in plots.draw(df, plots.paper_order(list(df["task"])), curves, title, stem, band, mode, dotted,
+                            dotted_label or ""):
+            click.echo(f"wrote {p}")
+    except OSError as e:
+        _output_failed(e)
 
 
 @main.command("collect")
 @click.argument("directory")
-@click.option("--output", default=None, help="CSV path (default: DIRECTORY/evaluations.csv).")
+@click.option("--output", default="evaluations.csv", show_default=True,
+              help="CSV path (never inside a run directory).")
 def collect_cmd(directory, output) -> None:
-    """One tidy CSV of every evaluation row below DIRECTORY."""
-    from harness import analysis
+    """One tidy CSV of every evaluation row below DIRECTORY, with each run's state and result hash."""
+    from harness import analysis, identity
 
-    path = _writable_file(output or str(Path(directory) / "evaluations.csv"), "--output")
+    path = _writable_file(output, "--output")
+    _refuse_unsafe_outputs([path])
     try:
-        df = analysis.load_evals([directory], warn, superseded)
+        df = analysis.load_evals([directory], warn, identity.judge)
     except analysis.NoResults as e:
         fail(str(e))
-    df.drop(columns=["label"]).to_csv(path, index=False)
-    click.echo(f"wrote {path}: {len(df)} rows from {df.groupby(analysis.RUN_KEYS).ngroups} runs")
+    try:
+        with results.atomic_file(path, newline="") as f:
+            df.drop(columns=["label", "cell"]).to_csv(f, index=False)
+    except OSError as e:
+        _output_failed(e)
+    click.echo(f"wrote {path}: {len(df)} rows from {df['run_dir'].nunique()} runs")
 
 
 @main.command("status")
@@ -517,6 +729,78 @@ def status_cmd(directory: str) -> None:
     widths = [max(len(r[i]) for r in rows + [("run", "state", "steps", "return", "wall", "error")]) for i in range(6)]
     for r in [("run", "state", "steps", "return", "wall", "error")] + rows:
         click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+
+
+@main.command("evaluate")
+@click.argument("run_dirs", nargs=-1, required=True)
+@click.option("--episodes", type=int, default=None,
+              help="Episodes per run (default: the run's own --eval-episodes; the paper's: 20).")
+@click.option("--seed", type=int, default=None, help="Seed of the episodes' start states (default: the run's).")
+@click.option("--deterministic", is_flag=True, help="Act with the mean action instead of sampled actions.")
+@click.option("--out", "out_csv", default=None, metavar="CSV",
+              help="Append one tidy row per run to this CSV (created if missing).")
+@click.option("--video", default=None, metavar="FILE.mp4",
+              help="Also film one episode of the (one) run as an MP4 (MuJoCo's offscreen renderer; MUJOCO_GL=egl "
+                   "needs no display).")
+def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> None:
+    """Evaluate the saved agents of finished runs (RUN_DIR: a run, a grid's directory, or an agent.pt)
+    through the harness's evaluation, printing each return beside the run's eval.csv value."""
+    import csv
+
+    from harness import api, video as video_module
+
+    if episodes is not None and episodes <= 0:
+        fail(f"--episodes must be positive, got {episodes}")
+    if seed is not None and not 0 <= seed <= MAX_SEED:
+        fail(f"--seed {seed} is out of range; seeds are 0..{MAX_SEED}")
+    out_path = _writable_file(out_csv, "--out") if out_csv is not None else None
+    if out_path is not None and out_path.exists():
+        with open(out_path, newline="") as f:
+            header = next(csv.reader(f), None)
+        if header != api.EVALUATE_COLUMNS:
+            fail(f"--out {out_csv} exists with other columns; give a new file (rows are only appended "
+                 f"to a file of `harness evaluate` rows)")
+    video_path = None
+    if video is not None:
+        video_path = _writable_file(video, "--video")
+        if video_path.suffix.lower() != ".mp4":
+            fail(f"--video {video}: give a file name ending in .mp4")
+        if video_path.exists() or video_path.is_symlink():
+            fail(f"--video {video} exists; give a new file name")
+    try:
+        agents = api.agent_paths(run_dirs, warn)
+    except api.AgentError as e:
+        fail(str(e))
+    if not agents:
+        fail("no saved agents found in " + ", ".join(run_dirs) + " (runs keep agent.pt when they finish)")
+    if video_path is not None and len(agents) > 1:
+        fail(f"--video films one run's episode; {len(agents)} runs were given")
+
+    def show(row) -> None:
+        run = row["run_dir"]
+        protocol = f"{row['episodes']} episodes, seed {row['eval_seed']}, {row['mode']}"
+        line = (f"{run}  {row['steps']:,} samples  return {row['return_mean']:.2f} ± {row['return_std']:.2f} "
+                f"({protocol})")
+        if row["run_return_mean"] == row["run_return_mean"]:  # not NaN
+            line += f"  eval.csv: {row['run_return_mean']:.2f} ({row['run_episodes']:.0f} episodes, seed {row['seed']})"
+        click.echo(line)
+
+    try:
+        frame = api.evaluate(*agents, episodes=episodes, seed=seed, deterministic=deterministic, each=show)
+    except api.AgentError as e:
+        fail(str(e))
+    if out_path is not None:
+        new = not out_path.exists()
+        with results.open_nofollow(out_path, "a", newline="") as f:
+            frame.to_csv(f, header=new, index=False)
+        click.echo(f"wrote {len(frame)} row(s) to {out_path}")
+    if video_path is not None:
+        try:
+            shot = video_module.record(agents[0], video_path, seed, deterministic)
+        except (video_module.NoGL, video_module.VideoError) as e:
+            fail(f"--video: {e}")
+        click.echo(f"wrote {video_path}: one episode, return {shot['return']:.2f}, {shot['frames']} frames at "
+                   f"{shot['fps']:.1f} fps (MUJOCO_GL={shot['gl']})")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from harness import analysis
+from harness import analysis, results
 from harness.analysis import NoResults
 
 
@@ -87,8 +87,15 @@ def reach_table(df: pd.DataFrame, column: str, thresholds: dict[str, float]) -> 
 
 def compare(dirs: list[str], budgets: list[int] | None, mode: str, reference: str,
             reach: dict[str, float] | None, on_skip: Callable[[str], None] | None = None,
-            superseded: Callable[[Path], str | None] | None = None) -> dict[str, pd.DataFrame | str]:
-    df = analysis.load_evals(dirs, on_skip, superseded)
+            judge: Callable[[Path], object] | None = None) -> dict[str, pd.DataFrame | str]:
+    """The tables of the runs below `dirs` (see `analysis.load_evals` for which runs count)."""
+    return tables(analysis.load_evals(dirs, on_skip, judge), budgets, mode, reference, reach)
+
+
+def tables(df: pd.DataFrame, budgets: list[int] | None, mode: str, reference: str,
+           reach: dict[str, float] | None) -> dict[str, pd.DataFrame | str]:
+    """Per-task returns at `budgets` (default: the last step every finished run reached), the
+    aggregate of normalised scores, samples to reach a return, wall times."""
     column = analysis.MODES[mode]
     reached = int(df["steps"].max())
     if budgets:
@@ -119,7 +126,14 @@ def compare(dirs: list[str], budgets: list[int] | None, mode: str, reference: st
     return out
 
 
+TABLES = ("returns", "aggregate", "improvement", "samples_to_reach", "wall_time")
+# Every file `write` may write (checked before anything is: none may be a link).
+OUTPUT_FILES = tuple(f"compare_{name}.csv" for name in TABLES) + ("compare.md",)
+
+
 def write(tables: dict[str, pd.DataFrame | str], out_dir: Path) -> list[Path]:
+    """compare_<table>.csv and compare.md in `out_dir`, each through a temp file renamed over it,
+    so a full disk leaves no partial file."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths, md = [], []
     for name, table in tables.items():
@@ -128,12 +142,14 @@ def write(tables: dict[str, pd.DataFrame | str], out_dir: Path) -> list[Path]:
             md.append(f"_{table}_\n")
             continue
         path = out_dir / f"compare_{name}.csv"
-        table.to_csv(path, index=False)
+        with results.atomic_file(path, newline="") as f:
+            table.to_csv(f, index=False)
         paths.append(path)
         md.append(table.to_markdown(index=False, floatfmt=".4g"))
         md.append("")
     md_path = out_dir / "compare.md"
-    md_path.write_text("\n".join(md) + "\n")
+    with results.atomic_file(md_path) as f:
+        f.write("\n".join(md) + "\n")
     return paths + [md_path]
 
 

@@ -106,10 +106,20 @@ def begun_with_other_settings(spec: RunSpec, out: Path) -> bool:
 
 
 def set_aside(run_dir: Path) -> Path:
-    """Keep a finished run that --force replaces: rename it, never delete it."""
-    target = run_dir.with_name(f"{run_dir.name}.replaced-{time.strftime('%Y%m%d-%H%M%S')}")
-    run_dir.rename(target)
-    return target
+    """Keep a finished run that --force replaces: rename it (`seed<N>.replaced-<time>`, with a
+    number after it where something already has that name), never delete it."""
+    return results.set_aside(run_dir, "replaced")
+
+
+# Seconds a run may go without progress (no status update, no heartbeat: see runner._Heartbeat)
+# before it is reported stalled and its worker stopped. The longest legitimate pause is one SLBO
+# inner iteration or one evaluation: seconds to minutes on this machine, well under this.
+STALL_TIMEOUT = 1800.0
+
+
+class UnsafeRunDir(ValueError):
+    """A run directory reached through a symbolic link (or holding one): nothing is run or written
+    (CLI: one line, exit 2)."""
 
 
 class Progress:
@@ -127,6 +137,7 @@ class Progress:
         self.start = time.time()
         self.last = self.start
         self.finished: dict[str, dict[str, Any]] = {}
+        self.said: dict[str, int] = {}  # notes said per run, as they happened
         # samples of resumed runs at the start: not counted in samples/s
         self.at_start = {s.run_name: self._status_steps(s) for s in specs}
         self.initial = sum(self.at_start.values())
@@ -144,10 +155,24 @@ class Progress:
             with self.bar.external_write_mode():
                 self.echo(text)
 
+    def note(self, run: str, text: str) -> None:
+        """A run's note, said once, when it happens."""
+        self.said[run] = self.said.get(run, 0) + 1
+        self.say(f"note: {run}: {text}")
+
+    def poll_notes(self, specs: list[RunSpec]) -> None:
+        """Say the new notes that running runs of this grid keep in their status.json."""
+        for spec in specs:
+            status = results.read_status(self.out / spec.run_name)
+            if not status or status.get("state") != "running" or status.get("started", 0) < self.start:
+                continue  # not begun by this grid: its notes are an older run's
+            for text in (status.get("notes") or [])[self.said.get(spec.run_name, 0):]:
+                self.note(spec.run_name, str(text))
+
     def record(self, summary: dict[str, Any]) -> None:
         self.finished[summary["run"]] = summary
-        for note in summary.get("notes") or []:
-            self.say(f"note: {summary['run']}: {note}")
+        for note in (summary.get("notes") or [])[self.said.get(summary["run"], 0):]:
+            self.note(summary["run"], note)
         if summary["state"] == "finished" and summary.get("already"):
             self.say(f"finished {summary['run']} (by another process)")
         elif summary["state"] == "finished":
@@ -206,18 +231,26 @@ class Progress:
             self.bar.close()
 
 
-def run_serial(specs: list[RunSpec], out: Path, progress: Progress) -> None:
+def run_serial(specs: list[RunSpec], out: Path, progress: Progress, options: dict[str, Any] | None = None) -> None:
     from harness.runner import execute_run
 
     for spec in specs:
-        summary = execute_run(spec.to_dict(), str(out), in_worker=False)
+        try:
+            summary = execute_run(spec.to_dict(), str(out), in_worker=False, **(options or {}),
+                                  echo_note=lambda text, run=spec.run_name: progress.note(run, text))
+        except Exception as e:  # noqa: BLE001 - one run's OS error (EACCES, EIO, ...) fails that run only
+            error = f"{type(e).__name__}: {e}"
+            with contextlib.suppress(OSError):
+                results.write_status(out / spec.run_name, "failed", error=error)
+            summary = {"run": spec.run_name, "state": "failed", "error": error, "disk_full": disk_full(e)}
         progress.record(summary)
         if summary.get("disk_full"):
             raise DiskFull(summary["error"])
 
 
 def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progress: Progress,
-             make_executor: Callable[[], cf.Executor] | None = None) -> None:
+             make_executor: Callable[[], cf.Executor] | None = None, options: dict[str, Any] | None = None,
+             stall_timeout: float | None = None) -> None:
     from harness.runner import execute_run
 
     def new_pool() -> cf.Executor:
@@ -228,15 +261,19 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
 
     pending = list(specs)
     crashes: dict[str, int] = {}
+    stalled: set[str] = set()
+    timeout = STALL_TIMEOUT if stall_timeout is None else stall_timeout
     while pending:
         pool_started = time.time()
+        stopped_by_us = False  # a stalled run's worker, killed here: not a crash of the others'
+        last_check = pool_started
         pool = new_pool()
         # A run that was in flight when a worker died is a suspect; it reruns alone, so that a
         # second death is its own and an innocent run beside the culprit is not failed with it.
         suspects = [s for s in pending if crashes.get(s.run_name)]
         batch = suspects[:1] or pending
         deferred = [s for s in pending if s not in batch]
-        futures = {pool.submit(execute_run, s.to_dict(), str(out)): s for s in batch}
+        futures = {pool.submit(execute_run, s.to_dict(), str(out), True, **(options or {})): s for s in batch}
         pending = []
         try:
             not_done = set(futures)
@@ -244,6 +281,8 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
                 done, not_done = cf.wait(not_done, timeout=1.0, return_when=cf.FIRST_COMPLETED)
                 for f in done:
                     spec = futures.pop(f)  # dropped at once: Dask recomputes results still referenced
+                    if spec.run_name in stalled:
+                        continue  # reported when it stalled
                     try:
                         summary = f.result()
                     except cf.process.BrokenProcessPool:
@@ -257,6 +296,24 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
                     progress.record(summary)
                     if summary.get("disk_full"):
                         raise DiskFull(summary["error"])
+                in_flight = [futures[f] for f in not_done if f in futures]
+                progress.poll_notes(in_flight)
+                if time.time() - last_check >= min(5.0, timeout / 4):
+                    last_check = time.time()
+                    for spec in _stalled(in_flight, out, pool, pool_started, timeout, make_executor is not None):
+                        stalled.add(spec.run_name)
+                        stopped_by_us = stopped_by_us or not make_executor
+                        for f in [f for f, s in futures.items() if s is spec]:
+                            f.cancel()  # on Dask the worker is the cluster's: it is left to it
+                            if make_executor:
+                                not_done.discard(f)
+                                futures.pop(f)
+                        error = (f"stalled: no progress for {timeout:.0f}s (--stall-timeout); "
+                                 + ("its worker was stopped" if not make_executor else "left to the Dask cluster")
+                                 + "; rerun the same command to resume it from its checkpoint")
+                        with contextlib.suppress(OSError):
+                            results.write_status(out / spec.run_name, "stalled", error=error)
+                        progress.record({"run": spec.run_name, "state": "stalled", "error": error})
                 # A pool queues one call ahead, so futures "running" can exceed its workers.
                 running = min(sum(1 for f in not_done if f.running()), workers)
                 progress.tick(running)
@@ -281,9 +338,9 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
         # After a hard crash, every run still in flight was lost; only those that had started
         # are suspects (the others were merely pending).
         retry = []
-        for spec in pending:
+        for spec in (s for s in pending if s.run_name not in stalled):
             status = results.read_status(out / spec.run_name)
-            if not status or status.get("state") != "running" or status.get("started", 0) < pool_started:
+            if stopped_by_us or not status or status.get("state") != "running" or status.get("started", 0) < pool_started:
                 retry.append(spec)
                 continue
             crashes[spec.run_name] = crashes.get(spec.run_name, 0) + 1
@@ -296,6 +353,31 @@ def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progre
         if retry:
             progress.say(f"a worker died; rebuilding the pool for {len(retry)} run(s)")
         pending = retry + deferred
+
+
+def _stalled(in_flight: list[RunSpec], out: Path, pool: cf.Executor, pool_started: float, timeout: float,
+             cluster: bool) -> list[RunSpec]:
+    """The runs in flight that have made no progress for `timeout` seconds; on the process pool
+    their workers are killed (SIGKILL also ends a stopped one), which breaks the pool: the other
+    runs in flight are resubmitted (they resume from their checkpoints)."""
+    found = []
+    processes = getattr(pool, "_processes", None) or {}
+    for spec in in_flight:
+        run_dir = out / spec.run_name
+        status = results.read_status(run_dir)
+        if not status or status.get("state") != "running" or status.get("started", 0) < pool_started:
+            continue  # not begun on this pool (queued ahead), or already done
+        if time.time() - results.last_progress(run_dir, status) < timeout:
+            continue
+        pid = status.get("pid")
+        if not cluster:
+            if pid not in processes:
+                continue  # not one of our workers: never signalled
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+                processes[pid].join(5)
+        found.append(spec)
+    return found
 
 
 def _stop(pool: cf.Executor) -> None:
@@ -378,8 +460,24 @@ def dask_executor(workers: int, threads: int, address: str | None,
 
 def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1, backend: str = "process",
              force: bool = False, echo: Callable[[str], None] = print, address: str | None = None,
-             dashboard: str | None = None) -> dict[str, Any]:
+             dashboard: str | None = None, tensorboard: bool = False, keep_checkpoint: bool = False,
+             stall_timeout: float | None = None) -> dict[str, Any]:
+    """`tensorboard`: each run also writes TensorBoard scalars in its directory; `keep_checkpoint`:
+    each finished run keeps its whole final checkpoint (its agent.pt is kept always).
+    `stall_timeout`: seconds without progress after which a run is reported stalled and the grid
+    goes on without it (None: STALL_TIMEOUT; the serial executor does not watch).
+
+    Raises UnsafeRunDir, before anything is written, when a run to run is reached through a
+    symbolic link or holds one."""
     out = Path(out)
+    options = {"tensorboard": tensorboard, "keep_checkpoint": keep_checkpoint}
+    if stall_timeout is not None and not stall_timeout > 0:
+        raise ValueError(f"stall_timeout must be positive seconds, got {stall_timeout}")
+    for spec in specs:
+        unsafe = results.unsafe_run_path(out, spec.run_name)
+        if unsafe and not (spec in plan([spec], out)[1]):  # a finished run is only read
+            raise UnsafeRunDir(f"{unsafe}: a run directory must not lead outside {out}; nothing was run or "
+                               "written (remove the link, or use another --out)")
     todo, done, conflicts = plan(specs, out)
     for spec in done:
         problem = results.eval_problem(out / spec.run_name, results.read_status(out / spec.run_name))
@@ -389,8 +487,9 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
     if conflicts and not force:
         raise FileExistsError(conflicts)
     # Connect to Dask before anything is renamed or written: a wrong --address changes nothing.
-    pool, close = dask_executor(workers, threads, address, dashboard) if backend == "dask" and (todo or conflicts) \
-        else (None, lambda: None)
+    # A local cluster starts no more worker processes than there are runs to run.
+    pool, close = dask_executor(min(workers, len(todo) + len(conflicts)), threads, address, dashboard) \
+        if backend == "dask" and (todo or conflicts) else (None, lambda: None)
     progress = None
     try:
         for spec, _ in conflicts:
@@ -404,11 +503,12 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
         progress = Progress(todo, out, echo)
         if todo:
             if backend == "serial":
-                run_serial(todo, out, progress)
+                run_serial(todo, out, progress, options)
             elif backend == "dask":
-                run_pool(todo, out, workers, threads, progress, make_executor=lambda: pool)
+                run_pool(todo, out, workers, threads, progress, make_executor=lambda: pool, options=options,
+                         stall_timeout=stall_timeout)
             else:
-                run_pool(todo, out, workers, threads, progress)
+                run_pool(todo, out, workers, threads, progress, options=options, stall_timeout=stall_timeout)
             progress.tick(0, force=True)
     finally:
         if progress is not None:

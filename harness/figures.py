@@ -10,7 +10,7 @@ import dataclasses
 from typing import Any
 
 import algos
-from harness.grid import RunSpec, build_grid, estimate_seconds
+from harness.grid import RunSpec, build_grid
 from harness.tasks import PAPER_TASKS
 
 
@@ -30,8 +30,13 @@ class FigureSpec:
     curves: tuple[Curve, ...]
     budget: int
     seeds: int
-    reference: Curve | None = None  # dotted line: its mean final return
-    reference_factor: int = 8  # the reference runs for reference_factor × budget (TRPO after 8M)
+    dotted: Curve | None = None  # a dotted line on every panel: this curve's mean final return
+    dotted_factor: int = 8  # after dotted_factor × the budget (TRPO after 8M in the paper's Figure 1)
+
+    @property
+    def n_runs(self) -> int:
+        """Runs of the full figure: every curve and the dotted line's, on every task and seed."""
+        return (len(self.curves) + (self.dotted is not None)) * len(self.tasks) * self.seeds
 
 
 _TRPO_8M = Curve("trpo", name="TRPO (8x budget)")
@@ -41,8 +46,9 @@ _PAPER_SAC = Curve("sac-v1", name="SAC (paper's: v1, value net, fixed temperatur
 FIGURES: dict[str, FigureSpec] = {
     "figure1": FigureSpec(
         "figure1", "Figure 1: SLBO vs baselines", tuple(PAPER_TASKS),
-        (Curve("slbo"), Curve("slbo-mse"), Curve("mb-trpo"), Curve("trpo"), _PAPER_SAC),
-        1_000_000, 10, reference=_TRPO_8M,
+        # random: the 0 of normalised scores (the aggregate figure), drawn in grey.
+        (Curve("slbo"), Curve("slbo-mse"), Curve("mb-trpo"), Curve("trpo"), _PAPER_SAC, Curve("random")),
+        1_000_000, 10, dotted=_TRPO_8M,
     ),
     "multistep": FigureSpec(
         "multistep", "Multi-step model loss ablation (H)", ("ant", "walker2d", "humanoid"),
@@ -58,7 +64,7 @@ FIGURES: dict[str, FigureSpec] = {
         "longrun", "Long runs (4M samples)", tuple(PAPER_TASKS),
         # Beyond the paper: the later SAC (automatic temperature), the stronger baseline at 4M.
         (Curve("slbo"), Curve("sac", name="SAC (v2: automatic temperature)"), Curve("trpo")), 4_000_000, 10,
-        reference=_TRPO_8M, reference_factor=2,
+        dotted=_TRPO_8M, dotted_factor=2,
     ),
 }
 
@@ -78,21 +84,45 @@ FIGURES["demo"] = FigureSpec(
     20_000, 2,
 )
 
-def runs_for(spec: FigureSpec, budget: int, seeds: int, eval_every: int, eval_episodes: int,
-             tasks: tuple[str, ...] | None = None) -> tuple[list[RunSpec], list[RunSpec]]:
-    """(the curves' runs, the reference line's runs) of a possibly scaled-down figure."""
+def runs_for(spec: FigureSpec, budget: int, seeds: list[int], eval_every: int, eval_episodes: int,
+             tasks: tuple[str, ...] | None = None, device: str = "cpu", threads: int = 1,
+             preset: str | None = None) -> tuple[list[RunSpec], list[RunSpec]]:
+    """(the curves' runs, the dotted line's runs) of a possibly scaled-down figure. `preset` (e.g.
+    tiny) sets every curve's algorithm's settings where the curve does not set them itself."""
     tasks = tasks or spec.tasks
     curve_runs = []
-    for curve in spec.curves:
+
+    def grid(curve: Curve, steps: int, every: int) -> list[RunSpec]:
         overrides = {curve.algo: {k: [v] for k, v in curve.overrides}}
-        curve_runs += build_grid([curve.algo], list(tasks), list(range(seeds)), budget, overrides,
-                                 eval_every, eval_episodes, preset=curve.preset or None)
-    ref_runs = []
-    if spec.reference:
-        ref_budget = budget * spec.reference_factor
-        ref_runs = build_grid([spec.reference.algo], list(tasks), list(range(seeds)), ref_budget, {},
-                              min(eval_every * spec.reference_factor, ref_budget), eval_episodes)
-    return curve_runs, ref_runs
+        shown = {curve.algo: set()}
+        if preset is not None:
+            for key, value in algos.preset(curve.algo, preset).items():
+                overrides[curve.algo].setdefault(key, [value])
+            shown = {curve.algo: {k for k, _ in curve.overrides}}
+        return build_grid([curve.algo], list(tasks), list(seeds), steps, overrides, every, eval_episodes,
+                          device, threads, preset=preset or curve.preset or None, named=shown if preset else None)
+
+    for curve in spec.curves:
+        curve_runs += grid(curve, budget, eval_every)
+    dotted_runs = []
+    if spec.dotted:
+        steps = budget * spec.dotted_factor
+        dotted_runs = grid(spec.dotted, steps, min(eval_every * spec.dotted_factor, steps))
+    return curve_runs, dotted_runs
+
+
+DOTTED_DIR = "dotted"  # below the figure's folder: the dotted line's runs (e.g. TRPO after 8x the samples)
+
+
+def title(spec: FigureSpec, budget: int, seeds: int, tasks: tuple[str, ...]) -> str:
+    """The figure's title, saying where it departs from the paper's budget, seeds or tasks."""
+    text = spec.title
+    if budget != spec.budget or seeds != spec.seeds or tasks != spec.tasks:
+        text += f" (scaled down: {budget:,} samples, {seeds} seed(s); full figure: {spec.budget:,}, {spec.seeds})"
+    beyond = [t for t in tasks if t not in spec.tasks]
+    if beyond:
+        text += f"; {', '.join(beyond)} not in the paper's figure"
+    return text
 
 
 def data_labels(curve: Curve) -> tuple[str, ...]:

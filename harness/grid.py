@@ -106,10 +106,14 @@ class RunSpec:
         return cls, dataclasses.replace(defaults, **values)
 
     def result_key(self) -> dict[str, Any]:
-        """What determines the result (not threads: CPU results do not depend on them here): the
-        settings that differ from the algorithm class's defaults, the settings schema's version
-        (so that a new setting with a default leaves every finished run's key alone), and the
-        task's version and the algorithm's code version on it once they have been raised."""
+        """What determines the result: the settings that differ from the algorithm class's
+        defaults, the settings schema's version (so that a new setting with a default leaves every
+        finished run's key alone), the task's version and the algorithm's code version on it once
+        they have been raised, and the torch threads when they are not 1. Threads change the order
+        of floating-point sums in torch's kernels, so the returns (4th digit after 1,000 TRPO
+        steps, 1 against 64 threads). 1, the default, stays out of the key, so every run made with
+        one thread keeps its hash; one made with more before threads entered the key now reads as
+        made with other settings."""
         cls, settings = self.settings()
         defaults = dataclasses.asdict(cls.Settings())
         changed = {k: v for k, v in dataclasses.asdict(settings).items() if k not in defaults or defaults[k] != v}
@@ -124,6 +128,8 @@ class RunSpec:
         algo_version = cls.result_version(self.task)
         if algo_version != 1:  # the algorithm's code changed what it computes on this task
             key["algo_version"] = algo_version
+        if self.threads != 1:
+            key["threads"] = self.threads
         return key
 
     def result_hash(self) -> str:
@@ -361,7 +367,10 @@ def superseded(run_dir: Path) -> str | None:
     registered here (a plugin not loaded), or a hash of the format before SETTINGS_SCHEMA 2 (those
     runs' READMEs say what they are)."""
     try:
-        config = json.loads((run_dir / "config.json").read_text())
+        from harness import results
+
+        with results.open_regular(run_dir / results.CONFIG) as f:  # never blocks on a planted FIFO
+            config = json.load(f)
         recorded = config["hash"]
         spec = RunSpec.from_dict(config["spec"])
         if spec.algo not in algos.names() or spec.task not in tasks.names():

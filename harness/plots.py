@@ -20,14 +20,27 @@ import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-from harness import analysis  # noqa: E402
+from harness import analysis, results  # noqa: E402
 
-# One colour per algorithm across every figure.
+# One colour per algorithm across every figure; variants of an algorithm are shades and line
+# styles of its colour.
 ALGO_COLOURS = {
     "slbo": "#d62728", "slbo-mse": "#ff7f0e", "mb-trpo": "#2ca02c",
     "trpo": "#1f77b4", "sac": "#9467bd", "sac-v1": "#8c564b", "random": "#7f7f7f",
 }
 BAND_NAMES = {"std": "±1 std", "se": "±1 standard error", "ci95": "95% bootstrap CI of the mean"}
+_LINE_STYLES = ["-", "--", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1))]
+# The paper's panel order (Figure 1: Swimmer, Half Cheetah, Ant, Walker, Humanoid), then the rest
+# alphabetically; `harness.tasks.PAPER_TASKS` holds the same five (a test checks).
+PAPER_ORDER = ("swimmer", "halfcheetah", "ant", "walker2d", "humanoid")
+TASK_TITLES = {"swimmer": "Swimmer", "halfcheetah": "Half Cheetah", "ant": "Ant", "walker2d": "Walker",
+               "humanoid": "Humanoid"}
+
+
+def paper_order(tasks: list[str]) -> list[str]:
+    """Tasks in the paper's panel order, others after them alphabetically."""
+    rank = {t: i for i, t in enumerate(PAPER_ORDER)}
+    return sorted(dict.fromkeys(tasks), key=lambda t: (rank.get(t, len(rank)), t))
 
 
 def samples_label(x: float, _pos=None) -> str:
@@ -38,28 +51,79 @@ def samples_label(x: float, _pos=None) -> str:
     return f"{x:g}"
 
 
+def _shade(colour: str, amount: float) -> str:
+    """`colour` mixed with black (amount < 0) or white (amount > 0)."""
+    rgb = np.array(matplotlib.colors.to_rgb(colour))
+    target = np.ones(3) if amount > 0 else np.zeros(3)
+    return matplotlib.colors.to_hex(rgb + (target - rgb) * abs(amount))
+
+
+def styles_for(curves: list[tuple[str, str]]) -> dict[str, tuple[str, object]]:
+    """curves: (label, algo) -> {label: (colour, line style)}. Each algorithm keeps its fixed
+    colour whatever else is drawn; its variants (an ablation) are shades from dark to light and
+    line styles of it. Algorithms without a fixed colour take the next free one of tab10."""
+    by_algo: dict[str, list[str]] = {}
+    for lab, algo in curves:
+        by_algo.setdefault(algo, []).append(lab)
+    spare = iter(c for c in sns.color_palette("tab10", 10).as_hex() if c not in ALGO_COLOURS.values())
+    out = {}
+    for algo, labels in by_algo.items():
+        base = ALGO_COLOURS.get(algo) or next(spare, "#17becf")
+        n = len(labels)
+        for i, lab in enumerate(labels):
+            amount = 0.0 if n == 1 else -0.35 + 0.8 * i / (n - 1)
+            out[lab] = (_shade(base, amount), _LINE_STYLES[i % len(_LINE_STYLES)])
+    return out
+
+
 def colours_for(curves: list[tuple[str, str]]) -> dict[str, str]:
-    """curves: (label, algo). Distinct algorithms keep their fixed colours; variants of one
-    algorithm (an ablation) get an ordered palette."""
-    algos_ = [a for _, a in curves]
-    if len(set(algos_)) == len(algos_):
-        extra = iter(sns.color_palette("tab10", 10).as_hex())
-        return {lab: ALGO_COLOURS.get(a) or next(extra) for lab, a in curves}
-    palette = sns.color_palette("viridis", len(curves)).as_hex()
-    return {lab: palette[i] for i, (lab, _) in enumerate(curves)}
+    """curves: (label, algo) -> {label: colour} (see `styles_for`)."""
+    return {lab: colour for lab, (colour, _) in styles_for(curves).items()}
+
+
+def _grid_shape(n: int) -> tuple[int, int]:
+    """Panels as the paper lays out five: three above, two below."""
+    cols = n if n <= 3 else (2 if n == 4 else 3)
+    return -(-n // cols), cols
+
+
+def describe(seeds: dict[str, int], band_kind: str, mode: str, episodes: list[int]) -> str:
+    """The line under a figure's title: seeds, band and evaluation, as they are."""
+    counts = sorted(set(seeds.values()))
+    if len(counts) == 1:
+        n = counts[0]
+        seeds_text = f"{n} seed{'s' if n != 1 else ''} per curve"
+    else:
+        seeds_text = "seeds per curve: " + ", ".join(f"{lab} {n}" for lab, n in seeds.items())
+    if counts and max(counts) == 1:
+        band_text = "one seed: its evaluations, no band"
+    else:
+        band_text = f"mean over seeds with {BAND_NAMES[band_kind]}"
+        if counts and min(counts) == 1:
+            band_text += " (curves of one seed: no band)"
+    eps = "/".join(str(e) for e in sorted(set(episodes))) or "?"
+    policy = "stochastic policy" if mode == "stochastic" else "mean action"
+    return f"{seeds_text}; {band_text}; evaluation: {policy}, {eps} episodes"
 
 
 def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], title: str, out_stem: Path,
-         band_kind: str = "std", mode: str = "stochastic", reference: dict[str, float] | None = None,
-         reference_label: str = "") -> list[Path]:
-    """Draw one panel per task; returns the PNG and PDF paths."""
+         band_kind: str = "std", mode: str = "stochastic", dotted: dict[str, float] | None = None,
+         dotted_label: str = "") -> list[Path]:
+    """One panel per task (in the order given; `paper_order` gives the paper's), three to a row;
+    one legend beneath; `dotted`: per task, a return drawn as a dotted line (e.g. TRPO after 8x
+    the samples). Returns the PNG and PDF paths."""
     column = analysis.MODES[mode]
-    colours = colours_for(curves)
+    styles = styles_for(curves)
     sns.set_theme(style="whitegrid", context="paper")
-    fig, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 3.2), squeeze=False)
+    rows, cols = _grid_shape(len(tasks))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows + 0.6), squeeze=False)
+    flat = list(axes.ravel())
+    for ax in flat[len(tasks):]:
+        ax.remove()
     rng = np.random.default_rng(0)
-    seeds_seen = set()
-    for ax, task in zip(axes[0], tasks):
+    seeds: dict[str, int] = {}
+    handles: dict[str, object] = {}
+    for ax, task in zip(flat, tasks):
         task_df = df[df["task"] == task]
         if not task_df.empty:
             grid = analysis.on_grid(task_df, column)
@@ -67,38 +131,85 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
                 runs = grid[grid["label"] == lab]
                 if runs.empty:
                     continue
-                seeds_seen.add(runs["seed"].nunique())
+                n = runs["seed"].nunique()
+                seeds[lab] = max(seeds.get(lab, 0), n)
                 wide = runs.pivot_table(index="steps", columns="seed", values="value", dropna=False)
                 steps = wide.index.to_numpy()
                 with warnings.catch_warnings():  # a step no seed reached: NaN, not drawn
                     warnings.simplefilter("ignore", RuntimeWarning)
                     mean = np.nanmean(wide.to_numpy(), axis=1)
-                low, high = np.array([analysis.band(row, band_kind, rng) for row in wide.to_numpy()]).T
                 ok = np.isfinite(mean)
-                ax.plot(steps[ok], mean[ok], color=colours[lab], label=lab, lw=1.6)
-                ax.fill_between(steps[ok], low[ok], high[ok], color=colours[lab], alpha=0.2, lw=0)
-        if reference and task in reference:
-            ax.axhline(reference[task], color="black", ls=":", lw=1.2, label=reference_label)
-        ax.set_title(task)
+                colour, style = styles[lab]
+                (line,) = ax.plot(steps[ok], mean[ok], color=colour, ls=style, label=lab, lw=1.6)
+                handles.setdefault(lab, line)
+                if n > 1:
+                    low, high = np.array([analysis.band(row, band_kind, rng) for row in wide.to_numpy()]).T
+                    ax.fill_between(steps[ok], low[ok], high[ok], color=colour, alpha=0.18, lw=0)
+        if dotted and task in dotted and np.isfinite(dotted[task]):
+            line = ax.axhline(dotted[task], color="black", ls=":", lw=1.3, label=dotted_label)
+            handles.setdefault(dotted_label, line)
+        ax.set_title(TASK_TITLES.get(task, task))
         ax.set_xlabel("real samples")
         ax.xaxis.set_major_formatter(FuncFormatter(samples_label))
         ax.margins(x=0)
-    axes[0][0].set_ylabel("average return")
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    for ax in axes[0][1:]:
-        h, lab_ = ax.get_legend_handles_labels()
-        for hh, ll in zip(h, lab_):
-            if ll not in labels:
-                handles.append(hh)
-                labels.append(ll)
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), frameon=False,
-               bbox_to_anchor=(0.5, -0.02))
-    seeds = "/".join(str(s) for s in sorted(seeds_seen)) or "0"
-    fig.suptitle(f"{title}\n{seeds} seed(s), mean with {BAND_NAMES[band_kind]}, {mode} evaluation", fontsize=10)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    for r in range(rows):
+        axes[r][0].set_ylabel("average return")
+    order = [lab for lab, _ in curves if lab in handles] + [k for k in handles if k not in dict(curves)]
+    fig.legend([handles[k] for k in order], order, loc="lower center", ncol=min(len(order), 4), frameon=False,
+               bbox_to_anchor=(0.5, 0.0))
+    episodes = [int(e) for e in df["episodes"].dropna().unique()] if "episodes" in df else []
+    fig.suptitle(f"{title}\n{describe(seeds, band_kind, mode, episodes)}", fontsize=10)
+    legend_rows = -(-len(order) // 4)
+    fig.tight_layout(rect=(0, min(0.06 * legend_rows / rows + 0.02, 0.3), 1, 1))
+    return _save(fig, out_stem)
+
+
+def _save(fig, out_stem: Path) -> list[Path]:
     out_stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [out_stem.with_suffix(".png"), out_stem.with_suffix(".pdf")]
-    for p in paths:
-        fig.savefig(p, dpi=130, bbox_inches="tight")
-    plt.close(fig)
+    try:
+        for p in paths:  # through a temp file renamed over it: a full disk leaves no partial figure
+            with results.atomic_file(p, "wb") as f:
+                fig.savefig(f, format=p.suffix[1:], dpi=130, bbox_inches="tight")
+    finally:
+        plt.close(fig)
     return paths
+
+
+def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """The fraction of runs whose score is above each tau (Agarwal et al. 2021, Fig. 4)."""
+    scores = np.asarray(scores, dtype=float).ravel()
+    return (scores[None, :] > np.asarray(taus, dtype=float)[:, None]).mean(axis=1)
+
+
+def draw_aggregate(scores: dict[str, list[np.ndarray]], curves: list[tuple[str, str]], title: str,
+                   out_stem: Path) -> list[Path]:
+    """Across tasks, as the statistics literature draws it: the IQM of normalised scores with a
+    95% stratified-bootstrap CI per algorithm, and performance profiles. `scores`: per label, one
+    array of run scores per task."""
+    styles = styles_for([(lab, algo) for lab, algo in curves if lab in scores])
+    labels = [lab for lab, _ in curves if lab in scores]
+    sns.set_theme(style="whitegrid", context="paper")
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 0.45 * len(labels) + 2.4),
+                                      gridspec_kw={"width_ratios": [1, 1.3]})
+    for i, lab in enumerate(labels):
+        by_task = scores[lab]
+        point = analysis.iqm(np.concatenate(by_task))
+        low, high = analysis.stratified_bootstrap_ci(by_task)
+        colour = styles[lab][0]
+        left.plot([low, high], [i, i], color=colour, lw=6, alpha=0.45, solid_capstyle="butt")
+        left.plot([point], [i], "|", color=colour, ms=14, mew=2.5)
+    left.set_yticks(range(len(labels)), labels)
+    left.invert_yaxis()
+    left.set_xlabel("IQM of normalised score (95% stratified-bootstrap CI)")
+    every = np.concatenate([np.concatenate(scores[lab]) for lab in labels])
+    taus = np.linspace(min(every.min(), 0.0), max(every.max(), 1.0), 200)
+    for lab in labels:
+        colour, style = styles[lab]
+        right.plot(taus, performance_profile(np.concatenate(scores[lab]), taus), color=colour, ls=style, label=lab)
+    right.set_xlabel("normalised score τ")
+    right.set_ylabel("fraction of runs with score > τ")
+    right.legend(frameon=False, fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, out_stem)

@@ -74,6 +74,61 @@ def open_nofollow(path: Path, mode: str = "a", **kwargs: Any):
     return open(path, mode, opener=opener, **kwargs)
 
 
+def open_regular(path: Path, mode: str = "r", **kwargs: Any):
+    """open() for a run file that may hold anything a user planted: only a regular file, never
+    through a symbolic link at its name (ELOOP), and never blocking on a FIFO or device planted
+    there (opened O_NONBLOCK, then fstat). FileNotFoundError when there is none, UnsafeFile for
+    anything else, so every reader of run files says why instead of hanging."""
+
+    def opener(p: str, flags: int) -> int:
+        try:
+            fd = os.open(p, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
+        except OSError as e:
+            if e.errno == errno.ELOOP:
+                raise UnsafeFile(errno.ELOOP, "is a symbolic link; refusing to follow it", p) from None
+            if e.errno in (errno.ENXIO, errno.EWOULDBLOCK):  # a FIFO opened for writing, a socket
+                raise UnsafeFile(errno.EPERM, "is not a regular file; refusing to open it", p) from None
+            raise
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise UnsafeFile(errno.EPERM, "is not a regular file (a FIFO, device or directory); refusing to open it", p)
+        os.set_blocking(fd, True)
+        return fd
+
+    return open(path, mode, opener=opener, **kwargs)
+
+
+def read_bytes(path: Path) -> bytes:
+    """A run file's bytes, through `open_regular`."""
+    with open_regular(path, "rb") as f:
+        return f.read()
+
+
+def unsafe_run_path(out: Path, run_name: str) -> str | None:
+    """Why a run directory must not be written, or None: a directory on the way from `out` to it
+    (task, algorithm, seed) that is a symbolic link or not a directory, or an entry in it that is a
+    symbolic link. Any of these would make the run read or write outside the results directory."""
+    path = Path(out)
+    for part in Path(run_name).parts:
+        path = path / part
+        try:
+            info = os.lstat(path)
+        except FileNotFoundError:
+            return None  # made by the run itself
+        if stat.S_ISLNK(info.st_mode):
+            return f"{path} is a symbolic link"
+        if not stat.S_ISDIR(info.st_mode):
+            return f"{path} is not a directory"
+    try:
+        with os.scandir(path) as entries:
+            for entry in entries:
+                if entry.is_symlink():
+                    return f"{entry.path} is a symbolic link"
+    except OSError as e:
+        return f"{path} cannot be listed ({e.strerror})"
+    return None
+
+
 @contextlib.contextmanager
 def atomic_file(path: Path, mode: str = "w", fsync: bool = False, **kwargs: Any):
     """A temp file beside `path`, renamed over it when the block succeeds and removed when it fails
@@ -114,9 +169,9 @@ def set_aside(path: Path, tag: str = "bad") -> Path:
 
 def read_json(path: Path) -> dict[str, Any] | None:
     try:
-        with open(path) as f:
+        with open_regular(path) as f:
             return json.load(f)
-    except (FileNotFoundError, json.JSONDecodeError):
+    except (OSError, ValueError):  # none, unreadable, not a regular file, not JSON
         return None
 
 
@@ -130,6 +185,7 @@ STATUS_TYPES: dict[str, tuple[type, ...]] = {
     "wall_time": _NUMBER + (type(None),), "started": _NUMBER, "updated": _NUMBER,
     "samples_per_second": _NUMBER + (type(None),), "hash": (str,), "host": _OPTIONAL_STR,
     "error": _OPTIONAL_STR, "traceback": _OPTIONAL_STR, "eval_sha256": (str,), "checkpoint_steps": (int,),
+    "notes": (list,),
 }
 
 
@@ -137,7 +193,7 @@ def load_status(run_dir: Path) -> tuple[dict[str, Any] | None, str | None]:
     """(status, None), (None, None) when there is none, or (None, why it is unusable)."""
     path = run_dir / STATUS
     try:
-        with open(path, "rb") as f:
+        with open_regular(path, "rb") as f:
             data = json.loads(f.read().decode("utf-8"))
     except FileNotFoundError:
         return None, None
@@ -180,7 +236,7 @@ def write_status(run_dir: Path, state: str, **fields: Any) -> None:
 
 def file_digest(path: Path) -> tuple[int, str]:
     """(data rows, sha256) of a CSV file as it is on disk."""
-    data = path.read_bytes()
+    data = read_bytes(path)
     return max(data.count(b"\n") - 1, 0), hashlib.sha256(data).hexdigest()
 
 
@@ -219,7 +275,7 @@ class CsvAppender:
     def snapshot(self) -> dict[str, Any]:
         """What a checkpoint keeps of this file: its rows, checksum and text (a few kB per evaluation
         row), so a resume can check the file against it and restore it if it was damaged."""
-        data = self.path.read_bytes() if self.path.exists() else b""
+        data = read_bytes(self.path) if self.path.exists() else b""
         return {"rows": self.rows_written, "sha256": hashlib.sha256(data).hexdigest(), "text": data.decode()}
 
     def restore(self, snap: dict[str, Any]) -> str | None:
@@ -229,7 +285,7 @@ class CsvAppender:
         text = snap["text"].encode()
         if hashlib.sha256(text).hexdigest() != snap["sha256"]:
             raise ValueError(f"the checkpoint's copy of {self.path.name} does not match its own checksum")
-        current = self.path.read_bytes() if self.path.exists() else None
+        current = read_bytes(self.path) if self.path.exists() else None
         message = None
         if (current is None and text) or (current is not None and not current.startswith(text)):
             aside = set_aside(self.path) if current is not None else None
@@ -312,11 +368,26 @@ class RunLock:
             os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         return True
 
+    def touch(self) -> None:
+        """Mark progress: the lock's mtime is the run's heartbeat (see `last_progress`)."""
+        if self.file is not None:
+            with contextlib.suppress(OSError):
+                os.utime(self.file.fileno())
+
     def release(self) -> None:
         if self.file is not None:
             with contextlib.suppress(OSError):
                 self.file.close()  # closing drops the flock
             self.file = None
+
+
+def last_progress(run_dir: Path, status: dict[str, Any] | None) -> float:
+    """When the run last moved: its status's last update, or the heartbeat its worker gives while
+    the algorithm takes samples or logs diagnostics (the lock's mtime), whichever is later."""
+    times = [float((status or {}).get("updated") or 0.0), float((status or {}).get("started") or 0.0)]
+    with contextlib.suppress(OSError):
+        times.append(os.lstat(run_dir / LOCK).st_mtime)
+    return max(times)
 
 
 def is_locked(run_dir: Path) -> bool:
@@ -337,7 +408,7 @@ def is_locked(run_dir: Path) -> bool:
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
+    with open_regular(path, newline="") as f:
         return list(csv.DictReader(f))
 
 

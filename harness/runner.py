@@ -16,10 +16,11 @@ import shutil
 import platform
 import subprocess
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -89,10 +90,13 @@ def versions() -> dict[str, str]:
 
 
 def _check_finite(rows: list[dict[str, Any]], algo) -> None:
+    """NaN or inf in a diagnostic is divergence. "No data" (no episode ended in the batch) is None,
+    an empty cell in diagnostics.csv, and passes."""
     for row in rows:
         for k, v in row.items():
-            if isinstance(v, float) and not np.isfinite(v):
-                raise RunFailed(f"diagnostic {k!r} became {v} at {algo.samples} samples")
+            if isinstance(v, (float, np.floating)) and not np.isfinite(v):
+                raise RunFailed(f"diagnostic {k!r} became {v} at {algo.samples} samples (read as divergence; "
+                                "an algorithm logs None for no data)")
 
 
 @contextlib.contextmanager
@@ -131,43 +135,108 @@ def _disk_full_reason(e: OSError) -> str:
     return "no space left on device" + (f" (writing {e.filename})" if e.filename else "")
 
 
-def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True) -> dict[str, Any]:
-    """Run one grid point to completion (or failure), resuming from its checkpoint if it has one;
-    returns its summary. A run another process holds is left alone (state 'busy').
+class _Heartbeat:
+    """While a run executes, a thread marks progress (`RunLock.touch`) each second in which its
+    algorithm took samples or logged diagnostics. A worker that is stopped (SIGSTOP) or whose
+    `learn` hangs gives none, and the driver reports the run stalled (executor.STALL_TIMEOUT)."""
 
-    The summary's `notes` are things the user must hear about (a damaged file set aside), which
-    the driver prints on the terminal; `disk_full` tells it to stop the grid."""
+    def __init__(self, lock: results.RunLock) -> None:
+        self.lock, self.algo = lock, None
+        self.stopped = threading.Event()
+        threading.Thread(target=self._beat, name="run-heartbeat", daemon=True).start()
+
+    def _beat(self) -> None:
+        last = None
+        while not self.stopped.wait(1.0):
+            algo = self.algo
+            mark = None if algo is None else (getattr(algo, "samples", 0), len(getattr(algo, "_diagnostics", ())))
+            if mark is not None and mark != last:
+                self.lock.touch()
+                last = mark
+
+
+_heartbeat: _Heartbeat | None = None
+
+
+def _watch(algo) -> None:
+    """Tell this process's heartbeat which algorithm's progress to watch."""
+    if _heartbeat is not None:
+        _heartbeat.algo = algo
+
+
+class _Notes(list):
+    """A run's notes for the user, said when they happen (not when the run ends, hours later):
+    to `echo` where the run is in the driver's process, and into status.json once the run has
+    one (the driver polls it)."""
+
+    def __init__(self, echo: Callable[[str], None] | None = None) -> None:
+        super().__init__()
+        self.echo = echo
+        self.run_dir: Path | None = None
+
+    def say(self, *texts: str) -> None:
+        for text in texts:
+            self.append(text)
+            if self.echo is not None:
+                self.echo(text)
+        if self.run_dir is not None and texts:
+            with contextlib.suppress(OSError):  # a note never fails the run
+                results.write_status(self.run_dir, "running", notes=list(self))
+
+
+def _say(notes: list[str], text: str) -> None:
+    notes.say(text) if isinstance(notes, _Notes) else notes.append(text)
+
+
+def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True, tensorboard: bool = False,
+                keep_checkpoint: bool = False, echo_note: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run one grid point to completion (or failure), resuming from its checkpoint if it has one;
+    returns its summary. A run another process holds is left alone (state 'busy'). `tensorboard`:
+    also write its evaluations and diagnostics as TensorBoard scalars in its directory, live;
+    `keep_checkpoint`: keep the whole final checkpoint when it finishes (its agent is kept always).
+
+    The summary's `notes` are things the user must hear about (a damaged file set aside). Each is
+    said when it happens: passed to `echo_note` (a run in the driver's process) and kept in
+    status.json's `notes`, which the driver polls; `disk_full` tells it to stop the grid."""
     spec = RunSpec.from_dict(spec_dict)
     run_dir = Path(out) / spec.run_name
+    unsafe = results.unsafe_run_path(Path(out), spec.run_name)
+    if unsafe:  # nothing is written: status.json too would land outside the results directory
+        return {"run": spec.run_name, "state": "failed", "error": f"{unsafe}; refusing to run it (nothing written)"}
+    global _heartbeat
     lock = results.RunLock(run_dir)
-    notes: list[str] = []
+    notes = _Notes(echo_note)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         if not lock.acquire():
             return {"run": spec.run_name, "state": "busy", "error": "running in another process"}
+        _heartbeat = _Heartbeat(lock)
         status, problem = results.load_status(run_dir)
         if problem:
-            notes += _set_aside_unknown(run_dir, problem)
+            notes.say(*_set_aside_unknown(run_dir, problem))
         if status and status.get("state") == "finished" and status.get("hash") == spec.result_hash():
             # Another `harness run` finished it between our plan and our lock.
             return {"run": spec.run_name, "state": "finished", "last_return": status.get("last_return", float("nan")),
                     "wall_time": status.get("wall_time", 0.0), "steps": status.get("steps"), "already": True}
         if status and status.get("hash") not in (None, spec.result_hash()):
-            notes += _set_aside_other_settings(run_dir, status)
-        return _execute_locked(spec, run_dir, in_worker, notes)
+            notes.say(*_set_aside_other_settings(run_dir, status))
+        return _execute_locked(spec, run_dir, in_worker, notes, tensorboard, keep_checkpoint)
     except results.UnsafeFile as e:
         reason = f"{e.filename} {e.strerror}"
         with contextlib.suppress(OSError):  # status.json is written without following links
             results.write_status(run_dir, "failed", error=reason)
-        return {"run": spec.run_name, "state": "failed", "error": reason, "notes": notes}
+        return {"run": spec.run_name, "state": "failed", "error": reason, "notes": list(notes)}
     except OSError as e:
         if not disk_full(e):
             raise
         reason = _disk_full_reason(e)
         with contextlib.suppress(OSError):
             results.write_status(run_dir, "failed", error=reason)
-        return {"run": spec.run_name, "state": "failed", "error": reason, "disk_full": True, "notes": notes}
+        return {"run": spec.run_name, "state": "failed", "error": reason, "disk_full": True, "notes": list(notes)}
     finally:
+        if _heartbeat is not None:
+            _heartbeat.stopped.set()
+            _heartbeat = None
         lock.release()
 
 
@@ -195,13 +264,16 @@ def _set_aside_other_settings(run_dir: Path, status: dict[str, Any]) -> list[str
             f"{status.get('steps', '?')} samples) was here; the run starts over, keeping " + ", ".join(kept)]
 
 
-def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[str]) -> dict[str, Any]:
+def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[str], tensorboard: bool = False,
+                    keep_checkpoint: bool = False) -> dict[str, Any]:
     start = time.time()
     results.write_status(run_dir, "running", pid=os.getpid(), host=platform.node(), steps=0,
-                         started=start, hash=spec.result_hash(), error=None, traceback=None)
+                         started=start, hash=spec.result_hash(), error=None, traceback=None, notes=list(notes))
+    if isinstance(notes, _Notes):
+        notes.run_dir = run_dir  # from here on each note is also kept in status.json as it comes
     with _output_to(run_dir / results.LOG, capture_fds=in_worker) as log:
         try:
-            summary = _train_and_evaluate(spec, run_dir, log, notes)
+            summary = _train_and_evaluate(spec, run_dir, log, notes, tensorboard, keep_checkpoint)
         except BaseException as e:  # noqa: BLE001 - every failure is recorded, then re-raised if fatal
             state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
             reason = (str(e) if isinstance(e, RunFailed) else _disk_full_reason(e) if disk_full(e)
@@ -213,8 +285,8 @@ def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[s
             if isinstance(e, (KeyboardInterrupt, SystemExit)):
                 raise
             return {"run": spec.run_name, "state": state, "error": reason, "wall_time": time.time() - start,
-                    "disk_full": disk_full(e), "notes": notes}
-    return {**summary, "notes": notes}
+                    "disk_full": disk_full(e), "notes": list(notes)}
+    return {**summary, "notes": list(notes)}
 
 
 def _non_finite(state: Any, path: str = "") -> str | None:
@@ -269,10 +341,11 @@ def load_checkpoint(run_dir: Path, result_hash: str) -> tuple[dict[str, Any] | N
     import torch
 
     path = run_dir / results.CHECKPOINT
-    if not path.exists():
+    if not os.path.lexists(path):
         return None, None
     try:
-        ckpt = torch.load(path, weights_only=True)
+        with results.open_regular(path, "rb") as f:  # never a FIFO or a link planted there
+            ckpt = torch.load(f, weights_only=True)
     except Exception as e:  # noqa: BLE001 - corrupt, or code that weights_only refuses to run
         why = "weights_only=True refused it (it holds pickled code or objects)" if "weights_only" in str(e) \
             else f"unreadable: {_first_line(e)}"
@@ -281,7 +354,11 @@ def load_checkpoint(run_dir: Path, result_hash: str) -> tuple[dict[str, Any] | N
     if not isinstance(ckpt, dict):
         aside = results.set_aside(path)
         return None, f"checkpoint.pt holds a {type(ckpt).__name__}, not a checkpoint; kept as {aside.name}; the run starts over"
-    return (ckpt if ckpt.get("hash") == result_hash else None), None
+    if ckpt.get("hash") != result_hash:  # another run's (copied here): kept, never overwritten
+        aside = results.set_aside(path, "hash-" + "".join(c for c in str(ckpt.get("hash")) if c.isalnum())[:40])
+        return None, (f"checkpoint.pt is of another run (result hash {ckpt.get('hash')!r:.40}, this run's is "
+                      f"{result_hash}); kept as {aside.name}; the run starts over")
+    return ckpt, None
 
 
 def _check_checkpoint(ckpt: dict[str, Any]) -> None:
@@ -292,9 +369,14 @@ def _check_checkpoint(ckpt: dict[str, Any]) -> None:
             raise ValueError(f"its {key!r} is {type(ckpt.get(key)).__name__}")
 
 
-def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> dict[str, Any]:
+def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], tensorboard: bool = False,
+                        keep_checkpoint: bool = False) -> dict[str, Any]:
     import torch
 
+    import harness
+    from harness import agent as agent_file
+
+    from algos.conformance import weights_only_problem
     from harness.tasks import get_task
 
     limit_threads(spec.threads)
@@ -305,6 +387,7 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
     results.write_json_atomic(run_dir / results.CONFIG, {
         "spec": spec.to_dict(), "variant": spec.variant, "hash": spec.result_hash(),
         "settings": dataclasses.asdict(settings), "versions": versions(), "code_revision": code_revision(),
+        "harness_version": harness.__version__,
     })
     algo = cls(task, settings, seed=spec.seed, device=spec.device)
     identity = {"algo": spec.algo, "task": spec.task, "seed": spec.seed, "variant": spec.short_variant}
@@ -312,14 +395,14 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
     diagnostics = results.CsvAppender(run_dir / results.DIAGNOSTICS_CSV, [*identity, "samples"])
     ckpt, note = load_checkpoint(run_dir, spec.result_hash())
     if note:
-        notes.append(note)
+        _say(notes, note)
     if ckpt:
         try:
             _check_checkpoint(ckpt)
             algo.load_state_dict(ckpt["algo"])
         except Exception as e:  # noqa: BLE001 - a checkpoint of the wrong structure would fail every retry
             aside = results.set_aside(run_dir / results.CHECKPOINT)
-            notes.append(f"checkpoint.pt has the wrong structure ({_first_line(e)}); kept as {aside.name}; "
+            _say(notes, f"checkpoint.pt has the wrong structure ({_first_line(e)}); kept as {aside.name}; "
                          "the run starts over")
             # A half-restored algorithm is not trusted: build it again from the same seeds.
             torch.manual_seed(spec.seed)
@@ -331,7 +414,7 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
             if f"{key}_csv" in ckpt:
                 restored = appender.restore(ckpt[f"{key}_csv"])
                 if restored:
-                    notes.append(restored)
+                    _say(notes, restored)
             else:
                 have = len(results.read_csv(appender.path)) if appender.path.exists() else 0
                 if have < ckpt[f"{key}_rows"]:
@@ -349,6 +432,11 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
         print(f"run {spec.run_name}: {spec.algo} on {spec.task}, seed {spec.seed}, {spec.budget} samples", file=log)
     for n in notes:
         print(f"note: {n}", file=log)
+    scalars = None
+    if tensorboard:  # beside the CSVs (which stay the record); a resume hides the steps it redoes
+        from harness.tensorboard import ScalarLog
+
+        scalars = ScalarLog(run_dir, purge_step=algo.samples)
 
     def evaluate_now() -> float:
         stochastic = evaluate(algo, task, spec.seed, spec.eval_episodes, deterministic=False)
@@ -361,6 +449,8 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
             "det_return_mean": deterministic.mean(), "det_return_std": deterministic.std(),
             "episodes": spec.eval_episodes,
         }])
+        if scalars:
+            scalars.evaluation(algo.samples, stochastic, deterministic)
         results.write_status(run_dir, "running", steps=algo.samples, last_return=float(stochastic.mean()),
                              last_det_return=float(deterministic.mean()))
         print(f"  {algo.samples:>9d} samples  return {stochastic.mean():9.2f}  "
@@ -372,11 +462,17 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
         bad = _non_finite(state)
         if bad:
             raise RunFailed(f"parameter or state {bad!r} is NaN/inf at {algo.samples} samples")
+        refused = weights_only_problem(state)
+        if refused:  # it would be written, then refused at the resume (hours later): say it now
+            raise RunFailed(f"{spec.algo}.state_dict() {refused}, which torch.load(weights_only=True) refuses: "
+                            "the run could never resume from its checkpoint")
         save_checkpoint(run_dir, {"hash": spec.result_hash(), "algo": state, "eval_rows": evals.rows_written,
                                   "diagnostics_rows": diagnostics.rows_written, "wall_time": time.time() - start,
                                   "eval_csv": evals.snapshot(), "diagnostics_csv": diagnostics.snapshot()})
         results.write_status(run_dir, "running", checkpoint_steps=algo.samples)  # where a resume starts
 
+    final_agent = None
+    _watch(algo)
     last = evaluate_now() if not ckpt else float("nan")
     while algo.samples < spec.budget:
         before = algo.samples
@@ -387,14 +483,27 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str]) -> 
         rows = algo.pop_diagnostics()
         _check_finite(rows, algo)
         diagnostics.append({**identity, **row} for row in rows)
+        if scalars:
+            scalars.diagnostics(rows)
+        if algo.samples >= spec.budget:  # the agent as the final evaluation finds it (acting RNG included)
+            final_agent = algo.agent_state()
         last = evaluate_now()
         if algo.samples < spec.budget:
             checkpoint()
+    # A finished run keeps its agent (the acting part: small); the whole checkpoint (SAC's is GBs)
+    # only when asked, for continuing training later.
+    agent_file.save(run_dir, spec, settings, final_agent if final_agent is not None else algo.agent_state(),
+                    algo.samples)
+    if keep_checkpoint:
+        checkpoint()
     wall = time.time() - start
     # The checksum lets `status`, `compare`, `plot` and `collect` flag the file if it is damaged later.
     eval_rows, eval_sha = results.file_digest(evals.path)
     results.write_status(run_dir, "finished", steps=algo.samples, last_return=last, wall_time=wall,
                          samples_per_second=algo.samples / wall, eval_rows=eval_rows, eval_sha256=eval_sha)
-    (run_dir / results.CHECKPOINT).unlink(missing_ok=True)  # a finished run needs none (SAC's is GBs)
+    if not keep_checkpoint:
+        (run_dir / results.CHECKPOINT).unlink(missing_ok=True)
+    if scalars:
+        scalars.close()
     return {"run": spec.run_name, "state": "finished", "last_return": last, "wall_time": wall,
             "steps": algo.samples}

@@ -14,13 +14,30 @@ from harness.cli import main
 from harness.results import EVAL_COLUMNS
 
 
-def write_run(root: Path, task: str, algo: str, seed: int, steps, returns, variant: str = "") -> None:
+def write_run(root: Path, task: str, algo: str, seed: int, steps, returns, variant: str = "",
+              budget: int | None = None, eval_every: int = 1000, eval_episodes: int = 5) -> None:
     run = root / task / (algo + (f"@{variant}" if variant else "")) / f"seed{seed}"
     run.mkdir(parents=True)
     rows = [{"algo": algo, "task": task, "seed": seed, "variant": variant, "steps": s, "wall_time": 1.0 + s / 100,
              "return_mean": r, "return_std": 1.0, "det_return_mean": r + 1, "det_return_std": 1.0, "episodes": 5}
             for s, r in zip(steps, returns)]
     pd.DataFrame(rows, columns=EVAL_COLUMNS).to_csv(run / "eval.csv", index=False)
+    _record(run, algo, task, seed, budget or max(steps), variant, eval_every, eval_episodes)
+
+
+def _record(run: Path, algo: str, task: str, seed: int, budget: int, variant: str = "", eval_every: int = 1000,
+            eval_episodes: int = 5) -> None:
+    """The config.json and status.json a finished run writes: its spec and result hash (readers
+    pool by it), its state."""
+    import json
+
+    from harness.grid import RunSpec
+
+    overrides = tuple(sorted((k, float(v) if "." in v else int(v)) for k, v in
+                             (kv.split("=") for kv in variant.split(",") if kv)))
+    spec = RunSpec(algo, task, seed, max(budget, 1), overrides, eval_every, eval_episodes)
+    (run / "config.json").write_text(json.dumps({"spec": spec.to_dict(), "hash": spec.result_hash()}))
+    (run / "status.json").write_text(json.dumps({"state": "finished", "hash": spec.result_hash()}))
 
 
 @pytest.fixture
@@ -32,17 +49,67 @@ def synthetic(tmp_path):
             write_run(root, task, "trpo", seed, [0, 4000, 8000, 12000], [0, 10 + seed, 20, 30 + seed])
             # SAC evaluates at other steps and one seed stopped early (unequal length).
             steps = [0, 3000, 6000, 9000] if seed == 2 else [0, 3000, 6000, 9000, 12000]
-            write_run(root, task, "sac", seed, steps, [0, 15, 30, 45, 60][: len(steps)])
+            write_run(root, task, "sac", seed, steps, [0, 15, 30, 45, 60][: len(steps)], budget=12000)
     return root
 
 
-def test_draw_unequal_runs_makes_png_and_pdf(synthetic, tmp_path):
+def _band_at(ax, line, x: float) -> tuple[float, float]:
+    """(low, high) at step x of the band drawn in `ax` in the colour of `line`."""
+    import matplotlib.colors
+
+    colour = matplotlib.colors.to_rgb(line.get_color())
+    (band,) = [c for c in ax.collections if tuple(c.get_facecolor()[0][:3]) == pytest.approx(colour)]
+    vertices = band.get_paths()[0].vertices
+    ys = sorted({round(float(y), 9) for vx, y in vertices if vx == x})
+    return ys[0], ys[-1]
+
+
+def test_draw_unequal_runs_makes_png_and_pdf(synthetic, tmp_path, monkeypatch):
+    """What is drawn, not only that files exist: each panel's mean line over the seeds (SAC's seed
+    2 stopped early: its last step is the other two seeds' mean), the band of the kind asked, the
+    dotted line. Planted bugs that fail it: the band always ±1 std; a curve drawn from one seed; an
+    unequal run's missing steps read as 0."""
     df = analysis.load_evals([synthetic])
+    drawn = []
+    real_save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda fig, stem: (drawn.append(fig.axes), real_save(fig, stem))[1])
+    # trpo at 4000 samples: seeds 10, 11, 12 -> mean 11; ±1 std (ddof 0) 0.8165; ±1 se 1/√3
+    # ci95: the mean of 3 draws from {10, 11, 12} is 10 or 12 with probability 1/27 each (> 2.5%).
+    expected = {"std": (11 - 0.816497, 11 + 0.816497), "se": (11 - 0.57735, 11 + 0.57735), "ci95": (10.0, 12.0)}
     for band in ("std", "se", "ci95"):
         paths = plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "test",
-                           tmp_path / f"fig_{band}", band_kind=band, reference={"swimmer": 40.0}, reference_label="ref")
+                           tmp_path / f"fig_{band}", band_kind=band, dotted={"swimmer": 40.0}, dotted_label="ref")
         assert [p.suffix for p in paths] == [".png", ".pdf"]
         assert all(p.stat().st_size > 1000 for p in paths)
+        axes = drawn[-1]
+        assert [ax.get_title() for ax in axes] == ["Swimmer", "Half Cheetah"]
+        for ax in axes:
+            lines = {line.get_label(): line for line in ax.get_lines()}
+            trpo, sac = lines["trpo"], lines["sac"]
+            assert dict(zip(trpo.get_xdata(), trpo.get_ydata()))[4000] == pytest.approx(11.0)
+            assert dict(zip(sac.get_xdata(), sac.get_ydata()))[12000] == pytest.approx(60.0)  # 2 seeds
+            assert dict(zip(sac.get_xdata(), sac.get_ydata()))[9000] == pytest.approx(45.0)
+        assert [tuple(line.get_ydata()) for line in axes[0].get_lines() if line.get_label() == "ref"] == [(40.0, 40.0)]
+        assert "ref" not in [line.get_label() for line in axes[1].get_lines()]
+        trpo = next(line for line in axes[0].get_lines() if line.get_label() == "trpo")
+        assert _band_at(axes[0], trpo, 4000) == pytest.approx(expected[band], abs=1e-5)
+
+
+def test_band_by_hand():
+    """Planted bugs that fail it: se without the √n; std with ddof 1; a "CI" that is (min, max) or
+    the 2.5/97.5 percentiles of the values instead of their bootstrap means; NaNs not dropped."""
+    x = np.array([1.0, 2.0, 3.0, 4.0])
+    assert analysis.band(x, "std") == pytest.approx((2.5 - 1.25**0.5, 2.5 + 1.25**0.5))
+    se = np.sqrt(5 / 3) / 2  # sample std (ddof 1) / √n
+    assert analysis.band(x, "se") == pytest.approx((2.5 - se, 2.5 + se))
+    assert analysis.band(np.array([1.0, np.nan, 3.0, np.inf]), "std") == pytest.approx((1.0, 3.0))
+    assert analysis.band(np.array([5.0]), "se") == (5.0, 5.0)
+    # ci95 of the mean of ten values {0 x 5, 1 x 5}: the bootstrap mean is Binomial(10, 1/2) / 10,
+    # P(<= 0.1) = 1.1%, P(<= 0.2) = 5.5%, P(<= 0.7) = 94.5%, P(<= 0.8) = 98.9%: the interval is (0.2, 0.8).
+    assert analysis.band(np.repeat([0.0, 1.0], 5), "ci95") == pytest.approx((0.2, 0.8))
+    assert np.isnan(analysis.band(np.array([np.nan]), "std")).all()
+    with pytest.raises(ValueError, match="unknown band 'iqr'; valid: std, se, ci95"):
+        analysis.band(x, "iqr")
 
 
 def test_interpolation_onto_a_common_grid(synthetic):
@@ -55,10 +122,24 @@ def test_interpolation_onto_a_common_grid(synthetic):
 
 
 def test_iqm_and_bootstrap_by_hand():
+    """Exact bootstrap distributions, enumerated by hand. Planted bugs that fail it: a "CI" that is
+    (min, max) of the resampled statistic; `level` ignored (always 95%); resampling the pooled runs
+    instead of within each task; the IQM's trim off by one."""
     assert analysis.iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
     assert analysis.iqm([1, 2, 3, 100]) == pytest.approx(2.5)  # the outlier is trimmed
-    # One task, two runs {0, 1}: bootstrap IQM (= mean for n=2) is 0, 0.5 or 1 with prob 1/4, 1/2, 1/4.
-    assert analysis.stratified_bootstrap_ci([np.array([0.0, 1.0])]) == (0.0, 1.0)
+    assert analysis.iqm(np.arange(10)) == pytest.approx(4.5)  # int(2.5) = 2 cut each end: mean of 2..7
+    # One task, runs {0, 1, 2, 3}: all 256 resamples give the IQM's distribution, whose CDF at
+    # 0, 0.5, 1, 1.5, 2, 2.5, 3 is 13, 43, 98, 158, 213, 243, 256 (/256). So the 80% interval (10th
+    # and 90th percentiles) is (0.5, 2.5), the 50% interval (1, 2), the 95% one (0, 3).
+    runs = [np.array([0.0, 1.0, 2.0, 3.0])]
+    assert analysis.stratified_bootstrap_ci(runs, level=0.8) == (0.5, 2.5)
+    assert analysis.stratified_bootstrap_ci(runs, level=0.5) == (1.0, 2.0)
+    assert analysis.stratified_bootstrap_ci(runs) == (0.0, 3.0)
+    # The mean of ten runs {0 x 5, 1 x 5} is Binomial(10, 1/2) / 10: its 95% interval is (0.2, 0.8).
+    assert analysis.stratified_bootstrap_ci([np.repeat([0.0, 1.0], 5)], statistic=np.mean) == (0.2, 0.8)
+    # Stratified: each task keeps its 4 runs in every resample, so 4 zeros and 4 tens always; pooled
+    # resampling of the 8 would spread the IQM over [0, 10].
+    assert analysis.stratified_bootstrap_ci([np.zeros(4), np.full(4, 10.0)]) == (5.0, 5.0)
     assert analysis.stratified_bootstrap_ci([np.full(4, 3.0), np.full(4, 3.0)]) == (3.0, 3.0)
 
 
@@ -87,11 +168,14 @@ def test_compare_merges_two_directories(synthetic, tmp_path):
     assert (tmp_path / "cmp" / "compare.md").read_text().count("|") > 10
 
 
-def test_collect_writes_one_tidy_csv(synthetic):
+def test_collect_writes_one_tidy_csv(synthetic, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default output: the current directory, never the run tree
     r = CliRunner().invoke(main, ["collect", str(synthetic)])
     assert r.exit_code == 0, r.output
-    df = pd.read_csv(synthetic / "evaluations.csv")
+    assert not (synthetic / "evaluations.csv").exists()
+    df = pd.read_csv(tmp_path / "evaluations.csv")
     assert df.groupby(["task", "algo", "seed"]).ngroups == 18
+    assert set(df["state"]) == {"finished"} and df["hash"].str.fullmatch("[0-9a-f]{16}").all()
 
 
 @pytest.mark.parametrize("args,message", [
@@ -122,7 +206,8 @@ def test_figure_draw_only_from_existing_runs(tmp_path):
     folder = tmp_path / "figure1"
     for seed in range(2):
         for algo in ("slbo", "trpo", "sac"):
-            write_run(folder, "swimmer", algo, seed, [0, 5000, 10000], [0, seed + 1, 3])
+            write_run(folder, "swimmer", algo, seed, [0, 5000, 10000], [0, seed + 1, 3], eval_every=500,
+                      eval_episodes=10)
     r = CliRunner().invoke(main, ["figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k",
                                   "--seeds", "2", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
@@ -133,7 +218,8 @@ def test_a_figure_on_a_task_outside_its_own(tmp_path):
     # e.g. the multi-step ablation (ant, walker2d, humanoid in the paper) tried on halfcheetah
     folder = tmp_path / "multistep"
     for h in (1, 2, 4, 8):
-        write_run(folder, "halfcheetah", "slbo", 0, [0, 5000, 10000], [0, h, 2 * h], variant=f"multi_step={h}")
+        write_run(folder, "halfcheetah", "slbo", 0, [0, 5000, 10000], [0, h, 2 * h], variant=f"multi_step={h}",
+                  eval_every=500, eval_episodes=10)
     r = CliRunner().invoke(main, ["figure", "multistep", "--draw-only", "--envs", "halfcheetah", "--budget", "10k",
                                   "--seeds", "1", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output

@@ -68,12 +68,20 @@ def reference(tmp_path) -> Path:
 
 @pytest.mark.parametrize("damage", ["header only", "row changed"])
 def test_resume_restores_eval_rows_the_checkpoint_wrote(tmp_path, monkeypatch, reference, damage):
+    """Planted bug that fails it: a restore that compares row counts only (`row changed` keeps the
+    count and the CRLF line endings, and changes one number)."""
     run_dir = _interrupted_run(tmp_path / "out", monkeypatch)
-    lines = (run_dir / "eval.csv").read_text().splitlines(keepends=True)
+    raw = (run_dir / "eval.csv").read_bytes()
+    lines = raw.splitlines(keepends=True)  # bytes: the CSV's CRLF endings stay as written
     if damage == "header only":
-        (run_dir / "eval.csv").write_text(lines[0])
-    else:
-        (run_dir / "eval.csv").write_text("".join(lines[:2]) + lines[2].replace(",2,", ",3,", 1) + "".join(lines[3:]))
+        damaged = lines[0]
+    else:  # the 500-sample row's return_mean replaced by a number the run never wrote
+        fields = lines[2].split(b",")
+        assert fields[4] == b"500" and fields[6] != b"123.0"
+        fields[6] = b"123.0"
+        damaged = b"".join(lines[:2]) + b",".join(fields) + b"".join(lines[3:])
+        assert damaged != raw and damaged.count(b"\r\n") == raw.count(b"\r\n")  # one value, nothing else
+    (run_dir / "eval.csv").write_bytes(damaged)
     r = _cli(*GRID, "--out", str(tmp_path / "out"))
     assert r.exit_code == 0, r.output
     assert _rows(run_dir) == _rows(reference)  # nothing lost: the same rows as an uninterrupted run

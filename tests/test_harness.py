@@ -6,6 +6,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -40,6 +41,46 @@ def test_toy_grid_end_to_end(harness_cli, tmp_path, backend):
         assert (run / "diagnostics.csv").exists() and (run / "run.log").exists()
     status = harness_cli("status", str(tmp_path))
     assert status.returncode == 0 and status.stdout.count("finished") == 2
+
+
+class _Scripted:
+    """A fixed policy of the observation (so batched and one-at-a-time acting agree); records the
+    `deterministic` flag and the batch sizes it was asked for."""
+
+    def __init__(self, task):
+        self.weights = np.random.default_rng(0).standard_normal((task.obs_dim, task.act_dim))
+        self.calls = []
+
+    def act(self, obs, deterministic):
+        self.calls.append((deterministic, len(obs)))
+        return np.tanh(2 * np.asarray(obs) @ self.weights).astype(np.float32)
+
+
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_evaluate_sums_each_episode_to_its_own_end(deterministic):
+    """Episodes stepped together end each at its own terminal, from its own reset seed. Planted
+    bugs that fail it: all episodes stopped at the first one's end; one reset seed for all; a
+    reward counted past the end; the `deterministic` flag not passed on."""
+    from harness.runner import EVAL_SEED_OFFSET, evaluate
+    from harness.tasks import get_task
+
+    task = get_task("hopper")  # terminates early, at different steps per start state
+    algo = _Scripted(task)
+    got = evaluate(algo, task, seed=3, episodes=4, deterministic=deterministic)
+    assert {d for d, _ in algo.calls} == {deterministic} and algo.calls[0][1] == 4
+    expected, lengths = [], []
+    for i in range(4):  # one at a time, by hand
+        env = task.make_env()
+        obs, _ = env.reset(seed=3 * EVAL_SEED_OFFSET % 2**31 + i)
+        total, steps, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(algo.act(obs[None], deterministic)[0])
+            total, steps, done = total + reward, steps + 1, terminated or truncated
+        expected.append(total)
+        lengths.append(steps)
+    assert len(set(lengths)) > 1 and max(lengths) < 500, lengths  # ends at different steps, not the time limit
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
+    assert len(set(np.round(got, 6))) == 4
 
 
 def test_same_seed_gives_identical_csv_and_resume_skips(harness_cli, tmp_path):

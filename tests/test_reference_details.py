@@ -195,12 +195,16 @@ def test_fresh_resets_resume_exactly():
 
 # --- 6. the limited entropy and its switch-off --------------------------------------------------
 def test_entropy_bonus_stops_at_stage_50_whatever_the_budget():
-    cls, settings = _small("slbo", samples_per_stage=100, n_model=1, n_policy=1, entropy_off_stage=3,
-                           total_samples=100_000)
-    algo = cls(get_task("point"), settings, seed=0)
-    algo.learn(500)
-    coefs = [row["entropy_coef"] for row in algo.pop_diagnostics()]
-    assert coefs == [0.005] * 3 + [0.0] * 2
+    """Stage 3 here (entropy_off_stage=3) at budgets of 5 and 10 stages: a fraction of the budget
+    would stop it after stage 2 or 5. Planted bugs that fail it: the fraction rule in the stage
+    mode; a stage scaled to the budget (the paper's 50 of 100); stopping one stage late."""
+    for budget in (500, 1000):
+        cls, settings = _small("slbo", samples_per_stage=100, n_model=1, n_policy=1, entropy_off_stage=3,
+                               total_samples=budget)
+        algo = cls(get_task("point"), settings, seed=0)
+        algo.learn(500)
+        coefs = [row["entropy_coef"] for row in algo.pop_diagnostics()]
+        assert coefs == [0.005] * 3 + [0.0] * 2, (budget, coefs)
     cls, settings = _small("slbo", samples_per_stage=100, n_model=1, n_policy=1, entropy_off="fraction",
                            total_samples=400)  # half of 400: stages ending at 100, 200 keep it
     algo = cls(get_task("point"), settings, seed=0)

@@ -131,21 +131,22 @@ def _params(agent: SAC) -> list[torch.Tensor]:
 
 
 def test_state_dict_round_trip_continues_identically():
+    """Resumed against uninterrupted. Planted bug that fails it: a restore that restarts the
+    episode in progress (the checkpoint falls 30 steps into a 50-step point episode)."""
     a = _agent()
-    a.learn(250)
+    a.learn(230)
     buf = io.BytesIO()
     torch.save(a.state_dict(), buf)  # the state is plain tensors / numbers / dicts
     buf.seek(0)
     state = torch.load(buf, weights_only=True)
 
     b = _agent(seed=123)  # a different seed: everything must come from the state
-    b.load_state_dict(state)
-    a.load_state_dict(state)  # the original restarts its episode the same way
+    b.load_state_dict(state)  # `a` runs on uninterrupted
     for x, y in zip(_params(a), _params(b)):
         torch.testing.assert_close(x, y, rtol=0, atol=0)
     a.pop_diagnostics(), b.pop_diagnostics()
-    a.learn(150)
-    b.learn(150)
+    a.learn(170)
+    b.learn(170)
     for x, y in zip(_params(a), _params(b)):
         torch.testing.assert_close(x, y, rtol=0, atol=0)
     np.testing.assert_array_equal(a.buffer.data[: len(a.buffer)], b.buffer.data[: len(b.buffer)])
@@ -273,6 +274,48 @@ def test_actor_step_uses_the_updated_qs_and_leaves_their_weights_alone():
     for p, g in zip(agent.q.parameters(), q_grads):
         assert torch.equal(p.grad, g)  # untouched by the actor step
     assert all(not torch.equal(p, q) for p, q in zip(agent.policy.parameters(), policy_before))
+
+
+def test_critic_step_regresses_on_the_soft_td_target_of_the_target_qs():
+    """One critic step's Q gradients equal autograd of 0.5 (Q - y)² against y computed by hand:
+    the min of the two *target* Qs at the policy's next action, minus alpha log pi, masked at true
+    terminals. On the terminating 1-D walk, so the batch holds terminals. Planted bugs that fail
+    it: terminals bootstrapped; the online Qs in the target; the max of the twins."""
+    agent = _agent(_Task(), learning_starts=10_000)
+    agent.learn(300)
+    with torch.no_grad():  # targets apart from the online Qs, as after many polyak steps
+        for p in agent.q_target.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    b = agent.buffer.sample(64, np.random.default_rng(0))
+    assert 0 < b.terminated.sum() < 64
+    eps = torch.randn(128, 1, generator=torch.Generator().manual_seed(1))
+    alpha = torch.tensor(0.7)
+    with torch.no_grad():
+        mean, log_std = agent.policy(b.next_obs)
+        u = mean + log_std.exp() * eps[64:]
+        a = torch.tanh(u)
+        logp = (torch.distributions.Normal(mean, log_std.exp()).log_prob(u) - torch.log1p(-a.pow(2) + 1e-12)).sum(-1)
+        twins = agent.q_target(torch.cat([b.next_obs, a], 1))
+        y = b.reward + 0.99 * (1 - b.terminated) * (torch.minimum(twins[0], twins[1]) - 0.7 * logp)
+    ref = torch.autograd.grad(0.5 * (agent.q(b.obs_act) - y).pow(2).mean(1).sum(), list(agent.q.parameters()))
+    agent._critic_step(b, eps, alpha)
+    for p, g in zip(agent.q.parameters(), ref):
+        torch.testing.assert_close(p.grad, g, rtol=1e-4, atol=1e-6)
+
+
+def test_targets_are_polyak_averages_of_the_updated_qs():
+    """After one update: Q' = (1 - tau) Q'_before + tau Q_after, tau = 0.005. Planted bugs that fail
+    it: the weights swapped (tau and 1 - tau); the Qs before their step averaged in; no update."""
+    agent = _agent()
+    agent.learn(SMALL["learning_starts"] - 1)
+    with torch.no_grad():
+        for p in agent.q_target.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    before = [p.detach().clone() for p in agent.q_target.parameters()]
+    agent.learn(1)
+    assert agent.updates == 1
+    for target, q, old in zip(agent.q_target.parameters(), agent.q.parameters(), before):
+        torch.testing.assert_close(target, 0.995 * old + 0.005 * q, rtol=1e-5, atol=1e-7)
 
 
 def test_both_update_orders_make_the_same_critic_step():

@@ -95,17 +95,20 @@ def test_reward_scale_per_task_and_explicit():
 
 
 def test_state_dict_round_trip_continues_identically():
+    """Resumed against uninterrupted. Planted bug that fails it: a restore that restarts the
+    episode in progress (the checkpoint falls 30 steps into a 50-step point episode)."""
     a = _agent()
-    a.learn(250)
+    a.learn(230)
     buf = io.BytesIO()
     torch.save(a.state_dict(), buf)
     buf.seek(0)
     state = torch.load(buf, weights_only=True)
     b = _agent(seed=123)
-    b.load_state_dict(state)
-    a.load_state_dict(state)
-    a.learn(100)
-    b.learn(100)
+    b.load_state_dict(state)  # `a` runs on uninterrupted
+    a.learn(120)
+    b.learn(120)
     for m, n in [(a.policy, b.policy), (a.q, b.q), (a.v, b.v), (a.v_target, b.v_target)]:
         for x, y in zip(m.parameters(), n.parameters()):
             torch.testing.assert_close(x, y, rtol=0, atol=0)
+    np.testing.assert_array_equal(a.buffer.data[: len(a.buffer)], b.buffer.data[: len(b.buffer)])
+    assert a.samples == b.samples == 350

@@ -52,6 +52,8 @@ def test_h1_multi_step_loss_is_the_one_step_loss():
 
 
 def test_multi_step_rollout_resets_to_the_real_state_at_an_episode_end():
+    """Planted bugs that fail it: no reset at an episode end; a reset at every step (the one-step
+    loss); step 2's error measured from the real state instead of the predicted one."""
     model = _model(weight_std=0.3)  # the freshly initialised model predicts ~μ_Δ from every state
     obs, act, nxt = torch.randn(4, 2, 3), torch.randn(4, 2, 2), torch.randn(4, 2, 3)
     ends = torch.tensor([[True, False]] * 4)
@@ -62,6 +64,15 @@ def test_multi_step_rollout_resets_to_the_real_state_at_an_episode_end():
     torch.testing.assert_close(with_reset, (one[0] + one[1]) / 2)
     without = model.multi_step_loss(obs, act, nxt, torch.zeros_like(ends), "squared")
     assert not torch.isclose(with_reset, without)
+    # Without the reset, step 2 starts from the model's own prediction, and its error is the
+    # predicted change from there against the real change obs[:, 1] -> nxt[:, 1].
+    scale = model.diff_normaliser.raw_std.clamp_min(1e-6).float()
+    with torch.no_grad():
+        s1 = model(obs[:, 0], act[:, 0])
+        s2 = model(s1, act[:, 1])
+        e1 = ((s1 - obs[:, 0]) - (nxt[:, 0] - obs[:, 0])) / scale
+        e2 = ((s2 - s1) - (nxt[:, 1] - obs[:, 1])) / scale
+        torch.testing.assert_close(without, ((e1.pow(2).mean(-1) + e2.pow(2).mean(-1)) / 2).mean())
 
 
 def test_model_learns_a_linear_system():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -17,8 +19,15 @@ WITH_REWARD_FN = [n for n in names() if get_task(n).reward_fn is not None]
 
 @pytest.mark.parametrize("name", names())
 def test_check_env(name):
+    """Gymnasium's checker on the env the harness steps (for a dm_control task: our flattening and
+    rescaling wrappers, not the bare third-party env); its warnings are errors (pyproject's
+    filterwarnings). Planted bugs that fail it: float32 observations under a float64 space; an
+    observation one entry short; a reset that ignores its seed."""
     env = get_task(name).make_env()
-    check_env(env.unwrapped, skip_render_check=True)
+    with warnings.catch_warnings():
+        # the one advice that is no broken contract: we check the wrapped env on purpose
+        warnings.filterwarnings("ignore", message=".*is different from the unwrapped version", category=UserWarning)
+        check_env(env, skip_render_check=True)
 
 
 @pytest.mark.parametrize("name", names())

@@ -139,6 +139,50 @@ def test_accepted_step_respects_trust_region_and_improves_surrogate():
     assert not torch.equal(flat_params(policy_params(policy)), flat_params(policy_params(old)))
 
 
+def test_policy_step_is_the_natural_gradient_step_to_the_trust_region_boundary():
+    """The accepted step (no backtracking) is sqrt(2 max_kl / xᵀFx) x with x = F⁻¹g: F the damped
+    Fisher matrix (the Hessian of the mean KL, by brute force) and g the surrogate's gradient. 8
+    parameters, so the default 10 CG iterations solve the system. Planted bugs that fail it: one CG
+    iteration (the plain gradient's direction); a quarter of the KL limit (half the step)."""
+    torch.manual_seed(0)
+    policy = GaussianPolicy(RunningNormaliser(1), 1, hidden=(2,)).double()
+    with torch.no_grad():
+        for p in policy.mean_net.parameters():
+            p.add_(0.5 * torch.randn_like(p))
+    g = torch.Generator().manual_seed(1)
+    obs_n = torch.randn(64, 1, generator=g, dtype=torch.float64)
+    actions = torch.randn(64, 1, generator=g, dtype=torch.float64)
+    adv = actions[:, 0] + 0.3 * torch.randn(64, generator=g, dtype=torch.float64)
+    config = TRPOSettings(max_kl=1e-4)
+    params = policy_params(policy)
+    names = [n for n, _ in policy.mean_net.named_parameters()]
+    sizes = [p.numel() for p in params]
+    theta0 = flat_params(params).detach().clone()
+    assert theta0.numel() == 8 <= config.cg_iters
+    with torch.no_grad():
+        old_mean, old_log_std = policy.mean_normalised(obs_n), policy.log_std.clone()
+    old_log_prob = policy.log_prob(old_mean, actions, old_log_std).detach()
+
+    def at(theta):
+        chunks = list(torch.split(theta, sizes))
+        weights = {n: c.view_as(p) for n, c, p in zip(names, chunks[:-1], params[:-1])}
+        return functional_call(policy.mean_net, weights, (obs_n,)), chunks[-1]
+
+    fisher = torch.autograd.functional.hessian(lambda t: mean_kl(old_mean, old_log_std, *at(t)), theta0)
+    fisher = fisher + config.cg_damping * torch.eye(8, dtype=torch.float64)
+    grad = torch.autograd.functional.jacobian(
+        lambda t: (torch.exp(policy.log_prob(*at(t)[:1], actions, at(t)[1]) - old_log_prob) * adv).mean(), theta0)
+    x = torch.linalg.solve(fisher, grad)
+    expected_step = math.sqrt(2 * config.max_kl / x.dot(fisher @ x).item()) * x
+
+    d = policy_step(policy, obs_n, actions, adv, config)
+    assert d["step_accepted"] == 1.0 and d["backtracks"] == 0.0
+    torch.testing.assert_close(flat_params(policy_params(policy)) - theta0, expected_step, rtol=1e-4, atol=1e-7)
+    # max_kl bounds the damped quadratic model; the undamped one predicts the KL the step reached
+    hessian = fisher - config.cg_damping * torch.eye(8, dtype=torch.float64)
+    assert d["kl"] == pytest.approx(0.5 * expected_step.dot(hessian @ expected_step).item(), rel=0.02)
+
+
 @pytest.mark.parametrize("case", ["no_trial_passes", "no_ascent_direction"])
 def test_rejected_step_leaves_parameters_unchanged(case):
     policy, obs_n, actions, adv = _random_batch()
@@ -243,6 +287,9 @@ def test_normaliser_merge_equals_statistics_of_concatenated_data():
 
 
 def test_trpo_update_diagnostics_and_shared_normaliser():
+    """The update reads the shared normaliser (GAE's values and the policy step on normalised
+    observations) and never updates it. Planted bugs that fail it: the policy step fed raw
+    observations; the normaliser updated with the batch; a value fit that does not fit."""
     torch.manual_seed(0)
     norm = RunningNormaliser(4)
     policy, value_fn = GaussianPolicy(norm, 2), ValueFunction(norm)
@@ -253,10 +300,25 @@ def test_trpo_update_diagnostics_and_shared_normaliser():
         obs, torch.randn(n, 2), torch.randn(n), torch.randn(n, 4),
         torch.zeros(n, dtype=torch.bool), torch.arange(n) % 100 == 99,
     )
-    d = trpo_update(policy, value_fn, ValueFitter(value_fn), batch, TRPOSettings(), 0.01, torch.Generator().manual_seed(0))
+    twin_policy, twin_value = copy.deepcopy((policy, value_fn))  # one normaliser shared, as here
+    before = {k: v.clone() for k, v in norm.state_dict().items()}
+    config = TRPOSettings()
+    d = trpo_update(policy, value_fn, ValueFitter(value_fn), batch, config, 0.01, torch.Generator().manual_seed(0))
     for key in ("kl", "entropy", "surrogate_improvement", "step_accepted", "backtracks", "value_loss", "value_loss_before"):
         assert math.isfinite(d[key]), key
-    assert d["value_loss"] < d["value_loss_before"]
+    assert d["value_loss"] < 0.9 * d["value_loss_before"]
+    assert all(torch.equal(before[k], v) for k, v in norm.state_dict().items())  # read, never updated
+    # The same policy step by hand: values of the normalised s and s', GAE, standardised advantages.
+    with torch.no_grad():
+        values, next_values = twin_value(batch.obs).numpy(), twin_value(batch.next_obs).numpy()
+    ends = batch.terminals.numpy() | batch.timeouts.numpy()
+    adv = torch.from_numpy(gae_advantages(batch.rewards.numpy(), values, next_values, batch.terminals.numpy(), ends,
+                                          config.gamma, config.gae_lambda)).float()
+    policy_step(twin_policy, twin_policy.normaliser(batch.obs), batch.actions, (adv - adv.mean()) / (adv.std() + 1e-8),
+                config, 0.01)
+    assert d["step_accepted"] == 1.0
+    for a, b in zip(policy_params(policy), policy_params(twin_policy)):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
 
 
 # --- TRPO: seeding, acting, checkpoints -----------------------------------------------------
@@ -380,7 +442,13 @@ def test_a_version_1_checkpoint_on_halfcheetah_resumes_as_the_columns_run():
 
 
 def test_continuous_layout_takes_any_batch_size():
-    TRPO(get_task("point"), ModelFreeTRPOSettings(batch_layout="continuous", samples_per_update=250), seed=0).learn(300)
+    """250 is no multiple of n_envs (8). Planted bugs that fail it: a batch rounded to whole columns
+    or episodes; the samples past the batch dropped instead of starting the next one."""
+    algo = TRPO(get_task("point"), ModelFreeTRPOSettings(batch_layout="continuous", samples_per_update=250), seed=0)
+    algo.learn(300)
+    (row,) = algo.pop_diagnostics()
+    assert row["samples"] == 250 and row["episodes"] == 5  # one update on exactly 5 episodes of 50 steps
+    assert algo._n == 50 and algo.samples == 300  # the next batch has begun
 
 
 # --- normaliser_update=stage: the reference's MF normaliser ----------------------------------

@@ -1,0 +1,162 @@
+"""The harness from Python (a notebook): run a grid, load its results as a pandas frame, load a
+trained agent and act with it or evaluate it. The same code paths as the command line.
+
+    from harness import api
+    api.run(["trpo"], ["halfcheetah"], seeds=2, steps="100k", out="results/nb")
+    df = api.results("results/nb")                 # one tidy row per evaluation
+    agent = api.load_agent("results/nb/halfcheetah/trpo/seed0")
+    action = agent.act(obs)                        # the mean action; deterministic=False samples
+    api.evaluate("results/nb", episodes=20)        # one tidy row per run
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from harness import agent as agent_file
+from harness import results as results_layout
+from harness.agent import Agent, AgentError  # noqa: F401 - part of the API
+
+# One row per evaluated run (`evaluate`, `harness evaluate --out`): the run's identity, the
+# protocol of this evaluation, its returns, and the run's own eval.csv value at the same step in
+# the same mode with that evaluation's episode count (equal returns where the protocol is the same).
+EVALUATE_COLUMNS = ["algo", "task", "seed", "variant", "steps", "mode", "eval_seed", "episodes", "return_mean",
+                    "return_std", "run_return_mean", "run_episodes", "same_protocol", "run_dir"]
+
+
+def _names(value: str | Iterable[str]) -> list[str]:
+    return [x.strip() for x in value.split(",") if x.strip()] if isinstance(value, str) else list(value)
+
+
+def run(algos: str | Iterable[str], envs: str | Iterable[str], seeds: int | Iterable[int] = 1,
+        steps: int | str = 100_000, out: str | Path = "results", settings: dict[str, dict[str, Any]] | None = None,
+        preset: str | None = None, eval_every: int | str = 10_000, eval_episodes: int = 10, workers: int = 1,
+        executor: str = "process", force: bool = False, tensorboard: bool = False, keep_checkpoint: bool = False,
+        echo: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run a grid (as `harness run`): algorithms × tasks × seeds (an int N: seeds 0..N-1) × swept
+    settings (`settings={"slbo": {"multi_step": [1, 2]}}`: a list sweeps, a single value sets);
+    finished runs are skipped. Returns {"ran", "skipped", "failed", "busy"}. Raises
+    harness.grid.GridError for a request the CLI would refuse."""
+    import algos as registry
+    from harness import executor as grid_executor
+    from harness.grid import GridError, build_grid, keep_legacy_names, parse_count
+
+    algo_names, task_names = _names(algos), _names(envs)
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    budget = parse_count(steps, "steps") if isinstance(steps, str) else int(steps)
+    every = parse_count(eval_every, "eval_every") if isinstance(eval_every, str) else int(eval_every)
+    overrides = {a: {k: list(v) if isinstance(v, list) else [v] for k, v in fields.items()}
+                 for a, fields in (settings or {}).items()}
+    unknown = [a for a in overrides if a not in algo_names]
+    if unknown:
+        raise GridError(f"settings for {', '.join(unknown)}, which is not among the algorithms {', '.join(algo_names)}")
+    named = {a: set(fields) for a, fields in overrides.items()}
+    if preset is not None:
+        if preset not in registry.PRESETS:
+            raise GridError(f"unknown preset {preset!r}; valid: {', '.join(registry.PRESETS)}")
+        for a in algo_names:
+            if a in registry.names():
+                for key, value in registry.preset(a, preset).items():
+                    overrides.setdefault(a, {}).setdefault(key, [value])
+    specs = build_grid(algo_names, task_names, seed_list, budget, overrides, every, eval_episodes,
+                       preset=preset, named=named)
+    specs, _ = keep_legacy_names(specs, Path(out))
+    return grid_executor.run_grid(specs, Path(out), workers=workers, backend=executor, force=force, echo=echo,
+                                  tensorboard=tensorboard, keep_checkpoint=keep_checkpoint)
+
+
+def results(*dirs: str | Path, on_skip: Callable[[str], None] | None = None):
+    """Every evaluation row below `dirs` as one tidy pandas frame (as `harness collect`): identity
+    columns (algo, task, seed, variant), steps, wall_time, return_mean/std, det_return_mean/std,
+    episodes, and the run's label and directory. `on_skip` hears each run left out, and why."""
+    from harness import analysis
+    from harness.grid import superseded
+
+    return analysis.load_evals([str(d) for d in dirs], on_skip, superseded)
+
+
+def load_agent(run_dir: str | Path) -> Agent:
+    """The trained agent of a finished run (its directory, or its agent.pt), ready to act."""
+    return agent_file.load(run_dir)
+
+
+def agent_paths(paths: Iterable[str | Path], on_skip: Callable[[str], None] | None = None) -> list[Path]:
+    """The agent files of `paths`: each an agent.pt, a run directory, or a directory of runs (every
+    finished run below it). Runs without an agent are named to `on_skip`; a path that does not
+    exist raises AgentError."""
+    found: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_file() or (p / agent_file.AGENT).is_file():
+            found.append(agent_file.agent_path(p))
+            continue
+        if not p.is_dir():
+            raise AgentError(f"{p} does not exist")
+        runs = results_layout.find_runs(p)
+        if not runs:
+            raise AgentError(f"no runs found in {p} (a run directory holds {results_layout.CONFIG})")
+        for run_dir in runs:
+            if (run_dir / agent_file.AGENT).is_file():
+                found.append(run_dir / agent_file.AGENT)
+            elif on_skip:
+                on_skip(f"left out {run_dir}: no {agent_file.AGENT} (not finished, or finished before runs "
+                        "kept their agents)")
+    return list(dict.fromkeys(found))
+
+
+def _run_value(agent_path: Path, steps: int, deterministic: bool) -> tuple[float, float]:
+    """The run's eval.csv (return, episodes) at `steps` in this mode; NaN where there is none."""
+    csv = agent_path.parent / results_layout.EVAL_CSV
+    if not csv.is_file():
+        return float("nan"), float("nan")
+    column = "det_return_mean" if deterministic else "return_mean"
+    try:
+        rows = [r for r in results_layout.read_csv(csv) if int(float(r["steps"])) == steps]
+        return (float(rows[-1][column]), float(rows[-1]["episodes"])) if rows else (float("nan"), float("nan"))
+    except (KeyError, ValueError, OSError):
+        return float("nan"), float("nan")
+
+
+def evaluation_row(loaded: Agent, returns: np.ndarray, episodes: int, seed: int, deterministic: bool) -> dict[str, Any]:
+    info = loaded.info
+    run_return, run_episodes = _run_value(loaded.path, loaded.steps, deterministic)
+    return {
+        "algo": info["algo"], "task": info["task"], "seed": info["seed"], "variant": info["variant"],
+        "steps": loaded.steps, "mode": "deterministic" if deterministic else "stochastic", "eval_seed": seed,
+        "episodes": episodes, "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
+        "run_return_mean": run_return, "run_episodes": run_episodes,
+        "same_protocol": episodes == info["eval_episodes"] and seed == info["seed"],
+        "run_dir": str(loaded.path.parent),
+    }
+
+
+def evaluate(*paths: str | Path, episodes: int | None = None, seed: int | None = None, deterministic: bool = False,
+             on_skip: Callable[[str], None] | None = None, each: Callable[[dict[str, Any]], None] | None = None):
+    """Evaluate the saved agents of `paths` (run directories, directories of runs, agent files)
+    through the harness's evaluation: `episodes` (default: each run's own count; the paper's is
+    20) from the start states of `seed` (default: each run's), sampled actions or the mean
+    action. Returns a pandas frame, one row per run (EVALUATE_COLUMNS); `each` hears each row as it
+    is made."""
+    import pandas as pd
+
+    rows = []
+    for path in agent_paths(paths, on_skip):
+        loaded = agent_file.load(path)
+        n = loaded.info["eval_episodes"] if episodes is None else episodes
+        s = loaded.info["seed"] if seed is None else seed
+        row = evaluation_row(loaded, loaded.evaluate(n, s, deterministic), n, s, deterministic)
+        rows.append(row)
+        if each:
+            each(row)
+    return pd.DataFrame(rows, columns=EVALUATE_COLUMNS)
+
+
+def record_video(run_dir: str | Path, path: str | Path, seed: int | None = None, deterministic: bool = True,
+                 width: int = 320, height: int = 240) -> dict[str, Any]:
+    """Film one episode of a run's agent into `path` (.mp4): {"return", "frames", "fps", "gl"}.
+    Raises harness.video.NoGL where no OpenGL platform works for MuJoCo's offscreen renderer."""
+    from harness import video
+
+    return video.record(agent_file.agent_path(run_dir), path, seed, deterministic, width, height)
