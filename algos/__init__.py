@@ -26,15 +26,17 @@ REGISTRY: dict[str, tuple[str, str, dict[str, Any]]] = {
 
 
 # Named sets of settings (`harness run --preset NAME`), one source for the tests, the demo and the
-# CLI. "tiny": seconds per run, for tests and trying things (it learns little); "demo": the
-# scaled-down SLBO and SAC of `make demo` (minutes, learns a little). An algorithm without an
-# entry runs its defaults under that preset.
+# CLI. "tiny": seconds per run on every task, with its budget (PRESET_RUNS), for tests and trying
+# things (it learns little); "demo": the scaled-down SLBO and SAC of `make demo` (minutes, learns
+# a little). An algorithm without an entry runs its defaults under that preset.
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "tiny": {
+        # a 250-step batch ends no 500-step episode: its episode_return is "no data" (None)
         "trpo": {"samples_per_update": 250, "n_envs": 1},
-        "sac": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32]},
+        "sac": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32], "log_every": 250},
         # the toy point task has no SAC-paper reward scale; 5 as for the MuJoCo tasks
-        "sac-v1": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32], "reward_scale": 5.0},
+        "sac-v1": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32], "reward_scale": 5.0,
+                   "log_every": 250},
         **{name: {"samples_per_stage": 500, "n_inner": 1, "n_model": 5, "n_policy": 2, "imagined_rollouts": 4,
                   "imagined_horizon": 50, "model_hidden": [32, 32]} for name in ("slbo", "slbo-mse", "mb-trpo")},
     },
@@ -70,7 +72,7 @@ def register(name: str, module: str, cls_name: str, overrides: dict[str, Any] | 
 # option names, used where the command line leaves them at their defaults. "tiny" on its own must
 # be seconds a run on every task and algorithm (tests/test_integrity.py runs every pair).
 PRESET_RUNS: dict[str, dict[str, Any]] = {
-    "tiny": {"steps": 2_000, "eval_every": 1_000, "eval_episodes": 2},
+    "tiny": {"steps": 1_000, "eval_every": 500, "eval_episodes": 2},
 }
 
 

@@ -174,68 +174,103 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, resets: ResetFn, rewar
 def _rollouts(f: _FusedStep, starts: np.ndarray, resets: ResetFn, reward_fn: RewardFn,
               termination_fn: TerminationFn | None, horizon: int, rng: np.random.Generator,
               check_every: int | None = None) -> TransitionBatch:
-    (n_rollouts, obs_dim), act_dim = starts.shape, f.w_action.shape[0]
+    """Imagined rollouts through the fused step: blocks of steps, one look for ends per block."""
+    r = _Rollouts(f, starts, resets, termination_fn, horizon, rng)
+    t = 0
+    while t < horizon:
+        t_end = min(t + r.block_length(t, check_every), horizon)
+        for u in range(t, t_end):
+            r.step(u)
+        end = r.first_end(t, t_end)
+        if end is None:
+            t = t_end
+        else:
+            t = r.restart_ended(*end, t_end) + 1
+    return r.batch(reward_fn)
 
-    def normalised(raw: np.ndarray) -> torch.Tensor:  # with the column of ones
-        x = (torch.from_numpy(np.asarray(raw, dtype=np.float32)) - f.mean) / f.std
+
+class _Rollouts:
+    """The state of one batch of imagined rollouts: normalised states with a column of ones,
+    the actions' noise, and scratch buffers made once (at batch 8, creating a view costs as much
+    as a small kernel)."""
+
+    def __init__(self, f: _FusedStep, starts: np.ndarray, resets: ResetFn, termination_fn: TerminationFn | None,
+                 horizon: int, rng: np.random.Generator) -> None:
+        (n, obs_dim), act_dim = starts.shape, f.w_action.shape[0]
+        self.f, self.resets, self.termination_fn, self.horizon = f, resets, termination_fn, horizon
+        self.n, self.obs_dim, self.act_dim = n, obs_dim, act_dim
+        # Sampled action = mean(s) + σ·ε; the policy's last bias goes in with the noise. A step adds
+        # the mean in place; the noise is kept for the steps that are redone.
+        self.noise = torch.from_numpy(rng.standard_normal((horizon, n, act_dim), dtype=np.float32))
+        self.noise.mul_(f.action_std).add_(f.policy_last_bias)
+        self.actions = self.noise.clone()
+        # Normalised states, plus the column of ones; states[t + 1] follows states[t].
+        self.states = torch.empty((horizon + 1, n, obs_dim + 1))
+        self.states[0] = self.normalised(starts)
+        self.terminals = torch.zeros((horizon, n), dtype=torch.bool)
+        self.predicted_at_end: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # t -> (ended rows, predictions)
+        self.n_ends = 0
+        self.state_at, self.action_at = self.states.unbind(0), self.actions.unbind(0)
+        self.states_np = self.states.numpy()  # the finiteness sum: numpy's costs half of torch's at this size
+        # Each hidden layer's activations go into the first columns of a buffer whose last column
+        # is one (the next layer's bias).
+        self.z = torch.empty((n, f.w_in.shape[1]))
+        self.z_policy, self.z_model = self.z[:, : f.policy_hidden], self.z[:, f.policy_hidden :]
+        self.policy_in = [_with_ones(n, w.shape[0] - 1) for w in f.policy_layers]  # inputs of hidden layers 2...
+        self.policy_pre = [torch.empty((n, w.shape[1])) for w in f.policy_layers]
+        self.policy_out = torch.empty((n, f.policy_last.shape[0]))  # input of the last layer
+        self.model_in = [_with_ones(n, w.shape[0] - 1) for w in f.model_hidden + [f.w_out]]
+        self.model_pre = [torch.empty((n, w.shape[1])) for w in f.model_hidden]
+        self.clipped = torch.empty((n, act_dim))
+
+    def normalised(self, raw: np.ndarray) -> torch.Tensor:  # with the column of ones
+        x = (torch.from_numpy(np.asarray(raw, dtype=np.float32)) - self.f.mean) / self.f.std
         return torch.cat([x, torch.ones(len(x), 1)], 1)
 
-    def unnormalised(x: torch.Tensor) -> torch.Tensor:  # (..., d + 1) -> (..., d) raw units
-        return x[..., :obs_dim] * f.std + f.mean
+    def unnormalised(self, x: torch.Tensor) -> torch.Tensor:  # (..., d + 1) -> (..., d) raw units
+        return x[..., : self.obs_dim] * self.f.std + self.f.mean
 
-    # Sampled action = mean(s) + σ·ε; the policy's last bias goes in with the noise. A step adds
-    # the mean in place; the noise is kept for the steps that are redone.
-    noise = torch.from_numpy(rng.standard_normal((horizon, n_rollouts, act_dim), dtype=np.float32))
-    noise.mul_(f.action_std).add_(f.policy_last_bias)
-    actions = noise.clone()
-    # Normalised states, plus the column of ones; states[t + 1] follows states[t].
-    states = torch.empty((horizon + 1, n_rollouts, obs_dim + 1))
-    states[0] = normalised(starts)
-    terminals = torch.zeros((horizon, n_rollouts), dtype=torch.bool)
-    predicted_at_end: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # t -> (ended rows, their predictions)
-    # Per-step views and scratch buffers made once: at batch 8, creating a view costs as much as a
-    # small kernel. Each hidden layer's activations go into the first columns of a buffer whose
-    # last column is one (the next layer's bias).
-    state_at, action_at = states.unbind(0), actions.unbind(0)
-    states_np = states.numpy()  # the finiteness sum: numpy's costs half of torch's at this size
-    z = torch.empty((n_rollouts, f.w_in.shape[1]))
-    z_policy, z_model = z[:, : f.policy_hidden], z[:, f.policy_hidden :]
-    policy_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.policy_layers]  # inputs of hidden layers 2...
-    policy_pre = [torch.empty((n_rollouts, w.shape[1])) for w in f.policy_layers]
-    policy_out = torch.empty((n_rollouts, f.policy_last.shape[0]))  # input of the last layer
-    model_in = [_with_ones(n_rollouts, w.shape[0] - 1) for w in f.model_hidden + [f.w_out]]
-    model_pre = [torch.empty((n_rollouts, w.shape[1])) for w in f.model_hidden]
-    clipped = torch.empty((n_rollouts, act_dim))
-
-    def step(t: int) -> None:
-        s, a, s_next = state_at[t], action_at[t], state_at[t + 1]
-        torch.mm(s, f.w_in, out=z)
-        x = policy_out if not f.policy_layers else policy_in[0][1]
-        torch.tanh(z_policy, out=x)
+    def step(self, t: int) -> None:
+        """states[t + 1] from states[t]: the policy's action, then the model's prediction."""
+        f = self.f
+        s, a, s_next = self.state_at[t], self.action_at[t], self.state_at[t + 1]
+        torch.mm(s, f.w_in, out=self.z)
+        x = self.policy_out if not f.policy_layers else self.policy_in[0][1]
+        torch.tanh(self.z_policy, out=x)
         for i, w in enumerate(f.policy_layers):
-            x_next = policy_out if i + 1 == len(f.policy_layers) else policy_in[i + 1][1]
-            torch.tanh(torch.mm(policy_in[i][0], w, out=policy_pre[i]), out=x_next)
-        a.addmm_(policy_out, f.policy_last)
-        z_model.addmm_(torch.clamp(a, -1.0, 1.0, out=clipped), f.w_action)
-        torch.clamp_min(z_model, 0.0, out=model_in[0][1])
+            x_next = self.policy_out if i + 1 == len(f.policy_layers) else self.policy_in[i + 1][1]
+            torch.tanh(torch.mm(self.policy_in[i][0], w, out=self.policy_pre[i]), out=x_next)
+        a.addmm_(self.policy_out, f.policy_last)
+        self.z_model.addmm_(torch.clamp(a, -1.0, 1.0, out=self.clipped), f.w_action)
+        torch.clamp_min(self.z_model, 0.0, out=self.model_in[0][1])
         for i, w in enumerate(f.model_hidden):
-            torch.clamp_min(torch.mm(model_in[i][0], w, out=model_pre[i]), 0.0, out=model_in[i + 1][1])
-        torch.addmm(s, model_in[-1][0], f.w_out, out=s_next)
+            torch.clamp_min(torch.mm(self.model_in[i][0], w, out=self.model_pre[i]), 0.0, out=self.model_in[i + 1][1])
+        torch.addmm(s, self.model_in[-1][0], f.w_out, out=s_next)
         s_next.clamp_(f.clip_low, f.clip_high)
         if f.clip_factor is not None:
             s_next.mul_(f.clip_factor)
 
-    def first_end(t0: int, t1: int) -> tuple[int, torch.Tensor, torch.Tensor] | None:
+    def block_length(self, t: int, check_every: int | None) -> int:
+        """Steps to run before the next look for ends (`LOOK_COST`)."""
+        if check_every is not None:
+            return check_every
+        if self.termination_fn is None and self.n_ends == 0:
+            return self.horizon
+        high = self.horizon if self.termination_fn is None else MAX_CHECK_EVERY
+        ends_per_step = (self.n_ends + 1) / (t + PRIOR_STEPS_PER_END)
+        return max(1, min(high, round(math.sqrt(2 * LOOK_COST / ends_per_step))))
+
+    def first_end(self, t0: int, t1: int) -> tuple[int, torch.Tensor, torch.Tensor] | None:
         """The first step in [t0, t1) where a rollout ends: (step, ended rows, diverged rows)."""
         ended = diverged = None
-        if not math.isfinite(states_np[t0 + 1 : t1 + 1].sum()):  # inf or NaN anywhere shows
-            ended = diverged = ~torch.isfinite(states[t0 + 1 : t1 + 1]).all(-1)
-        if termination_fn is not None:
-            k = t1 - t0
-            raw = unnormalised(states[t0 : t1 + 1])  # (k + 1, n, d): the block's states and next states
-            done = termination_fn(raw[:-1].reshape(k * n_rollouts, obs_dim),
-                                  actions[t0:t1].reshape(k * n_rollouts, act_dim),
-                                  raw[1:].reshape(k * n_rollouts, obs_dim)).reshape(k, n_rollouts)
+        if not math.isfinite(self.states_np[t0 + 1 : t1 + 1].sum()):  # inf or NaN anywhere shows
+            ended = diverged = ~torch.isfinite(self.states[t0 + 1 : t1 + 1]).all(-1)
+        if self.termination_fn is not None:
+            k, n = t1 - t0, self.n
+            raw = self.unnormalised(self.states[t0 : t1 + 1])  # (k + 1, n, d): the block's states and next states
+            done = self.termination_fn(raw[:-1].reshape(k * n, self.obs_dim),
+                                       self.actions[t0:t1].reshape(k * n, self.act_dim),
+                                       raw[1:].reshape(k * n, self.obs_dim)).reshape(k, n)
             ended = done if ended is None else done | ended
         if ended is None:
             return None
@@ -245,55 +280,42 @@ def _rollouts(f: _FusedStep, starts: np.ndarray, resets: ResetFn, reward_fn: Rew
         i = int(steps_with_end.argmax())
         return t0 + i, ended[i], (diverged[i] if diverged is not None else torch.zeros_like(ended[i]))
 
-    high = horizon if termination_fn is None else MAX_CHECK_EVERY
-    n_ends = 0
-
-    def block_length(t: int) -> int:
-        if check_every is not None:
-            return check_every
-        if termination_fn is None and n_ends == 0:
-            return horizon
-        ends_per_step = (n_ends + 1) / (t + PRIOR_STEPS_PER_END)
-        return max(1, min(high, round(math.sqrt(2 * LOOK_COST / ends_per_step))))
-
-    t = 0
-    while t < horizon:
-        t_end = min(t + block_length(t), horizon)
-        for u in range(t, t_end):
-            step(u)
-        end = first_end(t, t_end)
-        if end is None:
-            t = t_end
-            continue
-        t, done, diverged = end
-        s, s_next = state_at[t], state_at[t + 1]
+    def restart_ended(self, t: int, done: torch.Tensor, diverged: torch.Tensor, t_end: int) -> int:
+        """End the rollouts `done` at step t, restart them from fresh starts, and mark the steps
+        after t in the block to be redone. Returns t."""
+        s, s_next = self.state_at[t], self.state_at[t + 1]
         # A model that diverges ends its rollout rather than feeding inf/NaN to TRPO; the step
         # stays where it was.
         s_next[diverged] = s[diverged]
-        terminals[t] = done
-        predicted_at_end[t] = (done, s_next[done].clone())
-        s_next[done] = normalised(resets(int(done.sum())))
-        actions[t + 1 : t_end] = noise[t + 1 : t_end]  # the steps after the end are redone
-        t, n_ends = t + 1, n_ends + 1
-    states = states[..., :obs_dim]
-    next_states = states[1:].clone()
-    for t, (rows, predicted) in predicted_at_end.items():
-        next_states[t][rows] = predicted[:, :obs_dim]
+        self.terminals[t] = done
+        self.predicted_at_end[t] = (done, s_next[done].clone())
+        s_next[done] = self.normalised(self.resets(int(done.sum())))
+        self.actions[t + 1 : t_end] = self.noise[t + 1 : t_end]  # the steps after the end are redone
+        self.n_ends += 1
+        return t
 
-    def raw(x: torch.Tensor) -> torch.Tensor:  # (horizon, n, d) normalised -> rollout-major raw rows
-        return (x.transpose(0, 1).reshape(-1, obs_dim) * f.std + f.mean).contiguous()
+    def batch(self, reward_fn: RewardFn) -> TransitionBatch:
+        """The transitions in raw units, rollout-major (each rollout's steps consecutive, as TRPO's
+        GAE expects); an ended rollout's last next state is the model's prediction, not the restart."""
+        obs_dim, horizon = self.obs_dim, self.horizon
+        states = self.states[..., :obs_dim]
+        next_states = states[1:].clone()
+        for t, (rows, predicted) in self.predicted_at_end.items():
+            next_states[t][rows] = predicted[:, :obs_dim]
 
-    # Rollout-major order: each rollout's steps are consecutive, as TRPO's GAE expects.
-    obs, next_obs = raw(states[:-1]), raw(next_states)
-    actions = actions.transpose(0, 1).reshape(-1, act_dim).contiguous()
-    terminals = terminals.T.reshape(-1).contiguous()
-    timeouts = torch.zeros_like(terminals)
-    timeouts[horizon - 1 :: horizon] = True
-    timeouts &= ~terminals
-    # As the real env, the reward function sees the sampled actions unclipped (only the model's
-    # input is clipped); HalfCheetah's reward clips inside itself.
-    rewards = reward_fn(obs, actions, next_obs).float()
-    return TransitionBatch(obs, actions, rewards, next_obs, terminals, timeouts)
+        def raw(x: torch.Tensor) -> torch.Tensor:  # (horizon, n, d) normalised -> rollout-major raw rows
+            return (x.transpose(0, 1).reshape(-1, obs_dim) * self.f.std + self.f.mean).contiguous()
+
+        obs, next_obs = raw(states[:-1]), raw(next_states)
+        actions = self.actions.transpose(0, 1).reshape(-1, self.act_dim).contiguous()
+        terminals = self.terminals.T.reshape(-1).contiguous()
+        timeouts = torch.zeros_like(terminals)
+        timeouts[horizon - 1 :: horizon] = True
+        timeouts &= ~terminals
+        # As the real env, the reward function sees the sampled actions unclipped (only the model's
+        # input is clipped); HalfCheetah's reward clips inside itself.
+        rewards = reward_fn(obs, actions, next_obs).float()
+        return TransitionBatch(obs, actions, rewards, next_obs, terminals, timeouts)
 
 
 @torch.no_grad()

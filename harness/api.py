@@ -72,10 +72,9 @@ def results(*dirs: str | Path, on_skip: Callable[[str], None] | None = None):
     """Every evaluation row below `dirs` as one tidy pandas frame (as `harness collect`): identity
     columns (algo, task, seed, variant), steps, wall_time, return_mean/std, det_return_mean/std,
     episodes, and the run's label and directory. `on_skip` hears each run left out, and why."""
-    from harness import analysis
-    from harness.grid import superseded
+    from harness import analysis, identity
 
-    return analysis.load_evals([str(d) for d in dirs], on_skip, superseded)
+    return analysis.load_evals([str(d) for d in dirs], on_skip, identity.judge)
 
 
 def load_agent(run_dir: str | Path) -> Agent:

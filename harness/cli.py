@@ -203,15 +203,39 @@ def grid_options(f):
         click.option("--preset", default=None, metavar="NAME",
                      help="Named settings for every algorithm (tiny: seconds a run, for trying things; demo: "
                           "make demo's); --set and a figure's own settings win over them."),
+        click.option("--stall-timeout", default="30m", show_default=True, metavar="DURATION",
+                     help="A run that makes no progress this long (90s, 30m, 2h) is reported as stalled and "
+                          "left; the grid goes on."),
+        click.option("--tensorboard", is_flag=True,
+                     help="Also write each run's evaluations and diagnostics as TensorBoard scalars in its "
+                          "directory, live (tensorboard --logdir OUT); the CSVs stay the record."),
+        click.option("--keep-checkpoint", is_flag=True,
+                     help="Keep each finished run's whole final checkpoint (to train it further); its agent "
+                          "(agent.pt) is always kept."),
     ]
     for option in reversed(options):
         f = option(f)
     return f
 
 
-def _check_grid_options(workers, threads, device, eval_episodes, backend, address, dashboard, preset) -> None:
+def parse_duration(text: str, option: str) -> float:
+    """'90s', '30m', '2h', '45' (seconds) -> seconds."""
+    units = {"s": 1, "m": 60, "h": 3600}
+    t = str(text).strip().lower()
+    try:
+        value = float(t[:-1]) * units[t[-1]] if t and t[-1] in units else float(t)
+    except ValueError:
+        fail(f"{option} {text!r} is not a duration (accepted: 90s, 30m, 2h, or seconds)")
+    if not value > 0 or value == float("inf"):
+        fail(f"{option} must be a positive, finite duration, got {text!r}")
+    return value
+
+
+def _check_grid_options(workers, threads, device, eval_episodes, backend, address, dashboard, preset,
+                        stall_timeout) -> None:
     from harness import executor
 
+    parse_duration(stall_timeout, "--stall-timeout")
     if workers <= 0:
         fail(f"--workers must be positive, got {workers}")
     if threads <= 0:
@@ -291,7 +315,9 @@ def _run_groups(groups: list[tuple[list, Path]], opts: dict, force: bool = False
                 continue
             outcome = executor.run_grid(specs, out_path, workers=opts["workers"], threads=opts["threads"],
                                         backend=opts["backend"], force=force, echo=click.echo,
-                                        address=opts["address"], dashboard=opts["dashboard"])
+                                        address=opts["address"], dashboard=opts["dashboard"],
+                                        tensorboard=opts["tensorboard"], keep_checkpoint=opts["keep_checkpoint"],
+                                        stall_timeout=parse_duration(opts["stall_timeout"], "--stall-timeout"))
             failed += outcome["failed"]
             busy += outcome["busy"]
     except KeyboardInterrupt as e:
@@ -371,7 +397,8 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
         sys.exit(1)
 
 
-_GRID_CHECKED = ("workers", "threads", "device", "eval_episodes", "backend", "address", "dashboard", "preset")
+_GRID_CHECKED = ("workers", "threads", "device", "eval_episodes", "backend", "address", "dashboard", "preset",
+                 "stall_timeout")
 
 
 def _terminate(signum, frame) -> None:

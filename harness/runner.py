@@ -149,8 +149,9 @@ class _Heartbeat:
         last = None
         while not self.stopped.wait(1.0):
             algo = self.algo
-            mark = None if algo is None else (getattr(algo, "samples", 0), len(getattr(algo, "_diagnostics", ())))
-            if mark is not None and mark != last:
+            # while the run sets up (imports, building the algorithm) every second counts as progress
+            mark = time.time() if algo is None else (getattr(algo, "samples", 0), len(getattr(algo, "_diagnostics", ())))
+            if mark != last:
                 self.lock.touch()
                 last = mark
 

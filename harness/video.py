@@ -91,7 +91,12 @@ class _Filmed:
         width, height = self.size
         base.model.vis.global_.offwidth = max(base.model.vis.global_.offwidth, width)
         base.model.vis.global_.offheight = max(base.model.vis.global_.offheight, height)
+        # Software GL (llvmpipe: EGL or OSMesa without a GPU) spends most of a frame on
+        # multisampling, shadows and reflections; a small video needs none of them.
+        base.model.vis.quality.offsamples = 0
         renderer = mujoco.Renderer(base.model, height, width)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         camera = mujoco.MjvCamera()
         camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
         camera.trackbodyid = 1  # the root body: the torso

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
+import time
 
 import torch
 
@@ -15,7 +17,8 @@ from algos.random_policy import RandomPolicy, RandomSettings
 @dataclasses.dataclass
 class FailingSettings(RandomSettings):
     fail_at: int = field(500, "real samples after which the failure happens")
-    failure: str = field("raise", "raise | exit (os._exit, a hard worker death) | nan (a NaN diagnostic) | "
+    failure: str = field("raise", "raise | exit (os._exit, a hard worker death) | stop (SIGSTOP itself) | "
+                         "hang (learn never returns) | nan (a NaN diagnostic) | "
                          "nanparam (a NaN parameter)")
 
 
@@ -28,6 +31,10 @@ class FailingPolicy(RandomPolicy):
         if self.samples >= self.settings.fail_at:
             if self.settings.failure == "exit":
                 os._exit(3)
+            if self.settings.failure == "stop":
+                os.kill(os.getpid(), signal.SIGSTOP)
+            while self.settings.failure == "hang":
+                time.sleep(1.0)
             if self.settings.failure == "nan":
                 self.log(loss=float("nan"))
                 return

@@ -196,13 +196,35 @@ def test_bad_input_exits_2(synthetic, tmp_path, args, message):
     assert message in r.output and len(r.output.strip().splitlines()) == 1
 
 
-def test_plot_draws_the_runs_found(synthetic, tmp_path):
+@pytest.fixture
+def drawn(monkeypatch):
+    """The panels of every figure saved: [{title: {line label: {step: value}}}]."""
+    figures = []
+    real_save = plots._save
+
+    def save(fig, stem):
+        figures.append({ax.get_title(): {line.get_label(): dict(zip(line.get_xdata(), line.get_ydata()))
+                                         for line in ax.get_lines()} for ax in fig.axes})
+        return real_save(fig, stem)
+
+    monkeypatch.setattr(plots, "_save", save)
+    return figures
+
+
+def test_plot_draws_the_runs_found(synthetic, tmp_path, drawn):
+    """Planted bugs that fail it: --algos ignored (random drawn too); a task's panel left out; the
+    curves' means over seeds wrong."""
     r = CliRunner().invoke(main, ["plot", str(synthetic), "--out", str(tmp_path / "curves"), "--algos", "sac,trpo"])
     assert r.exit_code == 0, r.output
     assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "curves.pdf").exists()
+    (panels,) = drawn
+    assert set(panels) == {"Swimmer", "Half Cheetah"}
+    for lines in panels.values():
+        assert set(lines) == {"sac", "trpo"}
+        assert lines["trpo"][4000] == pytest.approx(11.0) and lines["sac"][12000] == pytest.approx(60.0)
 
 
-def test_figure_draw_only_from_existing_runs(tmp_path):
+def test_figure_draw_only_from_existing_runs(tmp_path, drawn):
     folder = tmp_path / "figure1"
     for seed in range(2):
         for algo in ("slbo", "trpo", "sac"):
@@ -212,9 +234,13 @@ def test_figure_draw_only_from_existing_runs(tmp_path):
                                   "--seeds", "2", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
     assert (folder / "figure1.png").stat().st_size > 1000 and (folder / "figure1.pdf").exists()
+    # Planted bug that fails it: a curve drawn from one seed (seeds 0, 1 give 1 and 2 at 5000 samples).
+    swimmer = drawn[0]["Swimmer"]
+    assert {"slbo", "trpo", "sac"} <= set(swimmer)
+    assert all(swimmer[algo][5000] == pytest.approx(1.5) for algo in ("slbo", "trpo", "sac"))
 
 
-def test_a_figure_on_a_task_outside_its_own(tmp_path):
+def test_a_figure_on_a_task_outside_its_own(tmp_path, drawn):
     # e.g. the multi-step ablation (ant, walker2d, humanoid in the paper) tried on halfcheetah
     folder = tmp_path / "multistep"
     for h in (1, 2, 4, 8):
@@ -224,6 +250,9 @@ def test_a_figure_on_a_task_outside_its_own(tmp_path):
                                   "--seeds", "1", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
     assert (folder / "multistep.png").stat().st_size > 1000
+    # Planted bug that fails it: the variants pooled into one curve (each H is its own: 2h at 10k).
+    curves = drawn[0]["Half Cheetah"]
+    assert sorted(line[10000] for line in curves.values() if 10000 in line) == [2, 4, 8, 16], curves
 
 
 @pytest.mark.parametrize("args,message", [

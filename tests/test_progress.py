@@ -1,8 +1,15 @@
-"""The grid's progress report: a live line on a terminal, a line a minute in a log."""
+"""The grid's progress report: a live line on a terminal, a line a minute in a log.
+
+The report reads the clock through `harness.executor.time`; the tests replace it with a clock they
+move by hand, so what they check does not depend on how fast a loaded machine runs them."""
 
 from __future__ import annotations
 
-from harness import results
+import types
+
+import pytest
+
+from harness import executor, results
 from harness.executor import Progress
 from harness.grid import RunSpec
 
@@ -11,20 +18,53 @@ def _specs(n: int) -> list[RunSpec]:
     return [RunSpec("trpo", "point", seed, 1000, (), 500, 2) for seed in range(n)]
 
 
-def test_a_log_gets_a_line_a_minute_and_the_rate_leaves_out_resumed_samples(tmp_path):
+@pytest.fixture
+def clock(monkeypatch):
+    """now[0] is the time the progress report reads."""
+    now = [1000.0]
+    monkeypatch.setattr(executor, "time", types.SimpleNamespace(time=lambda: now[0]))
+    return now
+
+
+def test_a_log_gets_a_line_a_minute_and_the_rate_leaves_out_resumed_samples(tmp_path, clock):
+    """Planted bugs that fail it: a line at every tick; the resumed run's 600 samples counted in
+    the rate (100 samples/s)."""
     specs = _specs(2)
     (tmp_path / specs[0].run_name).mkdir(parents=True)
     results.write_status(tmp_path / specs[0].run_name, "interrupted", steps=600)  # resumed at 600
     lines: list[str] = []
     p = Progress(specs, tmp_path, lines.append, live=False)
     assert p.every == 60.0 and p.initial == 600
-    p.tick(1)
-    assert lines == []  # not a minute yet
-    p.start -= 10.0  # ten seconds in, the first run has finished (400 new samples)
+    clock[0] += 10.0  # ten seconds in, the first run has finished (400 new samples)
     p.record({"run": specs[0].run_name, "state": "finished", "last_return": -5.0, "wall_time": 10.0})
+    p.tick(1)
+    assert lines == ["finished point/trpo/seed0: return -5.0 in 10s"]  # no progress line: not a minute yet
+    clock[0] += 49.9
+    p.tick(1)
+    assert len(lines) == 1
+    clock[0] += 0.1  # a minute since the start
+    p.tick(1)
+    assert lines[1] == "[1/2 done, 1 running, 0 failed] 7 samples/s, ETA 2.5 min", lines  # 400 / 60 s; 1000 left
     p.tick(1, force=True)
-    assert lines[0].startswith("finished point/trpo/seed0")
-    assert lines[1].startswith("[1/2 done, 1 running, 0 failed] 40 samples/s"), lines  # 400 / 10 s, not 1000 / 10 s
+    assert len(lines) == 3
+    clock[0] += 30.0
+    p.tick(1)
+    assert len(lines) == 3  # half a minute after the last line: none
+
+
+def test_the_rate_at_ten_seconds_and_the_eta(tmp_path, clock):
+    specs = _specs(2)
+    (tmp_path / specs[0].run_name).mkdir(parents=True)
+    results.write_status(tmp_path / specs[0].run_name, "interrupted", steps=600)
+    lines: list[str] = []
+    p = Progress(specs, tmp_path, lines.append, live=False)
+    clock[0] += 10.0
+    p.record({"run": specs[0].run_name, "state": "finished", "last_return": -5.0, "wall_time": 10.0})
+    (tmp_path / specs[1].run_name).mkdir(parents=True)
+    results.write_status(tmp_path / specs[1].run_name, "running", steps=200)
+    p.tick(1, force=True)
+    # 400 + 200 new samples in 10 s; seed1's 800 left at 60/s = 13 s
+    assert lines[1] == "[1/2 done, 1 running, 0 failed] 60 samples/s, ETA 0.2 min", lines
 
 
 def test_a_terminal_gets_one_live_line_with_messages_above_it(tmp_path, capsys):
@@ -40,11 +80,12 @@ def test_a_terminal_gets_one_live_line_with_messages_above_it(tmp_path, capsys):
     assert "1/3 done, 2 running, 0 failed" in bar and "1.00k/3.00k" in bar, bar
 
 
-def test_runs_finished_by_another_process_leave_the_rate_and_the_eta(tmp_path):
+def test_runs_finished_by_another_process_leave_the_rate_and_the_eta(tmp_path, clock):
+    """Planted bug that fails it: the other process's 1000 samples counted as this grid's."""
     specs = _specs(2)
     lines: list[str] = []
     p = Progress(specs, tmp_path, lines.append, live=False)
-    p.start -= 10.0  # ten seconds in: the other process finished seed0 (1000 samples); seed1 made 200
+    clock[0] += 10.0  # ten seconds in: the other process finished seed0 (1000 samples); seed1 made 200
     p.record({"run": specs[0].run_name, "state": "finished", "already": True})
     (tmp_path / specs[1].run_name).mkdir(parents=True)
     results.write_status(tmp_path / specs[1].run_name, "running", steps=200)

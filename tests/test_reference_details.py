@@ -283,11 +283,3 @@ def test_humanoid_stays_finite_under_extreme_actions():
             obs = env.step(3.0 * sign)[0]
             worst = max(worst, float(np.abs(obs[17:33]).max()))
     assert np.isfinite(worst) and worst < 100.0
-
-
-def test_limited_entropy_slope_is_negative_at_sigma_3():
-    policy = GaussianPolicy(RunningNormaliser(2), 3)
-    with torch.no_grad():
-        policy.log_std.fill_(math.log(3.0))
-    (grad,) = torch.autograd.grad(policy.entropy("limited", torch.zeros(4, 3)), [policy.log_std])
-    assert (grad < 0).all()

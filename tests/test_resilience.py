@@ -47,33 +47,46 @@ def _importable(name: str) -> bool:
     return True
 
 
+# `harness run` in a process that kills itself (SIGKILL: nothing cleans up) at an event, not after a
+# delay: as it is about to write its third checkpoint, so eval.csv holds a row the checkpoint has not.
+KILLED_AT_THIRD_CHECKPOINT = """
+import os, signal, sys
+from harness import runner
+from harness.cli import main
+real_save, saved = runner.save_checkpoint, []
+def save_checkpoint(*args, **kwargs):
+    if len(saved) == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+    real_save(*args, **kwargs)
+    saved.append(1)
+runner.save_checkpoint = save_checkpoint
+sys.argv[0] = "harness"
+main()
+"""
+
+
 @pytest.mark.parametrize("algo", [a for a in ("slbo", "trpo", "sac") if _importable(a)])
 def test_killed_run_resumes_to_the_same_csv(tmp_path, algo):
+    """Planted bugs that fail it: a resume that starts over (the log says so); one that keeps the
+    row written after the checkpoint (1425 twice); one that restarts the episode in progress."""
     # Evaluations (and checkpoints) every 475 samples fall mid-episode (the horizon is 50).
     args = ["run", "--algos", algo, "--envs", "point", "--steps", "2850", "--eval-every", "475",
             "--eval-episodes", "2", "--executor", "serial", *_small(algo)]
     ref, killed = tmp_path / "ref", tmp_path / "killed"
     assert subprocess.run(_cli(*args, "--out", str(ref)), capture_output=True).returncode == 0
-    proc = subprocess.Popen(_cli(*args, "--out", str(killed)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    deadline = time.time() + 120
-    run_dir = None
-    while time.time() < deadline:
-        found = list(killed.glob(f"point/{algo}*/seed0/checkpoint.pt"))
-        if found and len(_eval_rows(found[0].parent / "eval.csv")) >= 3:
-            run_dir = found[0].parent
-            break
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert run_dir is not None, "no checkpoint appeared"
+    died = subprocess.run([sys.executable, "-c", KILLED_AT_THIRD_CHECKPOINT, *args, "--out", str(killed)],
+                          capture_output=True, text=True, timeout=300)
+    assert died.returncode == -signal.SIGKILL, died.stderr
+    (run_dir,) = killed.glob(f"point/{algo}*/seed0")
+    rows = [r["steps"] for r in _eval_rows(run_dir / "eval.csv")]
+    assert (run_dir / "checkpoint.pt").exists() and rows == ["0", "475", "950", "1425"]  # 1425: after the checkpoint
     status = json.loads((run_dir / "status.json").read_text())
-    assert status["state"] == "running"  # killed mid-way: nobody wrote "finished"
+    assert status["state"] == "running" and status["checkpoint_steps"] == 950  # nobody wrote "finished"
     shown = subprocess.run(_cli("status", str(killed)), capture_output=True, text=True).stdout
     assert "stopped" in shown and "running" not in shown  # no live process holds its lock
     resumed = subprocess.run(_cli(*args, "--out", str(killed)), capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr
-    assert "resumed from its checkpoint" in (run_dir / "run.log").read_text()
+    assert "resumed from its checkpoint at 950 samples" in (run_dir / "run.log").read_text()
     (ref_dir,) = ref.glob(f"point/{algo}*/seed0")
     assert _eval_rows(run_dir / "eval.csv") == _eval_rows(ref_dir / "eval.csv")
     assert not (run_dir / "checkpoint.pt").exists()
@@ -128,9 +141,16 @@ def test_ctrl_c_marks_runs_interrupted_and_the_rerun_resumes(tmp_path):
     # shells give background jobs; the harness must see the default disposition, as in a terminal.
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # Ctrl-C once both runs have a checkpoint (a 400k run takes minutes: the window is wide); never
+    # without them, or the test would check an interrupt that came before anything was saved.
     deadline = time.time() + 120
     while time.time() < deadline and len(list(tmp_path.glob("point/trpo/seed*/checkpoint.pt"))) < 2:
+        if proc.poll() is not None:
+            pytest.fail(f"the grid ended before both runs had a checkpoint: {proc.communicate()[0]}")
         time.sleep(0.1)
+    if len(list(tmp_path.glob("point/trpo/seed*/checkpoint.pt"))) < 2:
+        proc.kill()
+        pytest.fail("no checkpoint of both runs within 120 s; no Ctrl-C sent")
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 130, out

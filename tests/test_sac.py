@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from algos.base import AlgorithmError
 from algos.replay import ReplayBuffer, buffer_nbytes
 from algos.sac import SAC, SACSettings, TwinQ, squashed_gaussian, td_target
 from harness.tasks import get_task
@@ -331,9 +332,11 @@ def test_both_update_orders_make_the_same_critic_step():
 
 
 def test_settings_refuse_unknown_activation_and_order():
-    with pytest.raises(Exception, match="policy_activation"):
+    """The harness's one-line error (AlgorithmError) naming what is accepted. Planted bug that fails
+    it: a bad value reaching the network builder (a KeyError there)."""
+    with pytest.raises(AlgorithmError, match="policy_activation must be one of .*'tanh'.*, not 'gelu'"):
         _agent(policy_activation="gelu")
-    with pytest.raises(Exception, match="update_order"):
+    with pytest.raises(AlgorithmError, match="update_order must be one of .*simultaneous.*, not 'actor-first'"):
         _agent(update_order="actor-first")
     assert isinstance(_agent().policy.net[1], torch.nn.Tanh)  # the paper's tanh policy by default
 

@@ -90,7 +90,7 @@ def test_reward_scale_per_task_and_explicit():
     with pytest.raises(AlgorithmError, match="no reward scale"):
         SACv1(get_task("point"), small, seed=0)  # a task outside the table needs an explicit scale
     assert _agent(reward_scale=3.0).reward_scale == 3.0
-    with pytest.raises(AlgorithmError):
+    with pytest.raises(AlgorithmError, match="sac-v1 has a fixed temperature"):
         SACv1Settings(autotune_alpha=True).validate()
 
 

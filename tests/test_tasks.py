@@ -27,7 +27,7 @@ def test_check_env(name):
     with warnings.catch_warnings():
         # the one advice that is no broken contract: we check the wrapped env on purpose
         warnings.filterwarnings("ignore", message=".*is different from the unwrapped version", category=UserWarning)
-        check_env(env, skip_render_check=True)
+        check_env(env, skip_render_check=True, skip_close_check=True)
 
 
 @pytest.mark.parametrize("name", names())

@@ -1,0 +1,131 @@
+"""Bring runs recorded in an older result-hash format to today's, where today's code reproduces them.
+
+Runs made before the result key held only the settings that differ from the defaults recorded a
+hash of their full settings. The readers leave such runs out by name: nothing says whether
+today's code computes the same from those settings. This script decides it run group by run
+group (task × algorithm), with evidence:
+
+1. the recorded hash must be the old format's hash of the recorded settings (the file is what it
+   says), and today's settings for the run's spec must equal every recorded setting (settings added
+   since are at their defaults);
+2. a rerun with today's code of the same task, algorithm and settings (its config.json's hash is
+   today's, for any seed of the group; its budget may be shorter) must give the group's run of that
+   seed the same evaluation rows, bit for bit, at every step both reached.
+
+A group with both is copied to OUT with today's hash in config.json and status.json (and the old
+hash kept as `migrated_from`); a group without is not copied, and the report says why. Nothing in
+SRC is changed. Usage:
+
+    python scripts/migrate_results.py SRC --evidence DIR [--evidence DIR ...] --out OUT
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import hashlib
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from harness import results
+from harness.grid import RunSpec
+
+COLUMNS = ["steps", "return_mean", "return_std", "det_return_mean", "det_return_std", "episodes"]
+
+
+def old_format_hash(config: dict) -> str:
+    """The result hash as it was first recorded: every setting, no schema."""
+    spec = config["spec"]
+    key = {"algo": spec["algo"], "task": spec["task"], "seed": spec["seed"], "budget": spec["budget"],
+           "settings": config["settings"], "eval_every": spec["eval_every"], "eval_episodes": spec["eval_episodes"],
+           "device": spec.get("device", "cpu")}
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def rows(run_dir: Path) -> dict[int, tuple[str, ...]]:
+    with open(run_dir / results.EVAL_CSV, newline="") as f:
+        return {int(r["steps"]): tuple(r[c] for c in COLUMNS) for r in csv.DictReader(f)}
+
+
+def seedless(spec: RunSpec) -> dict:
+    key = spec.result_key()
+    for k in ("seed", "budget"):
+        key.pop(k)
+    key["settings"] = {k: v for k, v in key["settings"].items() if k != "total_samples"}
+    return key
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("src", type=Path)
+    parser.add_argument("--evidence", type=Path, action="append", required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+
+    reruns = []
+    for d in args.evidence:
+        for run_dir in results.find_runs(d):
+            config = json.loads((run_dir / results.CONFIG).read_text())
+            spec = RunSpec.from_dict(config["spec"])
+            if config["hash"] == spec.result_hash():
+                reruns.append((spec, run_dir))
+
+    groups: dict[tuple[str, str, str], list[tuple[Path, dict, RunSpec]]] = {}
+    for run_dir in results.find_runs(args.src):
+        config = json.loads((run_dir / results.CONFIG).read_text())
+        spec = RunSpec.from_dict(config["spec"])
+        groups.setdefault((spec.task, spec.algo, spec.variant), []).append((run_dir, config, spec))
+
+    report, migrated = [], 0
+    for (task, algo, variant), runs in sorted(groups.items()):
+        name = f"{task}/{algo}{'@' + variant if variant else ''}"
+        problems = []
+        for run_dir, config, spec in runs:
+            if config["hash"] == spec.result_hash():
+                problems.append(f"{run_dir.name} already has today's hash")
+            elif config["hash"] != old_format_hash(config):
+                problems.append(f"{run_dir.name}: its hash is not the old format's hash of its settings")
+            today = dataclasses.asdict(spec.settings()[1])
+            changed = [k for k, v in config["settings"].items() if json.dumps(today.get(k)) != json.dumps(v)]
+            if changed:
+                problems.append(f"{run_dir.name}: today's settings differ in {', '.join(changed)}")
+        evidence = None
+        if not problems:
+            for run_dir, config, spec in runs:
+                for rerun, rerun_dir in reruns:
+                    if (rerun.seed, seedless(rerun)) == (spec.seed, seedless(spec)):
+                        old, new = rows(run_dir), rows(rerun_dir)
+                        common = sorted(set(old) & set(new))
+                        differ = [s for s in common if old[s] != new[s]]
+                        if len(common) >= 2 and not differ:
+                            evidence = f"{rerun_dir} equals {run_dir.name} at steps {common[0]:,}-{common[-1]:,}"
+                        elif differ:
+                            problems.append(f"the rerun {rerun_dir} differs from {run_dir.name} from step {differ[0]:,}")
+            if evidence is None and not problems:
+                problems.append("no rerun with today's code to compare with")
+        if problems:
+            report.append(f"not migrated  {name}: {'; '.join(problems)}")
+            continue
+        for run_dir, config, spec in runs:
+            dest = args.out / spec.run_name
+            if dest.exists():
+                sys.exit(f"migrate_results: {dest} exists; refusing to overwrite it")
+            shutil.copytree(run_dir, dest)
+            new_hash = spec.result_hash()
+            config.update(hash=new_hash, migrated_from=config["hash"], migration_evidence=evidence)
+            results.write_json_atomic(dest / results.CONFIG, config)
+            status = json.loads((dest / results.STATUS).read_text())
+            status["hash"] = new_hash
+            results.write_json_atomic(dest / results.STATUS, status)
+            migrated += 1
+        report.append(f"migrated      {name} ({len(runs)} runs): {evidence}")
+    print("\n".join(report))
+    print(f"{migrated} run(s) migrated into {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
