@@ -73,9 +73,6 @@ class OUNoise:
         self.theta, self.sigma, self.rng = theta, sigma, rng
         self.x = np.zeros(dim, np.float32)
 
-    def reset(self) -> None:
-        self.x[:] = 0.0
-
     def __call__(self) -> np.ndarray:
         self.x += self.theta * (0.0 - self.x) + self.sigma * self.rng.standard_normal(self.x.shape, dtype=np.float32)
         return self.x.copy()

@@ -37,14 +37,14 @@ from algos.dynamics import PREDICTION_CLIP, DynamicsModel
 
 def check_fused_architecture(policy: GaussianPolicy, model: DynamicsModel) -> None:
     """The fused step supports a Linear/Tanh policy mean, a Linear/ReLU `DynamicsModel` and one
-    state normaliser shared by both; anything else needs `imagine_reference` (kernels=reference)."""
+    state normaliser shared by both; anything else needs `imagine_plain` (kernels=plain)."""
     if type(model) is not DynamicsModel or type(policy) is not GaussianPolicy:
         raise TypeError(f"the fused imagined step supports GaussianPolicy + DynamicsModel, not "
-                        f"{type(policy).__name__} + {type(model).__name__}: set kernels=reference")
+                        f"{type(policy).__name__} + {type(model).__name__}: set kernels=plain")
     if not all(isinstance(m, (nn.Linear, nn.Tanh)) for m in policy.mean_net) or \
             not all(isinstance(m, (nn.Linear, nn.ReLU)) for m in model.net):
         raise TypeError("the fused imagined step supports a Linear/Tanh policy and a Linear/ReLU model: "
-                        "set kernels=reference")
+                        "set kernels=plain")
     if model.state_normaliser is not policy.normaliser:
         raise ValueError("imagine: the policy and the model must share one state normaliser")
 
@@ -149,6 +149,49 @@ def resampled(states: np.ndarray, rng: np.random.Generator) -> ResetFn:
 # 0.1-0.6% of a rollout's steps end (e = 0.008-0.05 for 8 rollouts, B = 4-11). LOOK_COST is
 # measured (benchmarks/bench_imagine.py: walker2d's per-step look against the best fixed block).
 LOOK_COST, PRIOR_STEPS_PER_END, MAX_CHECK_EVERY = 0.5, 64, 64
+
+
+@torch.no_grad()
+def imagine_plain(policy: GaussianPolicy, model: torch.nn.Module, resets: ResetFn, reward_fn: RewardFn,
+                      termination_fn: TerminationFn | None, n_rollouts: int, horizon: int,
+                      rng: np.random.Generator) -> TransitionBatch:
+    """The plain twin of `imagine`, and what a new policy or model class plugs into: step by step,
+    a = policy(s) + σ·ε with the same noise draws, s' = model(s, a) (which clips its action input
+    and its prediction), dones from the task (and from a non-finite prediction, which then stays
+    at s), restarts from fresh reset states."""
+    starts = resets(n_rollouts)
+    obs_dim, act_dim = starts.shape[1], policy.act_dim
+    noise = torch.from_numpy(rng.standard_normal((horizon, n_rollouts, act_dim), dtype=np.float32))
+    std = policy.log_std.detach().exp()
+    s = torch.from_numpy(np.asarray(starts, dtype=np.float32))
+    rows: dict[str, list[torch.Tensor]] = {"obs": [], "actions": [], "next_obs": [], "terminals": []}
+    for t in range(horizon):
+        a = policy(s) + std * noise[t]
+        s_next = model(s, a)
+        done = torch.zeros(n_rollouts, dtype=torch.bool)
+        if termination_fn is not None:
+            done = termination_fn(s, a, s_next).bool()
+        diverged = ~torch.isfinite(s_next).all(-1)
+        if diverged.any():
+            s_next = torch.where(diverged[:, None], s, s_next)
+            done = done | diverged
+        for key, value in zip(rows, (s, a, s_next, done)):
+            rows[key].append(value)
+        s = s_next
+        if done.any():
+            s = s.clone()
+            s[done] = torch.from_numpy(np.asarray(resets(int(done.sum())), dtype=np.float32))
+
+    def rollout_major(key: str) -> torch.Tensor:  # (horizon, n, ...) -> each rollout's steps consecutive
+        x = torch.stack(rows[key]).transpose(0, 1)
+        return x.reshape(n_rollouts * horizon, *x.shape[2:]).contiguous()
+
+    obs, actions, next_obs, terminals = (rollout_major(k) for k in rows)
+    timeouts = torch.zeros_like(terminals)
+    timeouts[horizon - 1 :: horizon] = True
+    timeouts &= ~terminals
+    rewards = reward_fn(obs, actions, next_obs).float()
+    return TransitionBatch(obs, actions, rewards, next_obs.reshape(-1, obs_dim), terminals, timeouts)
 
 
 @torch.no_grad()
@@ -316,46 +359,3 @@ class _Rollouts:
         # input is clipped); HalfCheetah's reward clips inside itself.
         rewards = reward_fn(obs, actions, next_obs).float()
         return TransitionBatch(obs, actions, rewards, next_obs, terminals, timeouts)
-
-
-@torch.no_grad()
-def imagine_reference(policy: GaussianPolicy, model: torch.nn.Module, resets: ResetFn, reward_fn: RewardFn,
-                      termination_fn: TerminationFn | None, n_rollouts: int, horizon: int,
-                      rng: np.random.Generator) -> TransitionBatch:
-    """The plain twin of `imagine`, and what a new policy or model class plugs into: step by step,
-    a = policy(s) + σ·ε with the same noise draws, s' = model(s, a) (which clips its action input
-    and its prediction), dones from the task (and from a non-finite prediction, which then stays
-    at s), restarts from fresh reset states."""
-    starts = resets(n_rollouts)
-    obs_dim, act_dim = starts.shape[1], policy.act_dim
-    noise = torch.from_numpy(rng.standard_normal((horizon, n_rollouts, act_dim), dtype=np.float32))
-    std = policy.log_std.detach().exp()
-    s = torch.from_numpy(np.asarray(starts, dtype=np.float32))
-    rows: dict[str, list[torch.Tensor]] = {"obs": [], "actions": [], "next_obs": [], "terminals": []}
-    for t in range(horizon):
-        a = policy(s) + std * noise[t]
-        s_next = model(s, a)
-        done = torch.zeros(n_rollouts, dtype=torch.bool)
-        if termination_fn is not None:
-            done = termination_fn(s, a, s_next).bool()
-        diverged = ~torch.isfinite(s_next).all(-1)
-        if diverged.any():
-            s_next = torch.where(diverged[:, None], s, s_next)
-            done = done | diverged
-        for key, value in zip(rows, (s, a, s_next, done)):
-            rows[key].append(value)
-        s = s_next
-        if done.any():
-            s = s.clone()
-            s[done] = torch.from_numpy(np.asarray(resets(int(done.sum())), dtype=np.float32))
-
-    def rollout_major(key: str) -> torch.Tensor:  # (horizon, n, ...) -> each rollout's steps consecutive
-        x = torch.stack(rows[key]).transpose(0, 1)
-        return x.reshape(n_rollouts * horizon, *x.shape[2:]).contiguous()
-
-    obs, actions, next_obs, terminals = (rollout_major(k) for k in rows)
-    timeouts = torch.zeros_like(terminals)
-    timeouts[horizon - 1 :: horizon] = True
-    timeouts &= ~terminals
-    rewards = reward_fn(obs, actions, next_obs).float()
-    return TransitionBatch(obs, actions, rewards, next_obs.reshape(-1, obs_dim), terminals, timeouts)

@@ -53,6 +53,7 @@ import torch
 from torch import nn
 
 from algos.base import Algorithm, AlgorithmError, Settings, Task, field
+from algos.common.denormals import flush_denormals
 from algos.env_state import get_env_state, set_env_state
 from algos.nets import mlp
 from algos.replay import Batch, ReplayBuffer
@@ -310,14 +311,8 @@ class SAC(Algorithm):
 
     # ---------------------------------------------------------------- learning
     def learn(self, n_samples: int) -> None:
-        # Flush denormals to zero while learning: Adam's second moments of tiny gradients become
-        # denormal floats, which cost x86 CPUs several times more per operation (the optimiser
-        # step took 4x longer without this). Restored to torch's default (off) on return.
-        torch.set_flush_denormal(True)
-        try:
+        with flush_denormals():
             self._learn(n_samples)
-        finally:
-            torch.set_flush_denormal(False)
 
     def _learn(self, n_samples: int) -> None:
         s = self.settings

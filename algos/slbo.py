@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from algos.base import Algorithm, AlgorithmError, Task, field
+from algos.common.denormals import flush_denormals
 from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy
 from algos.common.trpo_step import TRPOSettings, trpo_update
@@ -31,7 +32,7 @@ from algos.common.value import ValueFunction, make_value_fitter
 from algos.dataset import OUNoise, TransitionDataset
 from algos.dynamics import DynamicsModel, ModelTrainer
 from algos.env_state import get_env_state, set_env_state
-from algos.imagination import FreshResets, check_fused_architecture, imagine, imagine_reference
+from algos.imagination import FreshResets, check_fused_architecture, imagine, imagine_plain
 
 
 @dataclasses.dataclass
@@ -110,7 +111,7 @@ class SLBO(Algorithm):
         self.resets = FreshResets(task.make_env(), seed)  # where imagined rollouts (re)start
         if s.kernels == "fast":
             check_fused_architecture(self.policy, self.model)
-        self._imagine = imagine if s.kernels == "fast" else imagine_reference
+        self._imagine = imagine if s.kernels == "fast" else imagine_plain
         self.fit_generator = torch.Generator().manual_seed(seed)
         self.collect_rng = np.random.default_rng([seed, 0])
         self.act_rng = np.random.default_rng([seed, 1])
@@ -156,14 +157,8 @@ class SLBO(Algorithm):
         return s.entropy_coef if self.samples <= s.entropy_off_fraction * s.total_samples else 0.0
 
     def _run_stage(self) -> None:
-        # Denormal floats (Adam's second moments of tiny gradients, products with near-zero
-        # weights) cost x86 CPUs many times more per operation: flush them to zero while learning,
-        # as TensorFlow (the reference implementation) does by default. Restored on return.
-        torch.set_flush_denormal(True)
-        try:
+        with flush_denormals():
             self._learn_stage()
-        finally:
-            torch.set_flush_denormal(False)
 
     def _learn_stage(self) -> None:
         """Algorithm 2's stage after collection: add the data, then n_inner times fit the model

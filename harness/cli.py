@@ -114,7 +114,10 @@ def list_cmd() -> None:
         t = tasks.get_task(name)
         dt = f"{t.control_dt:.3f}" if t.control_dt else "-"
         fn = "yes" if t.reward_fn is not None else "no"
-        click.echo(f"  {name:<14} {t.obs_dim:>4} {t.act_dim:>4} {dt:>6} {t.horizon:>7}  {fn:<9}  {t.env_id}")
+        click.echo(f"  {name:<14} {t.obs_dim:>4} {t.act_dim:>4} {dt:>6} {t.horizon:>7}  {fn:<9}  {t.env_id}"
+                   + (f"  {t.description}" if t.description else ""))
+        if t.differences:
+            click.echo(f"  {'':<14} differs from rllab: {t.differences}")
     click.echo("algorithms:")
     for name in algos.names():
         try:

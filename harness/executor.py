@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from harness import results
-from harness.grid import RunSpec, relative_cost
+from harness.grid import RunSpec, spec_seconds
 from harness.runner import disk_full
 
 
@@ -495,7 +495,7 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
         for spec, _ in conflicts:
             echo(f"--force: keeping the old {spec.run_name} as {set_aside(out / spec.run_name).name}")
         todo += [s for s, _ in conflicts]
-        todo.sort(key=relative_cost, reverse=True)  # longest runs first
+        todo.sort(key=spec_seconds, reverse=True)  # longest runs first
         if done:
             echo(f"skipping {len(done)} finished run(s)")
         if todo:

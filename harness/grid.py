@@ -351,11 +351,6 @@ def estimate_seconds(specs: list[RunSpec], done: dict[str, int] | None = None) -
     return sum(spec_seconds(s, max(s.budget - done.get(s.run_name, 0), 0)) for s in specs)
 
 
-def relative_cost(spec: RunSpec) -> float:
-    """Rough cost for scheduling the longest runs first."""
-    return spec_seconds(spec)
-
-
 def superseded(run_dir: Path) -> str | None:
     """Why a run's result no longer stands for what today's code computes, or None.
 

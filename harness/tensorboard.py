@@ -35,6 +35,9 @@ class ScalarLog:
     attempt wrote at or after it are hidden (that attempt's progress past its checkpoint is redone)."""
 
     def __init__(self, run_dir: Path, purge_step: int = 0) -> None:
+        problem = missing()
+        if problem:  # the run fails saying what to install, not with torch's import error
+            raise ImportError(problem)
         from torch.utils.tensorboard import SummaryWriter
 
         self.writer = SummaryWriter(log_dir=str(run_dir), purge_step=purge_step)

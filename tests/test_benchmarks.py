@@ -26,11 +26,15 @@ def test_bench_trpo_times_an_update_and_a_run():
 
 
 def test_bench_sac_builds_and_steps_each_of_ours():
+    """Planted bug that fails it: the simultaneous builder timing the default update order."""
     bench = _load("bench_sac")
     from harness.tasks import get_task
 
-    for name in ("sac", "sac-simultaneous"):
-        bench.BUILDERS[name](get_task("point"), 100, 0)(10)
+    for name, order in (("sac", "critic-then-actor"), ("sac-simultaneous", "simultaneous")):
+        step = bench.BUILDERS[name](get_task("point"), 100, 0)
+        step(10)
+        agent = step.__self__  # the timed step is the agent's learn: 100 warm-up + 200 untimed + 10
+        assert agent.samples == 310 and agent.updates == 211 and agent.settings.update_order == order
 
 
 def test_bench_slbo_prints_a_stage():

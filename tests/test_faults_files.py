@@ -31,12 +31,17 @@ def test_run_refuses_a_planted_link_and_leaves_its_target_alone(tmp_path, name):
     (run_dir / name).symlink_to(victim)
     r = CliRunner().invoke(main, [*GRID, "--out", str(tmp_path / "out")])
     assert victim.read_text() == SECRET
-    assert r.exit_code == 1 and "symbolic link" in r.output, r.output
-    assert json.loads((run_dir / "status.json").read_text())["state"] == "failed"
+    # refused before anything is written: one line, exit 2, no status.json beside the link
+    assert r.exit_code == 2 and "symbolic link" in r.output and r.output.count("\n") == 1, r.output
+    assert sorted(p.name for p in run_dir.iterdir()) == [name]
 
 
-def test_temp_files_of_atomic_writes_do_not_follow_planted_links(tmp_path):
+def test_temp_files_of_atomic_writes_do_not_follow_planted_links(tmp_path, monkeypatch):
     """The old temp names were predictable (.status.json.<pid>.tmp, .checkpoint.pt.tmp, ...)."""
+    from harness import results
+
+    # A run refuses a directory holding a link; with that check off, the writers alone never follow one.
+    monkeypatch.setattr(results, "unsafe_run_path", lambda out, run_name: None)
     run_dir = tmp_path / "out/point/random/seed0"
     run_dir.mkdir(parents=True)
     names = [f".status.json.{os.getpid()}.tmp", f".config.json.{os.getpid()}.tmp", ".checkpoint.pt.tmp",

@@ -362,8 +362,8 @@ def _pairs() -> list[tuple[str, str]]:
 def _first_updates(name: str) -> int:
     """Samples for the tiny preset's first updates (and a diagnostics row) on any task."""
     values = algos.preset(name, "tiny")
-    return max(values.get("samples_per_stage", 0), values.get("samples_per_update", 0),
-               values.get("learning_starts", 0) + values.get("log_every", 0), 300) + 50
+    return max(values.get("samples_per_stage", 0) + 50, values.get("samples_per_update", 0) + 50,
+               values.get("log_every", 0) + 50, 300)
 
 
 @pytest.mark.parametrize("name, task", _pairs())

@@ -1,4 +1,4 @@
-"""Every fast kernel against its plain-PyTorch twin on the same inputs (`kernels=fast|reference`),
+"""Every fast kernel against its plain-PyTorch twin on the same inputs (`kernels=fast|plain`),
 and the fast paths refusing architectures they do not support."""
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ import algos
 from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy, NumpyActor, TorchActor
 from algos.common.trpo_step import TRPOSettings, policy_params, policy_step
-from algos.common.value import ReferenceValueFitter, ValueFitter, ValueFunction, make_value_fitter
+from algos.common.value import PlainValueFitter, ValueFitter, ValueFunction, make_value_fitter
 from algos.dynamics import DynamicsModel
-from algos.imagination import imagine, imagine_reference, resampled
+from algos.imagination import imagine, imagine_plain, resampled
 from harness.tasks import get_task
 
 
@@ -53,7 +53,7 @@ def test_fused_imagined_step_equals_policy_and_model_step_by_step(task_name):
     task, policy, model, starts = _setting(task_name)
     args = (task.reward_fn, task.termination_fn, 4, 40)
     fast = imagine(policy, model, resampled(starts, np.random.default_rng(5)), *args, np.random.default_rng(6))
-    plain = imagine_reference(policy, model, resampled(starts, np.random.default_rng(5)), *args, np.random.default_rng(6))
+    plain = imagine_plain(policy, model, resampled(starts, np.random.default_rng(5)), *args, np.random.default_rng(6))
     if task.termination_fn is not None:
         assert plain.terminals.any()  # the restarts are exercised
     for name, got, want in zip(fast._fields, fast, plain):
@@ -73,7 +73,7 @@ def test_hand_written_policy_step_equals_autograd_policy_step():
     for kind in ("plain", "limited"):
         fast = policy_step(policy, obs_n, actions, advantages, TRPOSettings(entropy_kind=kind), entropy_coef=0.01)
         plain = policy_step(twin, twin.normaliser(torch.from_numpy(obs[:500])), actions, advantages,
-                            TRPOSettings(entropy_kind=kind, kernels="reference"), entropy_coef=0.01)
+                            TRPOSettings(entropy_kind=kind, kernels="plain"), entropy_coef=0.01)
         assert fast["step_accepted"] == plain["step_accepted"] == 1.0
         for a, b in zip(policy_params(policy), policy_params(twin)):
             torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
@@ -85,15 +85,15 @@ def test_hand_written_value_fit_equals_autograd_and_torch_adam_and_states_interc
     value_fn = ValueFunction(RunningNormaliser(5), (16, 16))
     twin = copy.deepcopy(value_fn)
     obs_n, targets = torch.randn(300, 5), torch.randn(300)
-    fast, plain = ValueFitter(value_fn), ReferenceValueFitter(twin)
+    fast, plain = ValueFitter(value_fn), PlainValueFitter(twin)
     for fitter in (fast, plain):
         fitter.fit(obs_n, targets, 2, 64, torch.Generator().manual_seed(3))
     for a, b in zip(value_fn.parameters(), twin.parameters()):
         torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
     for key in ("exp_avg", "exp_avg_sq"):
         torch.testing.assert_close(fast.state_dict()[key], plain.state_dict()[key], atol=1e-7, rtol=1e-4)
-    # A reference fitter restored from the fast one's state continues as the fast one does.
-    resumed = ReferenceValueFitter(copy.deepcopy(value_fn))
+    # A plain fitter restored from the fast one's state continues as the fast one does.
+    resumed = PlainValueFitter(copy.deepcopy(value_fn))
     resumed.load_state_dict(fast.state_dict())
     fast.fit(obs_n, targets, 1, 64, torch.Generator().manual_seed(4))
     resumed.fit(obs_n, targets, 1, 64, torch.Generator().manual_seed(4))
@@ -117,23 +117,23 @@ class _ReluPolicy(GaussianPolicy):
         self.mean_net = nn.Sequential(*[nn.ReLU() if isinstance(m, nn.Tanh) else m for m in self.mean_net])
 
 
-def test_fast_paths_refuse_other_architectures_and_the_reference_runs_them(monkeypatch):
+def test_fast_paths_refuse_other_architectures_and_the_plain_twins_run_them(monkeypatch):
     import algos.slbo
 
     monkeypatch.setattr(algos.slbo, "GaussianPolicy", _ReluPolicy)
     cls, settings = algos.get("slbo")
     small = dataclasses.replace(settings, samples_per_stage=200, n_inner=1, n_model=2, n_policy=1,
                                 imagined_rollouts=2, imagined_horizon=50, model_hidden=[16], total_samples=200)
-    with pytest.raises(TypeError, match="kernels=reference"):
+    with pytest.raises(TypeError, match="kernels=plain"):
         cls(get_task("point"), small, seed=0)
-    algo = cls(get_task("point"), dataclasses.replace(small, kernels="reference"), seed=0)
+    algo = cls(get_task("point"), dataclasses.replace(small, kernels="plain"), seed=0)
     algo.learn(200)  # one stage on the plain paths
     assert algo.stages_done == 1
     relu_value = ValueFunction(RunningNormaliser(3))
     relu_value.net = nn.Sequential(*[nn.ReLU() if isinstance(m, nn.Tanh) else m for m in relu_value.net])
-    with pytest.raises(TypeError, match="kernels=reference"):
+    with pytest.raises(TypeError, match="kernels=plain"):
         make_value_fitter(relu_value, 1e-3, "fast")
-    assert isinstance(make_value_fitter(relu_value, 1e-3, "reference"), ReferenceValueFitter)
+    assert isinstance(make_value_fitter(relu_value, 1e-3, "plain"), PlainValueFitter)
 
 
 def test_value_fit_dropping_the_last_partial_minibatch_matches_its_twin():
@@ -142,7 +142,7 @@ def test_value_fit_dropping_the_last_partial_minibatch_matches_its_twin():
     value_fn = ValueFunction(RunningNormaliser(5), (16, 16))
     twin, kept = copy.deepcopy(value_fn), copy.deepcopy(value_fn)
     obs_n, targets = torch.randn(300, 5), torch.randn(300)
-    fast, plain = ValueFitter(value_fn), ReferenceValueFitter(twin)
+    fast, plain = ValueFitter(value_fn), PlainValueFitter(twin)
     for fitter in (fast, plain):
         fitter.fit(obs_n, targets, 2, 64, torch.Generator().manual_seed(3), drop_last=True)
     assert fast.steps == plain.steps == 2 * 4

@@ -139,7 +139,8 @@ def test_policy_step_on_raw_observations(monkeypatch):
 @pytest.mark.parametrize("bug", ["terminals bootstrapped", "online Qs in the target", "max of the twins"])
 def test_sac_critic_step(monkeypatch, bug):
     old, new = {
-        "terminals bootstrapped": ("y = td_target(b.reward, b.terminated,", "y = td_target(b.reward, 0 * b.terminated,"),
+        "terminals bootstrapped": ("y = td_target(b.reward, b.terminated,",
+                                   "y = td_target(b.reward, 0 * b.terminated,"),
         "online Qs in the target": ("next_q = self.q_target(", "next_q = self.q("),
         "max of the twins": ("next_action], dim=1)).min(0)", "next_action], dim=1)).max(0)"),
     }[bug]

@@ -280,6 +280,7 @@ def test_one_learn_call_over_several_stages_equals_one_call_per_stage():
 
 
 def test_slbo_learns_point():
+    """Planted bugs that fail it: random play (-40); a policy at its first stage's level (seed 0: -19)."""
     cls, settings = algos.get("slbo")
     task = get_task("point")
     s = dataclasses.replace(settings, samples_per_stage=1000, n_inner=5, n_model=50, n_policy=10,
@@ -289,8 +290,8 @@ def test_slbo_learns_point():
     algo.learn(5000)
     from harness.runner import evaluate
     returns = evaluate(algo, task, seed=0, episodes=10, deterministic=True)
-    # Random play scores about -40 over 50 steps and driving to the origin about -5: -15 needs learning.
-    assert returns.mean() > -15, returns.mean()
+    # Today's code, seeds 0, 1: -2.7, -3.2 after 5 stages; seed 1 after 4: -4.6; random play -40.
+    assert returns.mean() > -4.0, returns.mean()
 
 
 def test_stage_diagnostics_say_how_often_real_and_imagined_episodes_end():

@@ -41,14 +41,15 @@ def test_a_run_with_tensorboard_writes_its_evaluations_and_diagnostics_as_scalar
 
 
 def test_scalars_are_on_disk_as_they_are_written(tmp_path):
-    """Catches: scalars left in the writer's queue (flushed every 2 minutes or at close), so that
+    """Catches: evaluation scalars left in the writer's queue (flushed every 2 minutes or at close), so that
     `tensorboard --logdir` would not show a run as it learns."""
     from harness.tensorboard import ScalarLog
 
     log = ScalarLog(tmp_path)
     log.evaluation(1000, np.array([1.0, 3.0]), np.array([5.0]))
-    log.diagnostics([{"samples": 1000, "kl": 0.01, "stage": 2, "name": "x", "episode_return": float("nan")}])
-    scalars = _scalars(tmp_path)  # before close
+    scalars = _scalars(tmp_path)  # before anything else is written, and before close
     assert scalars["eval/return_mean"] == [(1000, 2.0)] and scalars["eval/det_return_mean"] == [(1000, 5.0)]
+    log.diagnostics([{"samples": 1000, "kl": 0.01, "stage": 2, "name": "x", "episode_return": float("nan")}])
+    scalars = _scalars(tmp_path)
     assert scalars["diagnostics/kl"] == [(1000, pytest.approx(0.01))] and "diagnostics/episode_return" not in scalars
     log.close()

@@ -97,12 +97,6 @@ class GaussianPolicy(nn.Module):
         raise ValueError(f"unknown entropy kind {kind!r}; valid: plain, limited")
 
     # --- acting -----------------------------------------------------------------------------
-    @torch.no_grad()
-    def sample(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        mean = self(obs)
-        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
-        return mean + noise * self.log_std.exp()
-
     def numpy_actor(self) -> "NumpyActor":
         """A frozen numpy copy for stepping a real env one observation at a time: a torch
         forward costs ~30 us of dispatch per step, the numpy one a few us."""
@@ -118,7 +112,7 @@ class NumpyActor:
 
     def __init__(self, policy: GaussianPolicy) -> None:
         if not all(isinstance(m, (nn.Linear, nn.Tanh)) for m in policy.mean_net):
-            raise TypeError("the numpy actor supports Linear/Tanh policies only: set kernels=reference")
+            raise TypeError("the numpy actor supports Linear/Tanh policies only: set kernels=plain")
         self.obs_mean, self.obs_std = policy.normaliser.numpy()
         linears = [m for m in policy.mean_net if isinstance(m, nn.Linear)]
         self.weights = [m.weight.detach().numpy().T.astype(np.float32) for m in linears]

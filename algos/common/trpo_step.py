@@ -41,7 +41,7 @@ class TransitionBatch(NamedTuple):
     timeouts: torch.Tensor  # (N,) bool
 
 
-KERNELS = ("fast", "reference")
+KERNELS = ("fast", "plain")
 
 
 @dataclasses.dataclass
@@ -73,7 +73,7 @@ class TRPOSettings(Settings):
     init_log_std: float = field(0.0, "initial log standard deviation of the policy (std 1)")
     kernels: str = field(
         "fast", "'fast': hand-written derivatives (Fisher products, surrogate gradient, value fit), a fused imagined "
-        "step and a numpy actor, for the Linear/Tanh policy and value and Linear/ReLU model; 'reference': plain "
+        "step and a numpy actor, for the Linear/Tanh policy and value and Linear/ReLU model; 'plain': plain "
         "PyTorch and autograd for the same maths (any architecture; slower)")
 
     def check_budget(self) -> None:
@@ -88,7 +88,7 @@ class TRPOSettings(Settings):
         if self.entropy_kind not in ("plain", "limited"):
             raise AlgorithmError(f"entropy_kind must be 'plain' or 'limited', not {self.entropy_kind!r}")
         if self.kernels not in KERNELS:
-            raise AlgorithmError(f"kernels must be 'fast' or 'reference', not {self.kernels!r}")
+            raise AlgorithmError(f"kernels must be 'fast' or 'plain', not {self.kernels!r}")
         self.check_budget()
         if any(h < 1 for h in [*self.policy_hidden, *self.value_hidden]):
             raise AlgorithmError(f"hidden sizes must be >= 1, got policy {self.policy_hidden}, value {self.value_hidden}")
@@ -170,6 +170,25 @@ def backtracking_line_search(
     return LineSearchResult(False, max_backtracks, old_surrogate, 0.0)
 
 
+def plain_fisher_vector_product(
+    policy: GaussianPolicy, obs_n: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """v -> (F + damping I) v with F the Hessian of the mean KL(pi_old || pi) at pi_old, by
+    autograd's double backward (the plain twin of `make_fisher_vector_product`; any policy net)."""
+    params = policy_params(policy)
+    with torch.no_grad():
+        old_mean, old_log_std = policy.mean_normalised(obs_n), policy.log_std.detach().clone()
+    kl = mean_kl(old_mean, old_log_std, policy.mean_normalised(obs_n), policy.log_std)
+    grads = torch.autograd.grad(kl, params, create_graph=True)
+    flat_grad = torch.cat([g.reshape(-1) for g in grads])
+
+    def fisher_vector_product(v: torch.Tensor) -> torch.Tensor:
+        hv = torch.autograd.grad(flat_grad @ v, params, retain_graph=True)
+        return torch.cat([h.reshape(-1) for h in hv]).add_(v, alpha=damping)
+
+    return fisher_vector_product
+
+
 class MeanNetAt(NamedTuple):
     """The policy's mean network at a batch of normalised states, in `tanh_mlp`'s block layout:
     what the surrogate's gradient and every Fisher-vector product of one policy step reuse."""
@@ -222,25 +241,6 @@ def make_fisher_vector_product(
     return fisher_vector_product
 
 
-def reference_fisher_vector_product(
-    policy: GaussianPolicy, obs_n: torch.Tensor, damping: float
-) -> Callable[[torch.Tensor], torch.Tensor]:
-    """v -> (F + damping I) v with F the Hessian of the mean KL(pi_old || pi) at pi_old, by
-    autograd's double backward (the plain twin of `make_fisher_vector_product`; any policy net)."""
-    params = policy_params(policy)
-    with torch.no_grad():
-        old_mean, old_log_std = policy.mean_normalised(obs_n), policy.log_std.detach().clone()
-    kl = mean_kl(old_mean, old_log_std, policy.mean_normalised(obs_n), policy.log_std)
-    grads = torch.autograd.grad(kl, params, create_graph=True)
-    flat_grad = torch.cat([g.reshape(-1) for g in grads])
-
-    def fisher_vector_product(v: torch.Tensor) -> torch.Tensor:
-        hv = torch.autograd.grad(flat_grad @ v, params, retain_graph=True)
-        return torch.cat([h.reshape(-1) for h in hv]).add_(v, alpha=damping)
-
-    return fisher_vector_product
-
-
 def policy_step(
     policy: GaussianPolicy,
     obs_n: torch.Tensor,
@@ -280,7 +280,7 @@ def policy_step(
     else:  # the plain twin: autograd through the whole policy, Fisher products by double backward
         surr = surrogate(policy.mean_normalised(obs_n), log_std)
         grad = torch.cat([g.reshape(-1) for g in torch.autograd.grad(surr, params)])
-        fisher_vector_product = reference_fisher_vector_product(policy, obs_n, config.cg_damping)
+        fisher_vector_product = plain_fisher_vector_product(policy, obs_n, config.cg_damping)
     old_surrogate = surr.item()
     step_dir = conjugate_gradient(fisher_vector_product, grad, config.cg_iters)
     shs = step_dir.dot(fisher_vector_product(step_dir)).item()  # x^T (F + damping I) x

@@ -45,6 +45,52 @@ class _Minibatch:
         self.out_t = torch.empty((1, rows))
 
 
+class PlainValueFitter:
+    """The plain twin of `ValueFitter`: the same fit (mean squared error, the same shuffled
+    minibatches, Adam with torch's defaults) by autograd and `torch.optim.Adam`, for any value
+    network; the same `state_dict` layout, so a run may switch between the two."""
+
+    def __init__(self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-8) -> None:
+        self.value_fn = value_fn
+        self.params = list(value_fn.net.parameters())
+        self.optimiser = torch.optim.Adam(self.params, lr=lr, betas=betas, eps=eps)
+        self.steps = 0
+
+    def fit(self, obs_n: torch.Tensor, targets: torch.Tensor, epochs: int = 5, batch_size: int = 64,
+            generator: torch.Generator | None = None, drop_last: bool = False) -> None:
+        n = obs_n.shape[0]
+        targets = targets.reshape(-1).float()
+        for _ in range(epochs):
+            perm = torch.randperm(n, generator=generator)
+            for idx in perm.split(batch_size):
+                if drop_last and idx.numel() < batch_size:
+                    break
+                loss = (self.value_fn.value_normalised(obs_n[idx]) - targets[idx]).pow(2).mean()
+                self.optimiser.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimiser.step()
+                self.steps += 1
+
+    def state_dict(self) -> dict[str, Any]:
+        state = [self.optimiser.state.get(p, {}) for p in self.params]
+        flat = lambda key: torch.cat([s[key].reshape(-1) if key in s else torch.zeros(p.numel())  # noqa: E731
+                                      for s, p in zip(state, self.params)])
+        return {"exp_avg": flat("exp_avg"), "exp_avg_sq": flat("exp_avg_sq"), "steps": self.steps}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.steps = int(state["steps"])
+        offset = 0
+        for p in self.params:
+            k = p.numel()
+            self.optimiser.state[p] = {
+                "step": torch.tensor(float(self.steps)),
+                "exp_avg": state["exp_avg"][offset : offset + k].view_as(p).clone(),
+                "exp_avg_sq": state["exp_avg_sq"][offset : offset + k].view_as(p).clone(),
+            }
+            offset += k
+
+
 class ValueFitter:
     """Minibatch Adam regression of a tanh-MLP `ValueFunction` onto targets; keeps Adam's moment
     estimates between fits (as one persistent torch.optim.Adam would).
@@ -140,57 +186,11 @@ class ValueFitter:
         self.steps = int(state["steps"])
 
 
-class ReferenceValueFitter:
-    """The plain twin of `ValueFitter`: the same fit (mean squared error, the same shuffled
-    minibatches, Adam with torch's defaults) by autograd and `torch.optim.Adam`, for any value
-    network; the same `state_dict` layout, so a run may switch between the two."""
-
-    def __init__(self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
-        self.value_fn = value_fn
-        self.params = list(value_fn.net.parameters())
-        self.optimiser = torch.optim.Adam(self.params, lr=lr, betas=betas, eps=eps)
-        self.steps = 0
-
-    def fit(self, obs_n: torch.Tensor, targets: torch.Tensor, epochs: int = 5, batch_size: int = 64,
-            generator: torch.Generator | None = None, drop_last: bool = False) -> None:
-        n = obs_n.shape[0]
-        targets = targets.reshape(-1).float()
-        for _ in range(epochs):
-            perm = torch.randperm(n, generator=generator)
-            for idx in perm.split(batch_size):
-                if drop_last and idx.numel() < batch_size:
-                    break
-                loss = (self.value_fn.value_normalised(obs_n[idx]) - targets[idx]).pow(2).mean()
-                self.optimiser.zero_grad(set_to_none=True)
-                loss.backward()
-                self.optimiser.step()
-                self.steps += 1
-
-    def state_dict(self) -> dict[str, Any]:
-        state = [self.optimiser.state.get(p, {}) for p in self.params]
-        flat = lambda key: torch.cat([s[key].reshape(-1) if key in s else torch.zeros(p.numel())  # noqa: E731
-                                      for s, p in zip(state, self.params)])
-        return {"exp_avg": flat("exp_avg"), "exp_avg_sq": flat("exp_avg_sq"), "steps": self.steps}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.steps = int(state["steps"])
-        offset = 0
-        for p in self.params:
-            k = p.numel()
-            self.optimiser.state[p] = {
-                "step": torch.tensor(float(self.steps)),
-                "exp_avg": state["exp_avg"][offset : offset + k].view_as(p).clone(),
-                "exp_avg_sq": state["exp_avg_sq"][offset : offset + k].view_as(p).clone(),
-            }
-            offset += k
-
-
-def make_value_fitter(value_fn: ValueFunction, lr: float, kernels: str = "fast") -> ValueFitter | ReferenceValueFitter:
-    """The hand-written fit for a Linear/Tanh value network, else (or with kernels='reference') the plain one."""
-    if kernels == "reference":
-        return ReferenceValueFitter(value_fn, lr=lr)
+def make_value_fitter(value_fn: ValueFunction, lr: float, kernels: str = "fast") -> ValueFitter | PlainValueFitter:
+    """The hand-written fit for a Linear/Tanh value network, else (or with kernels='plain') the plain one."""
+    if kernels == "plain":
+        return PlainValueFitter(value_fn, lr=lr)
     try:
         return ValueFitter(value_fn, lr=lr)
     except TypeError as e:
-        raise TypeError(f"{e}; the value network is not Linear/Tanh: set kernels=reference") from None
+        raise TypeError(f"{e}; the value network is not Linear/Tanh: set kernels=plain") from None
