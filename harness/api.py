@@ -42,7 +42,7 @@ def run(algos: str | Iterable[str], envs: str | Iterable[str], seeds: int | Iter
     harness.grid.GridError for a request the CLI would refuse."""
     import algos as registry
     from harness import executor as grid_executor
-    from harness.grid import GridError, build_grid, keep_legacy_names, parse_count
+    from harness.grid import GridError, build_grid, parse_count
 
     algo_names, task_names = _names(algos), _names(envs)
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
@@ -63,7 +63,6 @@ def run(algos: str | Iterable[str], envs: str | Iterable[str], seeds: int | Iter
                     overrides.setdefault(a, {}).setdefault(key, [value])
     specs = build_grid(algo_names, task_names, seed_list, budget, overrides, every, eval_episodes,
                        preset=preset, named=named)
-    specs, _ = keep_legacy_names(specs, Path(out))
     return grid_executor.run_grid(specs, Path(out), workers=workers, backend=executor, force=force, echo=echo,
                                   tensorboard=tensorboard, keep_checkpoint=keep_checkpoint)
 

@@ -15,7 +15,7 @@ import click
 
 import algos
 from harness import results, tasks
-from harness.grid import MAX_SEED, GridError, build_grid, keep_legacy_names, parse_count, parse_overrides
+from harness.grid import MAX_SEED, GridError, build_grid, parse_count, parse_overrides
 
 
 def fail(message: str) -> typing.NoReturn:
@@ -375,10 +375,6 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
     except GridError as e:
         fail(str(e))
     out_path = _writable_dir(out, "--out")
-    specs, legacy = keep_legacy_names(specs, out_path)
-    if legacy:
-        notes.append(f"{legacy} run(s) begun before run names were shortened keep their directories "
-                     "(named with every setting)")
     for note in notes:
         click.echo(f"harness: note: {note}", err=True)
     todo, done, conflicts, marks, resumed = _plan_marks(specs, out_path)
@@ -485,7 +481,6 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
             fail(f"--from {d}: not a directory (give a folder of runs, e.g. results/curated/figure1-100k/runs)")
         sources.append(Path(d))
     folder = _writable_dir(out, "--out") / name
-    curve_runs = keep_legacy_names(curve_runs, folder)[0]
     dotted_dir = folder / figures.DOTTED_DIR
     reuse = _finished_runs(sources) if sources else {}
     groups = [([s for s in group if s.result_hash() not in reuse], sub)

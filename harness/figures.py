@@ -125,19 +125,12 @@ def title(spec: FigureSpec, budget: int, seeds: int, tasks: tuple[str, ...]) -> 
     return text
 
 
-def data_labels(curve: Curve) -> tuple[str, ...]:
-    """The labels its runs carry in the results (algo [short variant]); then the label of runs made
-    before run names were shortened (algo [every override]), where that differs."""
+def data_label(curve: Curve) -> str:
+    """The label its runs carry in the results: algo [preset name, else every override]."""
     from harness.analysis import label
 
     spec = RunSpec(curve.algo, "", 0, 1, tuple(sorted(curve.overrides)), 1, 1)
-    tag = curve.preset if curve.preset and curve.overrides else ""
-    return tuple(dict.fromkeys([label(curve.algo, tag or spec.variant), label(curve.algo, spec.variant)]))
-
-
-def data_label(curve: Curve) -> str:
-    """The label its (new) runs carry in the results."""
-    return data_labels(curve)[0]
+    return label(curve.algo, curve.preset if curve.preset and curve.overrides else spec.variant)
 
 
 def curve_label(curve: Curve) -> str:

@@ -91,11 +91,6 @@ class RunSpec:
         algo = self.algo + (f"@{_safe(self.short_variant)}" if self.short_variant else "")
         return f"{self.task}/{algo}/seed{self.seed}"
 
-    @property
-    def legacy_run_name(self) -> str:
-        """The directory name before tags (every override in it): where older runs live."""
-        return dataclasses.replace(self, tag="").run_name
-
     def settings(self):
         cls, defaults = algos.get(self.algo)
         values = dict(self.overrides)
@@ -330,18 +325,6 @@ def spec_seconds(spec: RunSpec, samples: int | None = None) -> float:
     except KeyError:
         pass
     return (spec.budget if samples is None else samples) * per_sample
-
-
-def keep_legacy_names(specs: list[RunSpec], out: Path) -> tuple[list[RunSpec], int]:
-    """Runs begun before run names were shortened keep their directories: a spec whose short-named
-    directory is absent while its old, every-override one exists is pointed at the old one.
-    Returns the specs and how many were pointed back."""
-    kept, n = [], 0
-    for spec in specs:
-        if spec.tag and not (out / spec.run_name).exists() and (out / spec.legacy_run_name).exists():
-            spec, n = dataclasses.replace(spec, tag=""), n + 1
-        kept.append(spec)
-    return kept, n
 
 
 def estimate_seconds(specs: list[RunSpec], done: dict[str, int] | None = None) -> float:

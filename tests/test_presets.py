@@ -45,23 +45,9 @@ def test_run_names_show_the_preset_and_what_the_user_set(tmp_path, harness_cli):
     assert r.returncode == 0 and f"{tmp_path}/point/random/seed0" in r.stdout, r.stdout
 
 
-def test_a_run_begun_under_its_old_long_name_is_resumed_there(tmp_path):
-    from harness.grid import build_grid, keep_legacy_names
-
-    overrides = {"slbo": {k: [v] for k, v in algos.preset("slbo", "tiny").items()}}
-    spec = build_grid(["slbo"], ["point"], [0], 1000, overrides, 500, 2, preset="tiny")[0]
-    assert spec.run_name == "point/slbo@tiny/seed0" and spec.legacy_run_name.count("=") == len(overrides["slbo"])
-    assert keep_legacy_names([spec], tmp_path) == ([spec], 0)  # nothing on disk: the short name
-    (tmp_path / spec.legacy_run_name).mkdir(parents=True)
-    (kept,), n = keep_legacy_names([spec], tmp_path)
-    assert n == 1 and kept.run_name == spec.legacy_run_name and kept.result_hash() == spec.result_hash()
-    (tmp_path / spec.run_name).mkdir(parents=True)  # both exist: the new name wins
-    assert keep_legacy_names([spec], tmp_path) == ([spec], 0)
-
-
-def test_figure_labels_match_new_and_old_run_labels():
+def test_figure_labels_match_the_run_labels():
+    """Planted bug: a curve labelled by every override while its runs are named by the preset."""
     slbo = next(c for c in figures.FIGURES["demo"].curves if c.algo == "slbo")
-    new, old = figures.data_labels(slbo)
-    assert new == "slbo demo" and old.startswith("slbo ") and "n_inner=2" in old
+    assert figures.data_label(slbo) == "slbo demo"
     trpo = next(c for c in figures.FIGURES["demo"].curves if c.algo == "trpo")
-    assert figures.data_labels(trpo) == ("trpo",)
+    assert figures.data_label(trpo) == "trpo"
