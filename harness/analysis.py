@@ -99,7 +99,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     (the same result key but the seed): runs of one label on one task from cells of other settings
     are labelled apart (`label [what differs]`), superseded ones `label (superseded)`, and runs
     with no usable record of what they were are left out. The same run (its result hash) found in
-    several directories is kept once: the copy that reached the most steps. `want`: only runs of
+    several directories is kept once: the copy that reached the most steps (the first directory's on a tie). `want`: only runs of
     these result hashes (a figure's); the others are left out, named where they would have
     shared a curve. Runs that have not finished are kept up to where they stopped, and named."""
     frames, unfinished, other_hash = [], [], []
@@ -151,13 +151,13 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     df["variant"] = df["variant"].fillna("").astype(str)
     df["label"] = [label(a, v) + (SUPERSEDED if old else "")
                    for a, v, old in zip(df["algo"], df["variant"], df["superseded"])]
-    if judge:  # one copy of each run: its hash
-        last = df.groupby(["hash", "run_dir"])["steps"].max().reset_index()
-        keep = last.sort_values("steps", kind="stable").groupby("hash").tail(1)["run_dir"]
-    else:
-        keys = RUN_KEYS + ["superseded"]
-        last = df.groupby(keys + ["run_dir"])["steps"].max().reset_index()
-        keep = last.sort_values("steps", kind="stable").groupby(keys).tail(1)["run_dir"]
+    # One copy of each run (its hash; without `judge`, its coordinates): the one that reached the
+    # most steps, the first directory given on a tie.
+    keys = ["hash"] if judge else RUN_KEYS + ["superseded"]
+    order = {d: i for i, d in enumerate(dict.fromkeys(df["run_dir"]))}
+    last = df.groupby(keys + ["run_dir"], sort=False)["steps"].max().reset_index()
+    last["order"] = last["run_dir"].map(order)
+    keep = last.sort_values(["steps", "order"], ascending=[False, True]).groupby(keys).head(1)["run_dir"]
     df = df[df["run_dir"].isin(set(keep))]
     if judge:
         df = _label_cells_apart(df, on_skip)

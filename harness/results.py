@@ -61,17 +61,9 @@ _FILE_MODE = 0o666 & ~_read_umask()
 
 
 def open_nofollow(path: Path, mode: str = "a", **kwargs: Any):
-    """open() that refuses a symbolic link at `path` (ELOOP) instead of writing to its target."""
-
-    def opener(p: str, flags: int) -> int:
-        try:
-            return os.open(p, flags | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
-        except OSError as e:
-            if e.errno == errno.ELOOP:
-                raise UnsafeFile(errno.ELOOP, "is a symbolic link; refusing to follow it", p) from None
-            raise
-
-    return open(path, mode, opener=opener, **kwargs)
+    """open() that refuses a symbolic link at `path` (ELOOP) instead of writing to its target, and
+    anything but a regular file (a FIFO planted as run.log would block the run): `open_regular`."""
+    return open_regular(path, mode, **kwargs)
 
 
 def open_regular(path: Path, mode: str = "r", **kwargs: Any):

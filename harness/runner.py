@@ -174,12 +174,18 @@ class _Notes(list):
         super().__init__()
         self.echo = echo
         self.run_dir: Path | None = None
+        self.streams = sys.stdout, sys.stderr  # the terminal's, before the run sends its output to run.log
 
     def say(self, *texts: str) -> None:
         for text in texts:
             self.append(text)
             if self.echo is not None:
-                self.echo(text)
+                inner = sys.stdout, sys.stderr
+                sys.stdout, sys.stderr = self.streams
+                try:
+                    self.echo(text)
+                finally:
+                    sys.stdout, sys.stderr = inner
         if self.run_dir is not None and texts:
             with contextlib.suppress(OSError):  # a note never fails the run
                 results.write_status(self.run_dir, "running", notes=list(self))

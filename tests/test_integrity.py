@@ -36,12 +36,16 @@ def _quiet(_: str) -> None:
     pass
 
 
+class Blocked(BaseException):
+    """Not an OSError (TimeoutError is one), so no handler of the code under test swallows it."""
+
+
 @contextlib.contextmanager
 def _deadline(seconds: int):
     """Fail instead of hanging (a FIFO's open() blocks; SIGALRM interrupts it)."""
 
     def expired(signum, frame):
-        raise TimeoutError(f"still blocked after {seconds} s")
+        raise Blocked(f"still blocked after {seconds} s")
 
     old = signal.signal(signal.SIGALRM, expired)
     signal.alarm(seconds)
@@ -140,7 +144,7 @@ def test_a_run_reached_through_a_link_is_refused_and_nothing_is_written(tmp_path
 # --- FIFOs -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["status.json", "config.json", "eval.csv", "checkpoint.pt"])
+@pytest.mark.parametrize("name", ["status.json", "config.json", "eval.csv", "checkpoint.pt", "run.log"])
 def test_a_fifo_planted_as_a_run_file_is_never_opened(tmp_path, name):
     """Bug: open() of a FIFO blocks until a writer comes: `status`, `run` and `compare` hung."""
     spec = _spec()
@@ -159,7 +163,7 @@ def test_a_fifo_planted_as_a_run_file_is_never_opened(tmp_path, name):
             results.read_bytes(run_dir / name)
         outcome = executor.run_grid([spec], tmp_path, backend="serial", echo=_quiet)
     state = results.read_status(run_dir)["state"]
-    if name == "eval.csv":  # refused with its reason; the FIFO stays as it was
+    if name in ("eval.csv", "run.log"):  # refused with its reason; the FIFO stays as it was
         assert state == "failed" and "not a regular file" in results.read_status(run_dir)["error"]
         assert outcome["failed"] == [spec.run_name]
     else:  # status and checkpoint: set aside; config: rewritten by the run

@@ -148,6 +148,12 @@ def test_sac_critic_step(monkeypatch, bug):
     caught(test_sac.test_critic_step_regresses_on_the_soft_td_target_of_the_target_qs)
 
 
+def test_sac_temperature_gradient_of_the_wrong_sign(monkeypatch):
+    plant(monkeypatch, sac.SAC, "_actor_step", "self.log_alpha * (entropy - self.target_entropy)",
+          "self.log_alpha * (self.target_entropy - entropy)")
+    caught(test_sac.test_temperature_moves_toward_target_entropy, -10.0, -1)
+
+
 def test_sac_polyak_weights_swapped(monkeypatch):
     plant(monkeypatch, sac.SAC, "_update", "self._tracked_params, s.tau)", "self._tracked_params, 1 - s.tau)")
     caught(test_sac.test_targets_are_polyak_averages_of_the_updated_qs)

@@ -115,13 +115,17 @@ def test_squashed_density_integrates_to_one_in_1d():
 # ------------------------------------------------------------------ temperature
 @pytest.mark.parametrize("target_entropy, direction", [(-10.0, -1), (10.0, +1)])
 def test_temperature_moves_toward_target_entropy(target_entropy, direction):
+    """Planted bugs that fail it: the temperature's gradient of the wrong sign; a temperature step
+    skipped on some updates; its learning rate not the policy's 3e-4."""
     # The squashed policy on 2-D actions has entropy <= log(2^2) = 1.39 < 10 and >> -10 at init.
     agent = _agent(target_entropy=target_entropy)
     agent.learn(SMALL["learning_starts"] - 1)
     before = agent.log_alpha.item()
     agent.learn(20)
+    assert agent.updates == 20
     change = agent.log_alpha.item() - before
-    assert direction * change > 10 * 3e-4  # Adam moves ~lr per step in a consistent direction
+    # A gradient of one sign: each of Adam's first steps is lr (bias-corrected m / sqrt(v) = 1).
+    assert change == pytest.approx(direction * 20 * 3e-4, rel=0.01)
 
 
 # ------------------------------------------------------------------ save / restore

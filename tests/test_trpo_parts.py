@@ -127,13 +127,18 @@ def _kl_between(policy, old_policy, obs_n):
 
 
 def test_accepted_step_respects_trust_region_and_improves_surrogate():
+    """The full step (no backtracking) lands near the trust region's edge: KL 0.0093 of 0.01 (the
+    damping keeps it inside). Planted bugs that fail it: a quarter of the KL limit (KL ~0.0023); a
+    step past the edge (KL > 1.5 max_kl accepted)."""
     policy, obs_n, actions, adv = _random_batch()
     old = copy.deepcopy(policy)
     config = TRPOSettings(max_kl=0.01)
     d = policy_step(policy, obs_n, actions, adv, config)
-    assert d["step_accepted"] == 1.0
+    assert d["step_accepted"] == 1.0 and d["backtracks"] == 0.0
     kl = _kl_between(policy, old, obs_n)
-    assert 0 < kl <= 1.5 * config.max_kl
+    assert 0.8 * config.max_kl < kl <= config.max_kl
+    # the surrogate's gain is what its linear model promised, to first order
+    assert d["surrogate_improvement"] == pytest.approx(d["expected_improvement"], rel=0.1)
     assert kl == pytest.approx(d["kl"], rel=1e-4)
     assert d["surrogate_improvement"] >= 0
     assert not torch.equal(flat_params(policy_params(policy)), flat_params(policy_params(old)))
