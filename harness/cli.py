@@ -235,10 +235,15 @@ def parse_duration(text: str, option: str) -> float:
 
 
 def _check_grid_options(workers, threads, device, eval_episodes, backend, address, dashboard, preset,
-                        stall_timeout) -> None:
+                        stall_timeout, tensorboard) -> None:
     from harness import executor
 
     parse_duration(stall_timeout, "--stall-timeout")
+    if tensorboard:
+        from harness.tensorboard import missing
+
+        if missing():
+            fail(missing())
     if workers <= 0:
         fail(f"--workers must be positive, got {workers}")
     if threads <= 0:
@@ -397,7 +402,7 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
 
 
 _GRID_CHECKED = ("workers", "threads", "device", "eval_episodes", "backend", "address", "dashboard", "preset",
-                 "stall_timeout")
+                 "stall_timeout", "tensorboard")
 
 
 def _terminate(signum, frame) -> None:
@@ -521,7 +526,7 @@ def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dott
 
     outputs = [folder / f"{name}{suffix}" for suffix in (".png", ".pdf")]
     outputs += [folder / f"{name}_aggregate{suffix}" for suffix in (".png", ".pdf")]
-    outputs += [folder / "claims.md"] + [folder / f for f in compare.OUTPUT_FILES]
+    outputs += [folder / "claims.md", folder / "runs.csv"] + [folder / f for f in compare.OUTPUT_FILES]
     _refuse_unsafe_outputs(outputs)
     title = figures.title(spec, steps, n_seeds, task_names)
     try:
@@ -530,7 +535,7 @@ def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dott
     except analysis.NoResults as e:
         fail(str(e))
     column = analysis.MODES[mode]
-    dotted = None
+    dotted, ref = None, None
     if dotted_runs:
         try:
             ref = analysis.load_evals([d for d in [folder / figures.DOTTED_DIR] if d.is_dir()] + sources, warn,
@@ -541,9 +546,26 @@ def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dott
             warn(f"no runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
     names = {figures.data_label(c): figures.curve_label(c) for c in spec.curves}
     try:
+        folder.mkdir(parents=True, exist_ok=True)
+        _write_runs_used(folder / "runs.csv", df, ref if dotted else None)
         _draw_outputs(spec, name, folder, df, names, dotted, steps, task_names, title, band, mode, column)
     except OSError as e:
         _output_failed(e)
+
+
+def _write_runs_used(path: Path, curves, dotted) -> None:
+    """runs.csv: every run the figure drew, where it lies, its result hash, state and steps."""
+    import pandas as pd
+
+    frames = [(curves, "curve")] + ([(dotted, "dotted line")] if dotted is not None else [])
+    rows = pd.concat([df.groupby("run_dir", sort=False).agg(
+        task=("task", "first"), algo=("algo", "first"), variant=("variant", "first"), seed=("seed", "first"),
+        hash=("hash", "first"), state=("state", "first"), steps=("steps", "max")).reset_index().assign(role=role)
+        for df, role in frames], ignore_index=True)
+    with results.atomic_file(path, newline="") as f:
+        rows[["role", "task", "algo", "variant", "seed", "hash", "state", "steps", "run_dir"]].sort_values(
+            ["role", "task", "algo", "seed"]).to_csv(f, index=False)
+    click.echo(f"wrote {path}: the {len(rows)} runs drawn")
 
 
 def _draw_outputs(spec, name, folder, df, names, dotted, steps, task_names, title, band, mode, column) -> None:

@@ -23,7 +23,7 @@ import test_sac
 import test_sac_v1
 import test_slbo
 import test_trpo_parts
-from algos import dynamics, sac
+from algos import dynamics, sac, trpo
 from algos.common import gae, trpo_step
 from harness import analysis, results, runner
 
@@ -69,6 +69,12 @@ def test_resume_that_compares_row_counts_only(tmp_path, monkeypatch):
 def test_sac_restore_that_restarts_the_episode(monkeypatch, module):
     plant(monkeypatch, sac.SAC, "load_state_dict", 'self.obs = state["obs"].numpy()', "self.obs = self.env.reset()[0]")
     caught(module.test_state_dict_round_trip_continues_identically)
+
+
+def test_trpo_restore_that_leaves_the_collection_rng_alone(monkeypatch):
+    plant(monkeypatch, trpo.TRPO, "load_state_dict", 'self.collect_rng.bit_generator.state = state["collect_rng"]',
+          "pass")
+    caught(test_trpo_parts.test_trpo_state_dict_round_trip_continues_identically)
 
 
 # --- the evaluation --------------------------------------------------------------------------

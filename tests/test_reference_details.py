@@ -180,9 +180,10 @@ def test_imagined_restarts_are_fresh_distinct_draws_of_the_reset_distribution():
     # ... from the task's reset distribution: the same draws as resets of a fresh env seeded alike.
     reference = FreshResets(task.make_env(), seed=0)
     np.testing.assert_array_equal(starts, reference(len(starts)))
-    # qpos = init + 0.01 N(0, 1), qvel = 0.1 N(0, 1): the reset distribution's spread
+    # qpos = init + 0.01 N(0, 1), qvel = 0.1 N(0, 1): the reset distribution's spread (74 starts x 6
+    # velocities: the sample std is 0.1 within 0.004; planted bug that fails it: qvel 0.05 or 0.15 N)
     qvel = starts[:, 6:12]
-    assert 0.05 < qvel.std() < 0.2
+    assert qvel.std() == pytest.approx(0.1, abs=0.015)
 
 
 def test_fresh_resets_resume_exactly():

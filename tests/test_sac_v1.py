@@ -72,6 +72,8 @@ def test_critic_step_regresses_on_those_targets():
 
 # ------------------------------------------------------------------ fixed temperature, targets
 def test_temperature_stays_fixed_and_v_target_tracks_v():
+    """Planted bugs that fail it: a temperature that moves; V' not updated, or its polyak weights
+    swapped (V' = 0.005 V'_before + 0.995 V)."""
     agent = _agent()
     agent.learn(300)
     assert agent.log_alpha.item() == 0.0 and not agent.log_alpha.requires_grad
@@ -79,6 +81,11 @@ def test_temperature_stays_fixed_and_v_target_tracks_v():
     fresh = _agent()
     moved = lambda m, m0: sum((p - q).abs().sum().item() for p, q in zip(m.parameters(), m0.parameters()))  # noqa: E731
     assert 0 < moved(agent.v_target, fresh.v_target) < moved(agent.v, fresh.v)
+    # ... by exactly tau = 0.005 of the updated V per update
+    before = [p.detach().clone() for p in agent.v_target.parameters()]
+    agent.learn(1)
+    for target, v, old in zip(agent.v_target.parameters(), agent.v.parameters(), before):
+        torch.testing.assert_close(target, 0.995 * old + 0.005 * v, rtol=1e-5, atol=1e-7)
 
 
 def test_reward_scale_per_task_and_explicit():
