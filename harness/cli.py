@@ -295,6 +295,23 @@ def _confirm_cost(todo: list, resumed: dict[str, int], workers: int, yes: bool, 
         fail("not started (pass --yes to start without asking)")
 
 
+def _preset_budget(preset: str | None, opts: dict, **given: str | None) -> tuple:
+    """A preset's own budget and evaluation (tiny: seconds a run) where the command line left
+    those options at their defaults; `given`: the command's values of steps and eval_every.
+    Sets opts["eval_episodes"] likewise; returns the given values, in order, possibly replaced."""
+    if preset is None:
+        return tuple(given.values())
+    ctx = click.get_current_context()
+    own = algos.preset_run(preset)
+
+    def default(name: str) -> bool:
+        return ctx.get_parameter_source(name) in (None, click.core.ParameterSource.DEFAULT)
+
+    if "eval_episodes" in own and default("eval_episodes"):
+        opts["eval_episodes"] = own["eval_episodes"]
+    return tuple(str(own[k]) if k in own and (v is None or default(k)) else v for k, v in given.items())
+
+
 def _plan_marks(specs: list, out_path: Path) -> tuple[list, list, list, dict[str, str], dict[str, int]]:
     """(to run, finished, conflicting, {run name: what the dry run says}, {run name: samples done})."""
     from harness import executor
@@ -332,7 +349,7 @@ def _run_groups(groups: list[tuple[list, Path]], opts: dict, force: bool = False
         terminated = isinstance(e, executor.Terminated)
         click.echo(f"{'terminated' if terminated else 'interrupted'}; rerun the same command to resume", err=True)
         sys.exit(143 if terminated else 130)
-    except executor.DaskUnavailable as e:
+    except (executor.DaskUnavailable, executor.UnsafeRunDir) as e:
         fail(str(e))
     except OSError as e:
         _stop_on_disk_full(e)
@@ -357,6 +374,7 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
     """Run a grid of algorithms × tasks × seeds (× swept settings); finished runs are skipped."""
     _check_grid_options(**{k: opts[k] for k in _GRID_CHECKED})
     preset = opts["preset"]
+    steps, eval_every = _preset_budget(preset, opts, steps=steps, eval_every=eval_every)
     notes: list[str] = []
     algo_names = _unique(_csv_list(algo_text), "--algos", notes)
     env_names = _unique(_csv_list(env_text), "--envs", notes)
@@ -466,6 +484,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
     if name not in figures.FIGURES:
         fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
     spec = figures.FIGURES[name]
+    budget, eval_every = _preset_budget(opts["preset"], opts, steps=budget, eval_every=eval_every)
     try:
         steps = parse_count(budget, "--budget") if budget else spec.budget
         n_seeds = seeds if seeds is not None else spec.seeds
@@ -476,7 +495,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         if unknown:
             fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
         every = parse_count(eval_every, "--eval-every") if eval_every else max(min(10_000, steps // 20), 1)
-        curve_runs, dotted_runs = figures.runs_for(spec, steps, list(range(n_seeds)), every, opts["eval_episodes"],
+        curve_runs, dotted_runs, names = figures.runs_for(spec, steps, list(range(n_seeds)), every, opts["eval_episodes"],
                                                    task_names, opts["device"], opts["threads"], opts["preset"])
     except GridError as e:
         fail(str(e))
@@ -516,10 +535,10 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         failed = _run_groups(groups, opts)
         if failed:
             click.echo(f"{len(failed)} run(s) failed; the figure shows the others", err=True)
-    _draw_figure(spec, name, folder, sources, curve_runs, dotted_runs, steps, n_seeds, task_names, band, mode)
+    _draw_figure(spec, name, folder, sources, curve_runs, dotted_runs, names, steps, n_seeds, task_names, band, mode)
 
 
-def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dotted_runs, steps: int,
+def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dotted_runs, names: dict[str, str], steps: int,
                  n_seeds: int, task_names: tuple[str, ...], band: str, mode: str) -> None:
     """The figure, its aggregate figure, compare tables and claims, from exactly the runs it asked for."""
     from harness import analysis, claims, compare, figures, identity, plots
@@ -544,7 +563,6 @@ def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dott
             dotted = final.groupby("task")[column].mean().to_dict()
         except analysis.NoResults:
             warn(f"no runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
-    names = {figures.data_label(c): figures.curve_label(c) for c in spec.curves}
     try:
         folder.mkdir(parents=True, exist_ok=True)
         _write_runs_used(folder / "runs.csv", df, ref if dotted else None)
@@ -591,8 +609,11 @@ def _draw_outputs(spec, name, folder, df, names, dotted, steps, task_names, titl
                             mode, "trpo", None)
     for p in compare.write(tables, folder):
         click.echo(f"wrote {p}")
-    if {"slbo", "slbo-mse", "trpo"} <= set(names):
-        table, overall = claims.judge(df, column, steps, dotted, order)
+    algos_drawn = [c.algo for c in spec.curves]
+    if {"slbo", "slbo-mse", "trpo"} <= set(algos_drawn) and len(set(algos_drawn)) == len(algos_drawn):
+        # one curve per algorithm (Figure 1's): the claims name algorithms
+        by_algo = df[df["label"].isin(names)].assign(label=lambda d: d["algo"])
+        table, overall = claims.judge(by_algo, column, steps, dotted, order)
         path = folder / "claims.md"
         with results.atomic_file(path) as f:
             f.write(claims.markdown(table, overall, f"From the runs of `{title}` ({mode} evaluation)."))

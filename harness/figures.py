@@ -10,6 +10,7 @@ import dataclasses
 from typing import Any
 
 import algos
+from harness.analysis import label
 from harness.grid import RunSpec, build_grid
 from harness.tasks import PAPER_TASKS
 
@@ -86,9 +87,10 @@ FIGURES["demo"] = FigureSpec(
 
 def runs_for(spec: FigureSpec, budget: int, seeds: list[int], eval_every: int, eval_episodes: int,
              tasks: tuple[str, ...] | None = None, device: str = "cpu", threads: int = 1,
-             preset: str | None = None) -> tuple[list[RunSpec], list[RunSpec]]:
-    """(the curves' runs, the dotted line's runs) of a possibly scaled-down figure. `preset` (e.g.
-    tiny) sets every curve's algorithm's settings where the curve does not set them itself."""
+             preset: str | None = None) -> tuple[list[RunSpec], list[RunSpec], dict[str, str]]:
+    """(the curves' runs, the dotted line's runs, {the label the curves' runs carry: the curve's
+    legend}) of a possibly scaled-down figure. `preset` (e.g. tiny) sets every curve's algorithm's
+    settings where the curve does not set them itself."""
     tasks = tasks or spec.tasks
     curve_runs = []
 
@@ -102,13 +104,16 @@ def runs_for(spec: FigureSpec, budget: int, seeds: list[int], eval_every: int, e
         return build_grid([curve.algo], list(tasks), list(seeds), steps, overrides, every, eval_episodes,
                           device, threads, preset=preset or curve.preset or None, named=shown if preset else None)
 
+    labels = {}
     for curve in spec.curves:
-        curve_runs += grid(curve, budget, eval_every)
+        runs = grid(curve, budget, eval_every)
+        labels[label(runs[0].algo, runs[0].short_variant)] = curve_label(curve)
+        curve_runs += runs
     dotted_runs = []
     if spec.dotted:
         steps = budget * spec.dotted_factor
         dotted_runs = grid(spec.dotted, steps, min(eval_every * spec.dotted_factor, steps))
-    return curve_runs, dotted_runs
+    return curve_runs, dotted_runs, labels
 
 
 DOTTED_DIR = "dotted"  # below the figure's folder: the dotted line's runs (e.g. TRPO after 8x the samples)

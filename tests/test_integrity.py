@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import os
 import signal
 import subprocess
@@ -205,8 +204,8 @@ PLUGINS = {
     ("no_such_plugin", "HARNESS_PLUGINS names 'no_such_plugin', which is not an importable module"),
     ("plugin_algos, ,no_such.sub", "HARNESS_PLUGINS names 'no_such.sub', which is not an importable module"),
     ("raising", "plugin 'raising' (HARNESS_PLUGINS) raised on import: RuntimeError: broken plugin"),
-    ("taking_slbo", "plugin 'taking_slbo' (HARNESS_PLUGINS): algorithm 'slbo' is already registered (algos.slbo.SLBO); taking_slbo.X may replace it only "
-                    "with register(..., override=True)"),
+    ("taking_slbo", ("plugin 'taking_slbo' (HARNESS_PLUGINS): algorithm 'slbo' is already registered "
+                     "(algos.slbo.SLBO); taking_slbo.X may replace it only with register(..., override=True)")),
     ("plugin_algos,", None),  # a trailing comma is nothing to import
     ("replacing_random", None),  # asked for explicitly
 ])
@@ -237,7 +236,7 @@ def test_a_missing_plugin_is_one_line_from_the_installed_command(tmp_path):
     """Bug: the plugins were imported when harness.cli was, so no handler could catch it."""
     env = {**os.environ, "HARNESS_PLUGINS": "no_such_plugin"}
     r = subprocess.run([sys.executable, "-m", "harness.cli", "status", str(tmp_path)], capture_output=True,
-                       text=True, env=env, timeout=120)
+                       text=True, env=env, timeout=120, check=False)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "no_such_plugin" in r.stderr, r.stderr
 
 
