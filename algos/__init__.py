@@ -37,8 +37,12 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # the toy point task has no SAC-paper reward scale; 5 as for the MuJoCo tasks
         "sac-v1": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32], "reward_scale": 5.0,
                    "log_every": 250},
-        **{name: {"samples_per_stage": 500, "n_inner": 1, "n_model": 5, "n_policy": 2, "imagined_rollouts": 4,
-                  "imagined_horizon": 50, "model_hidden": [32, 32]} for name in ("slbo", "slbo-mse", "mb-trpo")},
+        # each model-based variant keeps its shape: SLBO alternates model and policy steps several
+        # times a stage, MB-TRPO fits the model once, then takes many policy steps
+        **{name: {"samples_per_stage": 500, "n_inner": 2, "n_model": 5, "n_policy": 2, "imagined_rollouts": 4,
+                  "imagined_horizon": 50, "model_hidden": [32, 32]} for name in ("slbo", "slbo-mse")},
+        "mb-trpo": {"samples_per_stage": 500, "n_inner": 1, "n_model": 10, "n_policy": 4, "imagined_rollouts": 4,
+                    "imagined_horizon": 50, "model_hidden": [32, 32]},
     },
     "demo": {
         "slbo": {"n_inner": 2, "n_policy": 10, "samples_per_stage": 2000},

@@ -11,36 +11,25 @@ from algos import conformance
 ALGORITHMS = [n for n in algos.names() if algos.REGISTRY[n][0] != "plugin_algos"]
 
 
-# The checks build each algorithm with its "tiny" preset, whose SLBO entry (n_inner 1, n_model 5,
-# n_policy 2) overwrites the three settings that make mb-trpo (one inner iteration of many model
-# and policy steps; slbo: many short ones): under it mb-trpo's cases would repeat slbo's. Here the
-# SLBO family keeps its shape at the same total work: slbo 2 x (5 model, 2 policy), mb-trpo 1 x (10, 4).
-SHAPES = {"slbo": {"n_inner": 2, "n_model": 5, "n_policy": 2}, "slbo-mse": {"n_inner": 2, "n_model": 5, "n_policy": 2},
-          "mb-trpo": {"n_inner": 1, "n_model": 10, "n_policy": 4}}
-
-
-@pytest.fixture
-def variant_shapes(monkeypatch):
-    tiny = {name: dict(values) for name, values in algos.PRESETS["tiny"].items()}
-    for name, shape in SHAPES.items():
-        tiny[name] = {**tiny.get(name, {}), **shape}
-    monkeypatch.setitem(algos.PRESETS, "tiny", tiny)
+# The checks build each algorithm with its "tiny" preset, in which the SLBO family keeps its shape
+# at the same total work: slbo 2 x (5 model, 2 policy steps), mb-trpo 1 x (10, 4).
+SHAPES = {"slbo": (2, 5, 2, "l2"), "slbo-mse": (2, 5, 2, "squared"), "mb-trpo": (1, 10, 4, "l2")}
 
 
 @pytest.mark.parametrize("check", list(conformance.CHECKS))
 @pytest.mark.parametrize("name", ALGORITHMS)
-def test_algorithm_conforms(name, check, variant_shapes):
+def test_algorithm_conforms(name, check):
     conformance.CHECKS[check](name, "point", conformance.default_budget(name))
 
 
-def test_each_variant_is_checked_as_itself(variant_shapes):
+def test_each_variant_is_checked_as_itself():
     """The SLBO family's checks run three different algorithms, not one three times. Planted bug
-    that fails it: the preset's SLBO entry overwriting what makes mb-trpo (as `tiny` does alone)."""
+    that fails it: the preset's SLBO entry overwriting what makes mb-trpo (n_inner 1 for all)."""
     built = {}
     for name in SHAPES:
         settings = conformance._build(name, "point", 0, conformance.default_budget(name)).settings
         built[name] = (settings.n_inner, settings.n_model, settings.n_policy, settings.model_loss)
-    assert built == {"slbo": (2, 5, 2, "l2"), "slbo-mse": (2, 5, 2, "squared"), "mb-trpo": (1, 10, 4, "l2")}
+    assert built == SHAPES
 
 
 def test_a_broken_algorithm_is_reported(monkeypatch):

@@ -111,10 +111,10 @@ def test_compare_flags_and_skips_a_damaged_finished_run(tmp_path, damage):
     _two_seeds(tmp_path)
     path = tmp_path / "point/random/seed1/eval.csv"
     path.write_bytes(DAMAGE[damage](path.read_bytes()))
-    r = _cli("compare", str(tmp_path))
+    r = _cli("compare", str(tmp_path), "--out", str(tmp_path / "cmp"))
     assert r.exit_code == 0, r.output
     assert "left out" in r.output and "seed1" in r.output and "changed since the run finished" in r.output
-    returns = (tmp_path / "compare_returns.csv").read_text().splitlines()
+    returns = (tmp_path / "cmp" / "compare_returns.csv").read_text().splitlines()
     assert returns[1].split(",")[3] == "1"  # one seed left, and it is seed 0's value
     status = json.loads((tmp_path / "point/random/seed1/status.json").read_text())
     assert status["state"] == "finished"  # nothing rewritten
@@ -127,7 +127,7 @@ def test_status_plot_collect_flag_a_damaged_finished_run(tmp_path):
     assert shown.exit_code == 0 and "damaged" in shown.output
     plot = _cli("plot", str(tmp_path), "--out", str(tmp_path / "curves"))
     assert plot.exit_code == 0 and "left out" in plot.output, plot.output
-    collected = _cli("collect", str(tmp_path))
+    collected = _cli("collect", str(tmp_path), "--output", str(tmp_path / "e.csv"))
     assert collected.exit_code == 0 and "left out" in collected.output and "from 1 runs" in collected.output
 
 

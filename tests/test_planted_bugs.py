@@ -15,7 +15,6 @@ import sys
 import textwrap
 
 import pytest
-
 import test_analysis
 import test_faults_data
 import test_harness
@@ -23,6 +22,7 @@ import test_sac
 import test_sac_v1
 import test_slbo
 import test_trpo_parts
+
 from algos import dynamics, sac, trpo
 from algos.common import gae, trpo_step
 from harness import analysis, results, runner
@@ -36,7 +36,7 @@ def plant(monkeypatch, owner, name: str, old: str, new: str) -> None:
     assert source.count(old) == 1, f"{name} no longer holds {old.strip()!r}: plant this bug in today's code"
     module = sys.modules[original.__module__]
     scope: dict = {}
-    exec(compile(source.replace(old, new), f"<{name} with a planted bug>", "exec"), vars(module), scope)
+    exec(compile(source.replace(old, new), f"<{name} with a planted bug>", "exec"), vars(module), scope)  # noqa: S102
     planted = scope[name]
     if inspect.isclass(owner):
         monkeypatch.setattr(owner, name, planted)
@@ -100,8 +100,8 @@ def test_bootstrap(monkeypatch, bug):
                              "return float(stats.min()), float(stats.max())"),
         "level ignored": ("alpha = (1 - level) / 2 * 100", "alpha = 2.5"),
         "pooled resampling": ("sample = [s[rng.integers(len(s), size=len(s))] for s in scores_by_task]",
-                              "pool = np.concatenate(scores_by_task); sample = [pool[rng.integers(len(pool), "
-                              "size=len(pool))]]"),
+                              ("pool = np.concatenate(scores_by_task); "
+                               "sample = [pool[rng.integers(len(pool), size=len(pool))]]")),
     }[bug]
     plant(monkeypatch, analysis, "stratified_bootstrap_ci", old, new)
     caught(test_analysis.test_iqm_and_bootstrap_by_hand)

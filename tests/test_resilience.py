@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -14,7 +13,6 @@ from pathlib import Path
 import pytest
 
 import algos
-
 
 
 def _cli(*args: str) -> list[str]:
@@ -67,8 +65,8 @@ main()
 
 @pytest.mark.parametrize("algo", [a for a in ("slbo", "trpo", "sac") if _importable(a)])
 def test_killed_run_resumes_to_the_same_csv(tmp_path, algo):
-    """Planted bugs that fail it: a resume that starts over (the log says so); one that keeps the
-    row written after the checkpoint (1425 twice); one that restarts the episode in progress."""
+    """Planted bugs that fail it: a resume that keeps the row written after the checkpoint (1425
+    twice); one that starts over (the log says so)."""
     # Evaluations (and checkpoints) every 475 samples fall mid-episode (the horizon is 50).
     args = ["run", "--algos", algo, "--envs", "point", "--steps", "2850", "--eval-every", "475",
             "--eval-episodes", "2", "--executor", "serial", *_small(algo)]
@@ -135,13 +133,14 @@ def test_dask_backend_runs_the_toy_grid_on_a_local_cluster(tmp_path):
 
 
 def test_ctrl_c_marks_runs_interrupted_and_the_rerun_resumes(tmp_path):
-    args = _cli("run", "--algos", "trpo", "--envs", "point", "--seeds", "2", "--steps", "400k", "--eval-every", "5k",
+    """Planted bugs that fail it: Ctrl-C leaving the runs "running"; a rerun that starts over."""
+    args = _cli("run", "--algos", "trpo", "--envs", "point", "--seeds", "2", "--steps", "100k", "--eval-every", "5k",
                 "--eval-episodes", "2", "--workers", "2", "--out", str(tmp_path))
     # A test run started in the background (`make test &`) inherits an ignored SIGINT, as POSIX
     # shells give background jobs; the harness must see the default disposition, as in a terminal.
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    # Ctrl-C once both runs have a checkpoint (a 400k run takes minutes: the window is wide); never
+    # Ctrl-C once both runs have a checkpoint (5k of a 100k run: the window is wide); never
     # without them, or the test would check an interrupt that came before anything was saved.
     deadline = time.time() + 120
     while time.time() < deadline and len(list(tmp_path.glob("point/trpo/seed*/checkpoint.pt"))) < 2:

@@ -15,7 +15,7 @@ from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy
 from algos.dataset import OUNoise, TransitionDataset
 from algos.dynamics import DynamicsModel, ModelTrainer, criterion_of
-from algos.imagination import FreshResets, imagine, resampled
+from algos.imagination import imagine, resampled
 from harness.tasks import get_task
 
 

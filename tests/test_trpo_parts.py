@@ -16,8 +16,16 @@ from algos.common.gae import gae_advantages
 from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy
 from algos.common.trpo_step import (
-    TRPOSettings, TransitionBatch, backtracking_line_search, conjugate_gradient, flat_params,
-    make_fisher_vector_product, mean_kl, policy_params, policy_step, trpo_update,
+    TransitionBatch,
+    TRPOSettings,
+    backtracking_line_search,
+    conjugate_gradient,
+    flat_params,
+    make_fisher_vector_product,
+    mean_kl,
+    policy_params,
+    policy_step,
+    trpo_update,
 )
 from algos.common.value import ValueFitter, ValueFunction
 from algos.trpo import TRPO, ModelFreeTRPOSettings
