@@ -3,15 +3,15 @@
 Every implementation learns on our rllab-style task (`harness.tasks.get_task(TASK).make_env()`,
 horizon 500) and is evaluated at the same sample counts by the harness's own `evaluate`
 (harness/runner.py: the same separately seeded episodes for everyone, once with sampled actions
-and once with the mean action). Settings are the ones the issue names for both: policy 2 x 32,
+and once with the mean action). Settings are the same for both: policy 2 x 32,
 Q 2 x 256, batch 256, lr 3e-4, tau 0.005, gamma 0.99, 5,000 uniform random steps, 1M buffer, one
 gradient step per env step, automatic temperature (target entropy -dim(A)) for `sac` and `sb3`.
 `sac-v1` is the paper's SAC (fixed temperature as a reward scale, value network).
 
 Implementations: any registered algorithm name of ours (`sac`, `sac-v1`), optionally with setting
 overrides after `@` joined by `+` (`sac@policy_activation=relu+update_order=simultaneous`, for
-ablations), and `sb3` (stable-baselines3's SAC; `pip install -e '.[bench]'`). The second peer of the issue (another
-library's SAC) is not installed: the bench extra has stable-baselines3 only.
+ablations), and `sb3` (stable-baselines3's SAC; `pip install -e '.[bench]'`). No other
+library's SAC is compared: the bench extra has stable-baselines3 only.
 
 Each run is one spawned process with one torch thread; `--workers` of them run at a time. A
 finished run leaves `runs/<task>_<impl>_seed<N>.csv` under `--out` and is skipped when the command

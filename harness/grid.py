@@ -54,8 +54,8 @@ def parse_count(text: str, what: str = "value") -> int:
 # adding a setting whose default keeps the old behaviour needs no bump. Runs made before the
 # version existed hash their full settings without it, so they never match a current request:
 # `harness run` reports them as finished with other settings (`--force` sets them aside).
-#   2: session 4 — the reference's SLBO details and rllab's torques (issue 13), the paper's SAC
-#      policy and update order (issue 14); the hash covers only non-default settings.
+#   2: the reference's SLBO details and rllab's torques, the paper's SAC policy and update order
+#      (the commits are in CHANGELOG.md); the hash covers only non-default settings.
 SETTINGS_SCHEMA = 2
 
 
@@ -307,7 +307,7 @@ def build_grid(
 # Seconds per real sample of one run of a grid that fills the development machine (2 runs on its
 # 2 cores), evaluation included, per (1 + obs_dim / 100) of the task: for the cost estimates
 # `harness run` and `harness figure` print before starting, and for scheduling the longest runs
-# first. From the runs' eval.csv wall times (results/curated/tasks17 and headline1m, sessions 6-9):
+# first. From the eval.csv wall times of the curated 100k and 1M runs (results/curated/):
 # SLBO 101-115 s a stage of 10k on halfcheetah and walker2d (obs 24), 130-160 s on humanoid (39)
 # and ant (44); SAC (sac-v1) 1.1-1.3e-2 s a sample on walker2d, 1.4-1.8e-2 on humanoid and ant;
 # TRPO 2e-4 on walker2d, 3-5e-4 on humanoid and ant. Alone on an idle core, runs take 0.7-0.8x

@@ -263,7 +263,8 @@ def test_a_figure_on_a_task_outside_its_own(tmp_path, drawn):
     (["plot", "{root}", "--out", "{file}/curves"], "is a file, not a directory"),
 ])
 def test_bad_compare_plot_collect_input_is_one_line(synthetic, tmp_path, args, message):
-    """Issue #15, item 8: tracebacks before."""
+    """Bad input to compare, plot or collect is one `harness: error:` line, not a traceback, and
+    leaves the results as they were."""
     (tmp_path / "afile").write_text("x")
     before = sorted(p for p in synthetic.rglob("*"))
     r = CliRunner().invoke(main, [a.format(root=synthetic, file=tmp_path / "afile") for a in args])

@@ -1,4 +1,4 @@
-"""Issue #15, items 1-5: damaged files and a full disk lose nothing and change nothing silently.
+"""Damaged files and a full disk lose nothing and change nothing silently.
 
 In-process (serial backend, the toy task), so each test takes seconds."""
 

@@ -1,4 +1,4 @@
-"""Issue #15, item 7: on a shared results directory, a planted symbolic link never makes a run
+"""On a shared results directory, a planted symbolic link never makes a run
 write to the file it points to."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue #15, items 6 and 9: no process outlives the driver; Dask listens only where asked."""
+"""No process outlives the driver; Dask listens only where asked."""
 
 from __future__ import annotations
 

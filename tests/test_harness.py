@@ -141,7 +141,8 @@ BAD_INPUTS = [
     (["--algos", "needs-reward-fn", "--envs", "cheetah-run"], "needs a reward function"),
     (["--algos", "slbo", "--envs", "walker-walk"], "slbo cannot run on walker-walk: it needs a reward function"),
     (["--algos", "slbo", "--envs", "point", "--set", "slbo.model_loss=huber"], "model_loss must be l2, squared or l1"),
-    # Issue #15, item 8: tracebacks before, or accepted and failing only in a worker.
+    # Not-a-number, infinite, out-of-range and malformed values: refused here in one line, not
+    # accepted and failing later in a worker, nor a traceback.
     (["--algos", "random", "--envs", "point", "--steps", "nan"], "--steps 'nan' is not a finite number"),
     (["--algos", "random", "--envs", "point", "--steps", "inf"], "--steps 'inf' is not a finite number"),
     (["--algos", "random", "--envs", "point", "--steps", "1k", "--eval-every", "nan"], "--eval-every 'nan' is not a finite"),

@@ -272,7 +272,7 @@ def test_humanoid_is_rllabs_simple_humanoid():
 
 def test_humanoid_stays_finite_under_extreme_actions():
     # gymnasium's full humanoid at rllab's dt 0.01 RK4 reached joint speeds of 100-10^7 rad/s under
-    # this drive (2 of these 40 episodes; seen in a learning run, issue 17). 100 rad/s is far beyond
+    # this drive (2 of these 40 episodes; a learning run diverged so). 100 rad/s is far beyond
     # anything a limb can do (rllab's hopper calls |state| >= 100 unhealthy too).
     env = get_task("humanoid").make_env().unwrapped
     rng = np.random.default_rng(1)
