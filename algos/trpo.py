@@ -88,8 +88,7 @@ class TRPO(Algorithm):
 
     @classmethod
     def result_version(cls, task: str) -> int:
-        """2: the reference's batch columns (session 8); the same results as 1 on tasks that never
-        terminate early."""
+        """2: the reference's batch columns; the same results as 1 on tasks that never terminate early."""
         return 1 if task in _NEVER_TERMINATE else 2
 
     def __init__(self, task: Task, settings: ModelFreeTRPOSettings, seed: int, device: str = "cpu") -> None:
@@ -295,20 +294,16 @@ class TRPO(Algorithm):
         self._first_reset_seed = state["first_reset_seed"]
         partial = state["partial_batch"]
         self._n = int(partial["obs"].shape[0])
-        if "column_left" in state:
-            self._column_left = int(state["column_left"])
-        elif self.settings.batch_layout == "columns":  # a checkpoint of version 1 (halfcheetah, swimmer)
-            column = self.settings.samples_per_update // self.settings.n_envs
-            self._column_left = -self._n % column
+        self._column_left = int(state["column_left"])
         for key, value in partial.items():
             self._buf[key][: self._n] = value.numpy()
         self._obs = None if state["obs"] is None else state["obs"].numpy()
         self._episode_return, self._episode_length = float(state["episode_return"]), int(state["episode_length"])
         self._finished_returns = list(state["finished_returns"])
         self._finished_lengths = list(state["finished_lengths"])
-        self._stage_collect_left = int(state.get("stage_collect_left", 0))
-        self._stage_updates_left = int(state.get("stage_updates_left", 0))
-        self._stage_obs = list(state["stage_obs"].numpy()) if "stage_obs" in state else []
+        self._stage_collect_left = int(state["stage_collect_left"])
+        self._stage_updates_left = int(state["stage_updates_left"])
+        self._stage_obs = list(state["stage_obs"].numpy())
         if self.settings.normaliser_update == "stage":
             c = state["stage_collection"]
             self.noise_rng.bit_generator.state = c["noise_rng"]

@@ -91,7 +91,8 @@ def _run_dirs(d: Path) -> list[Path]:
 
 
 def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None = None,
-               judge: Callable[[Path], object] | None = None, want: set[str] | None = None) -> pd.DataFrame:
+               judge: Callable[[Path], object] | None = None, want: set[str] | None = None,
+               elsewhere: set[str] | None = None) -> pd.DataFrame:
     """Every evaluation row below `dirs`, one tidy frame, with `label`, `run_dir`, `state`, `hash`
     and `cell` columns. `on_skip` hears every run left out or marked, by name, and why.
 
@@ -101,7 +102,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     with no usable record of what they were are left out. The same run (its result hash) found in
     several directories is kept once: the copy that reached the most steps (the first directory's on a tie). `want`: only runs of
     these result hashes (a figure's); the others are left out, named where they would have
-    shared a curve. Runs that have not finished are kept up to where they stopped, and named."""
+    shared a curve, but for those in `elsewhere` (asked for by another read). Runs that have not finished are kept up to where they stopped, and named."""
     frames, unfinished, other_hash = [], [], []
     for d in map(Path, dirs):
         if not d.is_dir():
@@ -114,7 +115,8 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
                 _say(on_skip, f"left out {run_dir}: {ident.why}")
                 continue
             if want is not None and getattr(ident, "hash", None) not in want:
-                other_hash.append(run_dir)
+                if getattr(ident, "hash", None) not in (elsewhere or ()):  # `elsewhere`: asked for by another read
+                    other_hash.append(run_dir)
                 continue
             if not os.path.lexists(run_dir / results.EVAL_CSV):
                 status, _ = results.load_status(run_dir)

@@ -548,25 +548,39 @@ def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dott
     outputs += [folder / "claims.md", folder / "runs.csv"] + [folder / f for f in compare.OUTPUT_FILES]
     _refuse_unsafe_outputs(outputs)
     title = figures.title(spec, steps, n_seeds, task_names)
-    try:
-        df = analysis.load_evals([d for d in [folder] if d.is_dir()] + sources, warn, identity.judge,
-                                 want={s.result_hash() for s in curve_runs})
+    curve_hashes, dotted_hashes = {s.result_hash() for s in curve_runs}, {s.result_hash() for s in dotted_runs}
+    dirs = [d for d in [folder] if d.is_dir()] + sources
+    try:  # the curves and the dotted line apart: their runs must not be labelled apart from each other
+        df = analysis.load_evals(dirs, warn, identity.judge, want=curve_hashes, elsewhere=dotted_hashes)
     except analysis.NoResults as e:
         fail(str(e))
+    try:
+        ref = analysis.load_evals(dirs, None, identity.judge, want=dotted_hashes) if dotted_hashes else df.iloc[:0]
+    except analysis.NoResults:
+        ref = df.iloc[:0]
     column = analysis.MODES[mode]
-    dotted, ref = None, None
-    if dotted_runs:
-        try:
-            ref = analysis.load_evals([d for d in [folder / figures.DOTTED_DIR] if d.is_dir()] + sources, warn,
-                                      identity.judge, want={s.result_hash() for s in dotted_runs})
-            final = ref.sort_values("steps").groupby("run_dir").tail(1)
-            dotted = final.groupby("task")[column].mean().to_dict()
-        except analysis.NoResults:
-            warn(f"no runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
+    dotted, dotted_label = None, ""
+    if len(ref):
+        final = ref.sort_values("steps").groupby("run_dir").tail(1)
+        budget = dotted_runs[0].budget
+        short = final[final["steps"] < budget]
+        if len(short):  # a run still on its way would put the line where it stopped
+            warn(f"the dotted line leaves out {len(short)} run(s) that have not reached {budget:,}: "
+                 + ", ".join(short["run_dir"]))
+        final = final[final["steps"] >= budget]
+        ref = ref[ref["run_dir"].isin(set(final["run_dir"]))]
+        dotted = final.groupby("task")[column].mean().to_dict() or None
+        if dotted:
+            n = final.groupby("task").size()
+            n_text = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
+            dotted_label = f"{spec.dotted.name}: mean final return of {n_text} run(s)"
+    if dotted_runs and not dotted:
+        warn(f"no finished runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         _write_runs_used(folder / "runs.csv", df, ref if dotted else None)
-        _draw_outputs(spec, name, folder, df, names, dotted, steps, task_names, title, band, mode, column)
+        _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode,
+                      column)
     except OSError as e:
         _output_failed(e)
 
@@ -586,34 +600,36 @@ def _write_runs_used(path: Path, curves, dotted) -> None:
     click.echo(f"wrote {path}: the {len(rows)} runs drawn")
 
 
-def _draw_outputs(spec, name, folder, df, names, dotted, steps, task_names, title, band, mode, column) -> None:
+def _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode,
+                  column) -> None:
     from harness import analysis, claims, compare, figures, plots
 
     order = plots.paper_order(list(task_names))
     curves = [(figures.curve_label(c), c.algo) for c in spec.curves]
-    shown = df[df["label"].isin(names)].assign(label=lambda d: d["label"].map(names))
-    dotted_label = spec.dotted.name if spec.dotted else ""
-    for p in plots.draw(shown, order, curves, title, folder / name, band, mode, dotted, dotted_label):
+    drawn = df[df["label"].isin(names)]
+    for p in plots.draw(drawn.assign(label=lambda d: d["label"].map(names)), order, curves, title, folder / name,
+                        band, mode, dotted, dotted_label):
         click.echo(f"wrote {p}")
-    at = analysis.returns_at(df[df["label"].isin(names)], column, steps)
-    scores = compare.normalised_scores(at, "trpo")
+    algos_drawn = [c.algo for c in spec.curves]
+    if len(set(algos_drawn)) == len(algos_drawn):  # one curve per algorithm (Figure 1's): tables name algorithms
+        drawn = drawn.assign(label=lambda d: d["algo"])
+        legend = {c.algo: figures.curve_label(c) for c in spec.curves}
+    else:
+        legend = names
+    scores = compare.normalised_scores(analysis.returns_at(drawn, column, steps), "trpo")
     if isinstance(scores, str) or not scores:
         warn(f"no aggregate figure: {scores or 'no algorithm has runs on every task'}")
     else:
-        scores = {names[lab]: s for lab, s in scores.items()}
+        scores = {legend[lab]: s for lab, s in scores.items()}
         for p in plots.draw_aggregate(scores, curves, f"{title}\nscores normalised per task: random 0, TRPO 1, "
                                       f"at {steps:,} samples; {mode} evaluation", folder / f"{name}_aggregate"):
             click.echo(f"wrote {p}")
-    reached = int(df["steps"].max())
-    tables = compare.tables(df[df["label"].isin(names)], [b for b in (0, steps // 2, steps) if b <= reached],
-                            mode, "trpo", None)
+    reached = int(drawn["steps"].max())
+    tables = compare.tables(drawn, [b for b in (0, steps // 2, steps) if b <= reached], mode, "trpo", None)
     for p in compare.write(tables, folder):
         click.echo(f"wrote {p}")
-    algos_drawn = [c.algo for c in spec.curves]
-    if {"slbo", "slbo-mse", "trpo"} <= set(algos_drawn) and len(set(algos_drawn)) == len(algos_drawn):
-        # one curve per algorithm (Figure 1's): the claims name algorithms
-        by_algo = df[df["label"].isin(names)].assign(label=lambda d: d["algo"])
-        table, overall = claims.judge(by_algo, column, steps, dotted, order)
+    if {"slbo", "slbo-mse", "trpo"} <= set(algos_drawn) and legend is not names:
+        table, overall = claims.judge(drawn, column, steps, dotted, order)
         path = folder / "claims.md"
         with results.atomic_file(path) as f:
             f.write(claims.markdown(table, overall, f"From the runs of `{title}` ({mode} evaluation)."))

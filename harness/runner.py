@@ -369,65 +369,89 @@ def load_checkpoint(run_dir: Path, result_hash: str) -> tuple[dict[str, Any] | N
 
 
 def _check_checkpoint(ckpt: dict[str, Any]) -> None:
+    """Raises ValueError when a checkpoint lacks one of `CHECKPOINT_KEYS` or holds another type there."""
     for key, types_ in CHECKPOINT_KEYS.items():
-        if key not in ckpt and key.endswith("_csv"):
-            continue  # written before checkpoints kept their CSVs: checked by row count instead
-        if not isinstance(ckpt.get(key), types_) or isinstance(ckpt.get(key), bool):
-            raise ValueError(f"its {key!r} is {type(ckpt.get(key)).__name__}")
+        if key not in ckpt:
+            raise ValueError(f"it has no {key!r}")
+        if not isinstance(ckpt[key], types_) or isinstance(ckpt[key], bool):
+            raise ValueError(f"its {key!r} is {type(ckpt[key]).__name__}")
 
 
 def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], tensorboard: bool = False,
                         keep_checkpoint: bool = False) -> dict[str, Any]:
-    import torch
-
-    import harness
-    from harness import agent as agent_file
-
-    from algos.conformance import weights_only_problem
+    """One run: its config, its algorithm built or resumed, its budget learnt with evaluations, finished."""
     from harness.tasks import get_task
 
     limit_threads(spec.threads)
-    torch.manual_seed(spec.seed)
-    np.random.seed(spec.seed)
+    _seed_globals(spec.seed)
     task = get_task(spec.task)
     cls, settings = spec.settings()
+    _write_config(run_dir, spec, settings)
+    identity = {"algo": spec.algo, "task": spec.task, "seed": spec.seed, "variant": spec.short_variant}
+    evals = results.CsvAppender(run_dir / results.EVAL_CSV, results.EVAL_COLUMNS)
+    diagnostics = results.CsvAppender(run_dir / results.DIAGNOSTICS_CSV, [*identity, "samples"])
+    algo, ckpt = _build_or_resume(spec, run_dir, notes, lambda: cls(task, settings, seed=spec.seed, device=spec.device),
+                                  evals, diagnostics)
+    start = _begin(spec, run_dir, log, notes, algo, ckpt, evals, diagnostics)
+    run = _Training(spec, run_dir, log, task, algo, identity, evals, diagnostics, start)
+    if tensorboard:  # beside the CSVs (which stay the record); a resume hides the steps it redoes
+        from harness.tensorboard import ScalarLog
+
+        run.scalars = ScalarLog(run_dir, purge_step=algo.samples)
+    last = run.train(resumed=bool(ckpt))
+    return run.finish(settings, last, keep_checkpoint)
+
+
+def _seed_globals(seed: int) -> None:
+    """torch's and numpy's global RNGs, seeded with the run's seed before its algorithm is built."""
+    import torch
+
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+
+
+def _write_config(run_dir: Path, spec: RunSpec, settings) -> None:
+    """config.json: the run's spec, settings and result hash, and the code and libraries it ran on."""
+    import harness
+
     results.write_json_atomic(run_dir / results.CONFIG, {
         "spec": spec.to_dict(), "variant": spec.variant, "hash": spec.result_hash(),
         "settings": dataclasses.asdict(settings), "versions": versions(), "code_revision": code_revision(),
         "harness_version": harness.__version__,
     })
-    algo = cls(task, settings, seed=spec.seed, device=spec.device)
-    identity = {"algo": spec.algo, "task": spec.task, "seed": spec.seed, "variant": spec.short_variant}
-    evals = results.CsvAppender(run_dir / results.EVAL_CSV, results.EVAL_COLUMNS)
-    diagnostics = results.CsvAppender(run_dir / results.DIAGNOSTICS_CSV, [*identity, "samples"])
+
+
+def _build_or_resume(spec: RunSpec, run_dir: Path, notes: list[str], build: Callable[[], Any],
+                     evals: results.CsvAppender, diagnostics: results.CsvAppender) -> tuple[Any, dict[str, Any] | None]:
+    """(the algorithm, its checkpoint): restored from the run's checkpoint with its CSVs as they were
+    then, or (checkpoint None) built from its seed when there is no checkpoint it can use."""
+    algo = build()
     ckpt, note = load_checkpoint(run_dir, spec.result_hash())
     if note:
         _say(notes, note)
+    if not ckpt:
+        return algo, None
+    try:
+        _check_checkpoint(ckpt)
+        algo.load_state_dict(ckpt["algo"])
+    except Exception as e:  # noqa: BLE001 - a checkpoint of the wrong structure would fail every retry
+        aside = results.set_aside(run_dir / results.CHECKPOINT)
+        _say(notes, f"checkpoint.pt has the wrong structure ({_first_line(e)}); kept as {aside.name}; "
+                     "the run starts over")
+        # A half-restored algorithm is not trusted: build it again from the same seeds.
+        _seed_globals(spec.seed)
+        return build(), None
+    for appender, key in ((evals, "eval_csv"), (diagnostics, "diagnostics_csv")):
+        restored = appender.restore(ckpt[key])
+        if restored:
+            _say(notes, restored)
+    return algo, ckpt
+
+
+def _begin(spec: RunSpec, run_dir: Path, log, notes: list[str], algo, ckpt: dict[str, Any] | None,
+           evals: results.CsvAppender, diagnostics: results.CsvAppender) -> float:
+    """The run's start time (a resumed run's less its wall time so far); its status and log say where it starts."""
     if ckpt:
-        try:
-            _check_checkpoint(ckpt)
-            algo.load_state_dict(ckpt["algo"])
-        except Exception as e:  # noqa: BLE001 - a checkpoint of the wrong structure would fail every retry
-            aside = results.set_aside(run_dir / results.CHECKPOINT)
-            _say(notes, f"checkpoint.pt has the wrong structure ({_first_line(e)}); kept as {aside.name}; "
-                         "the run starts over")
-            # A half-restored algorithm is not trusted: build it again from the same seeds.
-            torch.manual_seed(spec.seed)
-            np.random.seed(spec.seed)
-            algo = cls(task, settings, seed=spec.seed, device=spec.device)
-            ckpt = None
-    if ckpt:
-        for appender, key in ((evals, "eval"), (diagnostics, "diagnostics")):
-            if f"{key}_csv" in ckpt:
-                restored = appender.restore(ckpt[f"{key}_csv"])
-                if restored:
-                    _say(notes, restored)
-            else:
-                have = len(results.read_csv(appender.path)) if appender.path.exists() else 0
-                if have < ckpt[f"{key}_rows"]:
-                    raise RunFailed(f"{appender.path.name} has {have} rows but its checkpoint wrote "
-                                    f"{ckpt[f'{key}_rows']}; restore the file, or delete checkpoint.pt to start over")
-                appender.keep_first(ckpt[f"{key}_rows"])
         start = time.time() - ckpt["wall_time"]
         results.write_status(run_dir, "running", steps=algo.samples, checkpoint_steps=algo.samples)
         print(f"run {spec.run_name}: resumed from its checkpoint at {algo.samples} samples", file=log)
@@ -439,32 +463,74 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], ten
         print(f"run {spec.run_name}: {spec.algo} on {spec.task}, seed {spec.seed}, {spec.budget} samples", file=log)
     for n in notes:
         print(f"note: {n}", file=log)
-    scalars = None
-    if tensorboard:  # beside the CSVs (which stay the record); a resume hides the steps it redoes
-        from harness.tensorboard import ScalarLog
+    return start
 
-        scalars = ScalarLog(run_dir, purge_step=algo.samples)
 
-    def evaluate_now() -> float:
-        stochastic = evaluate(algo, task, spec.seed, spec.eval_episodes, deterministic=False)
-        deterministic = evaluate(algo, task, spec.seed, spec.eval_episodes, deterministic=True)
+@dataclasses.dataclass
+class _Training:
+    """A run under way: its algorithm on its task, its CSVs, its clock and (optionally) its TensorBoard log."""
+
+    spec: RunSpec
+    run_dir: Path
+    log: Any
+    task: Any
+    algo: Any
+    identity: dict[str, Any]
+    evals: results.CsvAppender
+    diagnostics: results.CsvAppender
+    start: float
+    scalars: Any = None
+    final_agent: dict[str, Any] | None = None  # the agent as the final evaluation finds it
+
+    def train(self, resumed: bool) -> float:
+        """Learn the budget in chunks up to each evaluation; after each, its diagnostics, an evaluation, a checkpoint."""
+        spec, algo = self.spec, self.algo
+        _watch(algo)
+        last = self.evaluate() if not resumed else float("nan")
+        while algo.samples < spec.budget:
+            before = algo.samples
+            chunk = min(spec.eval_every - algo.samples % spec.eval_every, spec.budget - algo.samples)
+            algo.learn(chunk)
+            if algo.samples != before + chunk:
+                raise RunFailed(f"{spec.algo}.learn({chunk}) consumed {algo.samples - before} samples")
+            rows = algo.pop_diagnostics()
+            _check_finite(rows, algo)
+            self.diagnostics.append({**self.identity, **row} for row in rows)
+            if self.scalars:
+                self.scalars.diagnostics(rows)
+            if algo.samples >= spec.budget:  # the agent as the final evaluation finds it (acting RNG included)
+                self.final_agent = algo.agent_state()
+            last = self.evaluate()
+            if algo.samples < spec.budget:
+                self.checkpoint()
+        return last
+
+    def evaluate(self) -> float:
+        """An evaluation with sampled and with mean actions, into eval.csv, the status and the log; the sampled mean."""
+        spec, algo, start = self.spec, self.algo, self.start
+        stochastic = evaluate(algo, self.task, spec.seed, spec.eval_episodes, deterministic=False)
+        deterministic = evaluate(algo, self.task, spec.seed, spec.eval_episodes, deterministic=True)
         if not (np.isfinite(stochastic).all() and np.isfinite(deterministic).all()):
             raise RunFailed(f"evaluation return is not finite at {algo.samples} samples")
-        evals.append([{
-            **identity, "steps": algo.samples, "wall_time": round(time.time() - start, 3),
+        self.evals.append([{
+            **self.identity, "steps": algo.samples, "wall_time": round(time.time() - start, 3),
             "return_mean": stochastic.mean(), "return_std": stochastic.std(),
             "det_return_mean": deterministic.mean(), "det_return_std": deterministic.std(),
             "episodes": spec.eval_episodes,
         }])
-        if scalars:
-            scalars.evaluation(algo.samples, stochastic, deterministic)
-        results.write_status(run_dir, "running", steps=algo.samples, last_return=float(stochastic.mean()),
+        if self.scalars:
+            self.scalars.evaluation(algo.samples, stochastic, deterministic)
+        results.write_status(self.run_dir, "running", steps=algo.samples, last_return=float(stochastic.mean()),
                              last_det_return=float(deterministic.mean()))
         print(f"  {algo.samples:>9d} samples  return {stochastic.mean():9.2f}  "
-              f"(mean action {deterministic.mean():9.2f})  {time.time() - start:7.1f}s", file=log)
+              f"(mean action {deterministic.mean():9.2f})  {time.time() - start:7.1f}s", file=self.log)
         return float(stochastic.mean())
 
-    def checkpoint() -> None:
+    def checkpoint(self) -> None:
+        """checkpoint.pt: the algorithm's whole state and the CSVs so far, refused now if a resume could not use it."""
+        from algos.conformance import weights_only_problem
+
+        spec, algo = self.spec, self.algo
         state = algo.state_dict()
         bad = _non_finite(state)
         if bad:
@@ -473,44 +539,31 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], ten
         if refused:  # it would be written, then refused at the resume (hours later): say it now
             raise RunFailed(f"{spec.algo}.state_dict() {refused}, which torch.load(weights_only=True) refuses: "
                             "the run could never resume from its checkpoint")
-        save_checkpoint(run_dir, {"hash": spec.result_hash(), "algo": state, "eval_rows": evals.rows_written,
-                                  "diagnostics_rows": diagnostics.rows_written, "wall_time": time.time() - start,
-                                  "eval_csv": evals.snapshot(), "diagnostics_csv": diagnostics.snapshot()})
-        results.write_status(run_dir, "running", checkpoint_steps=algo.samples)  # where a resume starts
+        save_checkpoint(self.run_dir, {
+            "hash": spec.result_hash(), "algo": state, "eval_rows": self.evals.rows_written,
+            "diagnostics_rows": self.diagnostics.rows_written, "wall_time": time.time() - self.start,
+            "eval_csv": self.evals.snapshot(), "diagnostics_csv": self.diagnostics.snapshot()})
+        results.write_status(self.run_dir, "running", checkpoint_steps=algo.samples)  # where a resume starts
 
-    final_agent = None
-    _watch(algo)
-    last = evaluate_now() if not ckpt else float("nan")
-    while algo.samples < spec.budget:
-        before = algo.samples
-        chunk = min(spec.eval_every - algo.samples % spec.eval_every, spec.budget - algo.samples)
-        algo.learn(chunk)
-        if algo.samples != before + chunk:
-            raise RunFailed(f"{spec.algo}.learn({chunk}) consumed {algo.samples - before} samples")
-        rows = algo.pop_diagnostics()
-        _check_finite(rows, algo)
-        diagnostics.append({**identity, **row} for row in rows)
-        if scalars:
-            scalars.diagnostics(rows)
-        if algo.samples >= spec.budget:  # the agent as the final evaluation finds it (acting RNG included)
-            final_agent = algo.agent_state()
-        last = evaluate_now()
-        if algo.samples < spec.budget:
-            checkpoint()
-    # A finished run keeps its agent (the acting part: small); the whole checkpoint (SAC's is GBs)
-    # only when asked, for continuing training later.
-    agent_file.save(run_dir, spec, settings, final_agent if final_agent is not None else algo.agent_state(),
-                    algo.samples)
-    if keep_checkpoint:
-        checkpoint()
-    wall = time.time() - start
-    # The checksum lets `status`, `compare`, `plot` and `collect` flag the file if it is damaged later.
-    eval_rows, eval_sha = results.file_digest(evals.path)
-    results.write_status(run_dir, "finished", steps=algo.samples, last_return=last, wall_time=wall,
-                         samples_per_second=algo.samples / wall, eval_rows=eval_rows, eval_sha256=eval_sha)
-    if not keep_checkpoint:
-        (run_dir / results.CHECKPOINT).unlink(missing_ok=True)
-    if scalars:
-        scalars.close()
-    return {"run": spec.run_name, "state": "finished", "last_return": last, "wall_time": wall,
-            "steps": algo.samples}
+    def finish(self, settings, last: float, keep_checkpoint: bool) -> dict[str, Any]:
+        """The finished run: its agent file, its status with eval.csv's checksum, its summary."""
+        from harness import agent as agent_file
+
+        spec, algo, run_dir = self.spec, self.algo, self.run_dir
+        # A finished run keeps its agent (the acting part: small); the whole checkpoint (SAC's is GBs)
+        # only when asked, for continuing training later.
+        agent_file.save(run_dir, spec, settings, self.final_agent if self.final_agent is not None
+                        else algo.agent_state(), algo.samples)
+        if keep_checkpoint:
+            self.checkpoint()
+        wall = time.time() - self.start
+        # The checksum lets `status`, `compare`, `plot` and `collect` flag the file if it is damaged later.
+        eval_rows, eval_sha = results.file_digest(self.evals.path)
+        results.write_status(run_dir, "finished", steps=algo.samples, last_return=last, wall_time=wall,
+                             samples_per_second=algo.samples / wall, eval_rows=eval_rows, eval_sha256=eval_sha)
+        if not keep_checkpoint:
+            (run_dir / results.CHECKPOINT).unlink(missing_ok=True)
+        if self.scalars:
+            self.scalars.close()
+        return {"run": spec.run_name, "state": "finished", "last_return": last, "wall_time": wall,
+                "steps": algo.samples}

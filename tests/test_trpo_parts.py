@@ -440,20 +440,6 @@ def test_bad_batch_layout_is_refused(bad):
         TRPO(get_task("point"), ModelFreeTRPOSettings(**bad), seed=0)
 
 
-def test_a_version_1_checkpoint_on_halfcheetah_resumes_as_the_columns_run():
-    # version 1 (one env running on) and the columns agree on halfcheetah, so its checkpoints
-    # (same result hash) resume under version 2 mid-column as if made by it
-    old = _columns_trpo("halfcheetah", "continuous")
-    old.learn(4475)
-    state = old.state_dict()
-    del state["column_left"]  # a version-1 checkpoint has none
-    resumed, straight = _columns_trpo("halfcheetah", "columns", seed=3), _columns_trpo("halfcheetah", "columns")
-    resumed.load_state_dict(state)
-    resumed.learn(3525)
-    straight.learn(8000)
-    assert torch.equal(_params(resumed), _params(straight))
-
-
 def test_continuous_layout_takes_any_batch_size():
     """250 is no multiple of n_envs (8). Planted bugs that fail it: a batch rounded to whole columns
     or episodes; the samples past the batch dropped instead of starting the next one."""
