@@ -281,3 +281,23 @@ def test_plot_draws_a_dotted_line_from_another_folder(tmp_path):
     r = invoke("plot", str(tmp_path / "r"), "--out", str(tmp_path / "c"), "--dotted", str(tmp_path / "long"))
     assert r.exit_code == 0, r.output
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_the_dotted_line_is_drawn_from_finished_runs_only(tmp_path):
+    """Planted bug: an 800k run still at 400k putting TRPO-after-8x where it stopped (999 here)."""
+    root = tmp_path / "r"
+    for seed in range(2):  # the figure's protocol at 10k: every 500, 10 episodes; the dotted line's: 80k, every 4k
+        write_run(root, "swimmer", "slbo", seed, [0, 5000, 10000], [0, 50, 100], eval_every=500, eval_episodes=10)
+    write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 100, 200], eval_every=4000,
+              eval_episodes=10)
+    write_run(root / "dotted", "swimmer", "trpo", 1, [0, 40000], [0, 999], budget=80000, eval_every=4000,
+              eval_episodes=10)
+    (root / "dotted/swimmer/trpo/seed1/status.json").write_text(json.dumps({"state": "interrupted"}))
+    r = invoke("figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k", "--seeds", "2",
+               "--out", str(tmp_path / "figs"), "--from", str(root))
+    assert r.exit_code == 0, r.output
+    assert "the dotted line leaves out 1 run(s) that have not reached 80,000" in r.output
+    claims_md = (tmp_path / "figs/figure1/claims.md").read_text()
+    assert "TRPO at 80,000 200; ratio 0.50" in claims_md
+    used = pd.read_csv(tmp_path / "figs/figure1/runs.csv")
+    assert sorted(used["role"]) == ["curve", "curve", "dotted line"]
