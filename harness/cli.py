@@ -441,25 +441,6 @@ def _stop_on_disk_full(e: OSError) -> typing.NoReturn:
     sys.exit(1)
 
 
-def _finished_runs(dirs: list[Path]) -> dict[str, Path]:
-    """result hash -> run directory, for every finished run below `dirs` whose eval.csv is intact
-    (the first found, in the order given)."""
-    from harness import identity
-
-    index: dict[str, Path] = {}
-    for d in dirs:
-        for run_dir in results.find_runs(d):
-            if ".replaced-" in run_dir.name:
-                continue
-            status, problem = results.load_status(run_dir)
-            if problem or not status or status.get("state") != "finished" or results.eval_problem(run_dir, status):
-                continue
-            ident = identity.judge(run_dir)
-            if ident.kind == "current" and status.get("hash") == ident.hash:
-                index.setdefault(ident.hash, run_dir)
-    return index
-
-
 @main.command("figure")
 @click.argument("name")
 @click.option("--budget", default=None, help="Scale the budget down (e.g. 100k); the title says so.")
@@ -478,7 +459,7 @@ def _finished_runs(dirs: list[Path]) -> dict[str, Path]:
 def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, mode, draw_only, **opts) -> None:
     """Run the missing runs of a paper figure (`harness run` with the figure's grid), then draw it:
     OUT/NAME/NAME.png and .pdf, the aggregate figure, the compare tables and, for figure1, claims.md."""
-    from harness import figures
+    from harness import analysis, assemble, figures
 
     _check_grid_options(**{k: opts[k] for k in _GRID_CHECKED})
     if name not in figures.FIGURES:
@@ -506,7 +487,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         sources.append(Path(d))
     folder = _writable_dir(out, "--out") / name
     dotted_dir = folder / figures.DOTTED_DIR
-    reuse = _finished_runs(sources) if sources else {}
+    reuse = assemble.finished_runs(sources) if sources else {}
     groups = [([s for s in group if s.result_hash() not in reuse], sub)
               for group, sub in ((curve_runs, folder), (dotted_runs, dotted_dir))]
     total = len(curve_runs) + len(dotted_runs)
@@ -535,107 +516,14 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         failed = _run_groups(groups, opts)
         if failed:
             click.echo(f"{len(failed)} run(s) failed; the figure shows the others", err=True)
-    _draw_figure(spec, name, folder, sources, curve_runs, dotted_runs, names, steps, n_seeds, task_names, band, mode)
-
-
-def _draw_figure(spec, name, folder: Path, sources: list[Path], curve_runs, dotted_runs, names: dict[str, str], steps: int,
-                 n_seeds: int, task_names: tuple[str, ...], band: str, mode: str) -> None:
-    """The figure, its aggregate figure, compare tables and claims, from exactly the runs it asked for."""
-    from harness import analysis, claims, compare, figures, identity, plots
-
-    outputs = [folder / f"{name}{suffix}" for suffix in (".png", ".pdf")]
-    outputs += [folder / f"{name}_aggregate{suffix}" for suffix in (".png", ".pdf")]
-    outputs += [folder / "claims.md", folder / "runs.csv"] + [folder / f for f in compare.OUTPUT_FILES]
-    _refuse_unsafe_outputs(outputs)
-    title = figures.title(spec, steps, n_seeds, task_names)
-    curve_hashes, dotted_hashes = {s.result_hash() for s in curve_runs}, {s.result_hash() for s in dotted_runs}
-    dirs = [d for d in [folder] if d.is_dir()] + sources
-    try:  # the curves and the dotted line apart: their runs must not be labelled apart from each other
-        df = analysis.load_evals(dirs, warn, identity.judge, want=curve_hashes, elsewhere=dotted_hashes)
+    _refuse_unsafe_outputs([folder / f.format(name=name) for f in assemble.OUTPUTS])
+    try:
+        assemble.draw(spec, name, folder, sources, curve_runs, dotted_runs, names, steps, n_seeds, task_names, band,
+                      mode, warn, click.echo)
     except analysis.NoResults as e:
         fail(str(e))
-    try:
-        ref = analysis.load_evals(dirs, None, identity.judge, want=dotted_hashes) if dotted_hashes else df.iloc[:0]
-    except analysis.NoResults:
-        ref = df.iloc[:0]
-    column = analysis.MODES[mode]
-    dotted, dotted_label = None, ""
-    if len(ref):
-        final = ref.sort_values("steps").groupby("run_dir").tail(1)
-        budget = dotted_runs[0].budget
-        short = final[final["steps"] < budget]
-        if len(short):  # a run still on its way would put the line where it stopped
-            warn(f"the dotted line leaves out {len(short)} run(s) that have not reached {budget:,}: "
-                 + ", ".join(short["run_dir"]))
-        final = final[final["steps"] >= budget]
-        ref = ref[ref["run_dir"].isin(set(final["run_dir"]))]
-        dotted = final.groupby("task")[column].mean().to_dict() or None
-        if dotted:
-            n = final.groupby("task").size()
-            n_text = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
-            dotted_label = f"{spec.dotted.name}: mean final return of {n_text} run(s)"
-    if dotted_runs and not dotted:
-        warn(f"no finished runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        _write_runs_used(folder / "runs.csv", df, ref if dotted else None)
-        _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode,
-                      column)
     except OSError as e:
         _output_failed(e)
-
-
-def _write_runs_used(path: Path, curves, dotted) -> None:
-    """runs.csv: every run the figure drew, where it lies, its result hash, state and steps."""
-    import pandas as pd
-
-    frames = [(curves, "curve")] + ([(dotted, "dotted line")] if dotted is not None else [])
-    rows = pd.concat([df.groupby("run_dir", sort=False).agg(
-        task=("task", "first"), algo=("algo", "first"), variant=("variant", "first"), seed=("seed", "first"),
-        hash=("hash", "first"), state=("state", "first"), steps=("steps", "max")).reset_index().assign(role=role)
-        for df, role in frames], ignore_index=True)
-    with results.atomic_file(path, newline="") as f:
-        rows[["role", "task", "algo", "variant", "seed", "hash", "state", "steps", "run_dir"]].sort_values(
-            ["role", "task", "algo", "seed"]).to_csv(f, index=False)
-    click.echo(f"wrote {path}: the {len(rows)} runs drawn")
-
-
-def _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode,
-                  column) -> None:
-    from harness import analysis, claims, compare, figures, plots
-
-    order = plots.paper_order(list(task_names))
-    curves = [(figures.curve_label(c), c.algo) for c in spec.curves]
-    drawn = df[df["label"].isin(names)]
-    for p in plots.draw(drawn.assign(label=lambda d: d["label"].map(names)), order, curves, title, folder / name,
-                        band, mode, dotted, dotted_label):
-        click.echo(f"wrote {p}")
-    algos_drawn = [c.algo for c in spec.curves]
-    if len(set(algos_drawn)) == len(algos_drawn):  # one curve per algorithm (Figure 1's): tables name algorithms
-        drawn = drawn.assign(label=lambda d: d["algo"])
-        legend = {c.algo: figures.curve_label(c) for c in spec.curves}
-    else:
-        legend = names
-    scores = compare.normalised_scores(analysis.returns_at(drawn, column, steps), "trpo")
-    if isinstance(scores, str) or not scores:
-        warn(f"no aggregate figure: {scores or 'no algorithm has runs on every task'}")
-    else:
-        scores = {legend[lab]: s for lab, s in scores.items()}
-        for p in plots.draw_aggregate(scores, curves, f"{title}\nscores normalised per task: random 0, TRPO 1, "
-                                      f"at {steps:,} samples; {mode} evaluation", folder / f"{name}_aggregate"):
-            click.echo(f"wrote {p}")
-    reached = int(drawn["steps"].max())
-    tables = compare.tables(drawn, [b for b in (0, steps // 2, steps) if b <= reached], mode, "trpo", None)
-    for p in compare.write(tables, folder):
-        click.echo(f"wrote {p}")
-    if {"slbo", "slbo-mse", "trpo"} <= set(algos_drawn) and legend is not names:
-        table, overall = claims.judge(drawn, column, steps, dotted, order)
-        path = folder / "claims.md"
-        with results.atomic_file(path) as f:
-            f.write(claims.markdown(table, overall, f"From the runs of `{title}` ({mode} evaluation)."))
-        click.echo(f"wrote {path}")
-        for claim, verdict in overall.items():
-            click.echo(f"claim {claim}: {verdict}")
 
 
 def _refuse_unsafe_outputs(paths: list[Path]) -> None:

@@ -1,0 +1,120 @@
+"""A paper figure assembled from exactly the runs it asks for: the finished runs it can reuse
+from other directories (by result hash), then the figure, its aggregate figure, the compare
+tables, the claims and `runs.csv` (every run drawn, where it lies)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import pandas as pd
+
+from harness import analysis, claims, compare, figures, identity, plots, results
+
+OUTPUTS = ("{name}.png", "{name}.pdf", "{name}_aggregate.png", "{name}_aggregate.pdf", "claims.md", "runs.csv",
+           *compare.OUTPUT_FILES)
+
+
+def finished_runs(dirs: list[Path]) -> dict[str, Path]:
+    """result hash -> run directory, for every finished run below `dirs` whose eval.csv is intact
+    (the first found, in the order given)."""
+    index: dict[str, Path] = {}
+    for d in dirs:
+        for run_dir in results.find_runs(d):
+            if ".replaced-" in run_dir.name:
+                continue
+            status, problem = results.load_status(run_dir)
+            if problem or not status or status.get("state") != "finished" or results.eval_problem(run_dir, status):
+                continue
+            ident = identity.judge(run_dir)
+            if ident.kind == "current" and status.get("hash") == ident.hash:
+                index.setdefault(ident.hash, run_dir)
+    return index
+
+
+def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, dotted_runs: list,
+         names: dict[str, str], steps: int, n_seeds: int, task_names: tuple[str, ...], band: str, mode: str,
+         warn: Callable[[str], None], echo: Callable[[str], None]) -> None:
+    """The figure, its aggregate figure, compare tables, claims and runs.csv in `folder`, from exactly
+    the runs it asks for (in `folder` or below `sources`). Raises analysis.NoResults when none is
+    there; OSError when an output cannot be written (no partial file is left)."""
+    title = figures.title(spec, steps, n_seeds, task_names)
+    curve_hashes, dotted_hashes = {s.result_hash() for s in curve_runs}, {s.result_hash() for s in dotted_runs}
+    dirs = [d for d in [folder] if d.is_dir()] + sources
+    # the curves and the dotted line apart: their runs must not be labelled apart from each other
+    df = analysis.load_evals(dirs, warn, identity.judge, want=curve_hashes, elsewhere=dotted_hashes)
+    try:
+        ref = analysis.load_evals(dirs, None, identity.judge, want=dotted_hashes) if dotted_hashes else df.iloc[:0]
+    except analysis.NoResults:
+        ref = df.iloc[:0]
+    column = analysis.MODES[mode]
+    dotted, dotted_label = None, ""
+    if len(ref):
+        final = ref.sort_values("steps").groupby("run_dir").tail(1)
+        budget = dotted_runs[0].budget
+        short = final[final["steps"] < budget]
+        if len(short):  # a run still on its way would put the line where it stopped
+            warn(f"the dotted line leaves out {len(short)} run(s) that have not reached {budget:,}: "
+                 + ", ".join(short["run_dir"]))
+        final = final[final["steps"] >= budget]
+        ref = ref[ref["run_dir"].isin(set(final["run_dir"]))]
+        dotted = final.groupby("task")[column].mean().to_dict() or None
+        if dotted:
+            n = final.groupby("task").size()
+            n_text = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
+            dotted_label = f"{spec.dotted.name}: mean final return of {n_text} run(s)"
+    if dotted_runs and not dotted:
+        warn(f"no finished runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
+    folder.mkdir(parents=True, exist_ok=True)
+    _write_runs_used(folder / "runs.csv", df, ref if dotted else None, echo)
+    _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode, column,
+                  warn, echo)
+
+
+def _write_runs_used(path: Path, curves, dotted, echo: Callable[[str], None]) -> None:
+    """runs.csv: every run the figure drew, where it lies, its result hash, state and steps."""
+    frames = [(curves, "curve")] + ([(dotted, "dotted line")] if dotted is not None else [])
+    rows = pd.concat([df.groupby("run_dir", sort=False).agg(
+        task=("task", "first"), algo=("algo", "first"), variant=("variant", "first"), seed=("seed", "first"),
+        hash=("hash", "first"), state=("state", "first"), steps=("steps", "max")).reset_index().assign(role=role)
+        for df, role in frames], ignore_index=True)
+    with results.atomic_file(path, newline="") as f:
+        rows[["role", "task", "algo", "variant", "seed", "hash", "state", "steps", "run_dir"]].sort_values(
+            ["role", "task", "algo", "seed"]).to_csv(f, index=False)
+    echo(f"wrote {path}: the {len(rows)} runs drawn")
+
+
+def _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode,
+                  column, warn, echo) -> None:
+    order = plots.paper_order(list(task_names))
+    curves = [(figures.curve_label(c), c.algo) for c in spec.curves]
+    drawn = df[df["label"].isin(names)]
+    for p in plots.draw(drawn.assign(label=lambda d: d["label"].map(names)), order, curves, title, folder / name,
+                        band, mode, dotted, dotted_label):
+        echo(f"wrote {p}")
+    algos_drawn = [c.algo for c in spec.curves]
+    if len(set(algos_drawn)) == len(algos_drawn):  # one curve per algorithm (Figure 1's): tables name algorithms
+        drawn = drawn.assign(label=lambda d: d["algo"])
+        legend = {c.algo: figures.curve_label(c) for c in spec.curves}
+    else:
+        legend = names
+    scores = compare.normalised_scores(analysis.returns_at(drawn, column, steps), "trpo")
+    if isinstance(scores, str) or not scores:
+        warn(f"no aggregate figure: {scores or 'no algorithm has runs on every task'}")
+    else:
+        scores = {legend[lab]: s for lab, s in scores.items()}
+        for p in plots.draw_aggregate(scores, curves, f"{title}\nscores normalised per task: random 0, TRPO 1, "
+                                      f"at {steps:,} samples; {mode} evaluation", folder / f"{name}_aggregate"):
+            echo(f"wrote {p}")
+    reached = int(drawn["steps"].max())
+    tables = compare.tables(drawn, [b for b in (0, steps // 2, steps) if b <= reached], mode, "trpo", None)
+    for p in compare.write(tables, folder):
+        echo(f"wrote {p}")
+    if {"slbo", "slbo-mse", "trpo"} <= set(algos_drawn) and legend is not names:
+        table, overall = claims.judge(drawn, column, steps, dotted, order)
+        path = folder / "claims.md"
+        with results.atomic_file(path) as f:
+            f.write(claims.markdown(table, overall, f"From the runs of `{title}` ({mode} evaluation)."))
+        echo(f"wrote {path}")
+        for claim, verdict in overall.items():
+            echo(f"claim {claim}: {verdict}")
