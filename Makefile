@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup test test-slow demo bench figure1 clean
+.PHONY: setup test test-fast test-slow demo bench figure1 clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,11 +18,13 @@ setup: $(STAMP)  ## virtual environment with the package and test extras
 test: $(STAMP)  ## the test suite CI runs (long learning checks skipped)
 	$(BIN)/python -m pytest -m "not slow" -q
 
+test-fast: $(STAMP)  ## the quick tests for the edit-run loop (under a minute; `heavy` and `slow` skipped)
+	$(BIN)/python -m pytest -m "not slow and not heavy" -q
+
 test-slow: $(STAMP)  ## the long learning checks too
 	$(BIN)/python -m pytest -q
 
-# The main job: a small grid on both cores in a few minutes.
-demo: $(STAMP)
+demo: $(STAMP)  ## the demo grid on both cores (about 6 minutes): results/demo/demo.png and the comparison
 	$(BIN)/harness figure demo --workers 2 --eval-every 2k --eval-episodes 5 --yes
 	$(BIN)/harness compare results/demo
 
@@ -32,5 +34,5 @@ figure1: $(STAMP)  ## the paper's Figure 1 (350 runs: a cluster job; see docs/cl
 bench: $(STAMP)  ## benchmark scripts (not tests): env steps/s
 	$(BIN)/python benchmarks/bench_envs.py
 
-clean:
+clean:  ## remove the virtual environment and build leftovers
 	rm -rf $(VENV) *.egg-info .pytest_cache

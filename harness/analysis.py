@@ -78,9 +78,9 @@ SUPERSEDED = " (superseded)"
 UNFINISHED = ("failed", "interrupted", "running", "stopped", "stalled")
 
 
-def _names(dirs: list[str], limit: int = 8) -> str:
-    shown = ", ".join(dirs[:limit])
-    return shown + (f" and {len(dirs) - limit} more" if len(dirs) > limit else "")
+def _names(dirs: list[str]) -> str:
+    """Every one of them: a reader names each run it leaves out or marks."""
+    return ", ".join(dirs)
 
 
 def _run_dirs(d: Path) -> list[Path]:
@@ -103,7 +103,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     several directories is kept once: the copy that reached the most steps (the first directory's on a tie). `want`: only runs of
     these result hashes (a figure's); the others are left out, named where they would have
     shared a curve, but for those in `elsewhere` (asked for by another read). Runs that have not finished are kept up to where they stopped, and named."""
-    frames, unfinished, other_hash = [], [], []
+    frames, unfinished, other_hash, refused = [], [], [], {}
     for d in map(Path, dirs):
         if not d.is_dir():
             raise NoResults(f"{d} is not a directory")
@@ -112,7 +112,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
             ident = judge(run_dir) if judge else None
             kind = getattr(ident, "kind", "current")
             if kind == "refused":
-                _say(on_skip, f"left out {run_dir}: {ident.why}")
+                refused.setdefault(ident.why, []).append(str(run_dir))
                 continue
             if want is not None and getattr(ident, "hash", None) not in want:
                 if getattr(ident, "hash", None) not in (elsewhere or ()):  # `elsewhere`: asked for by another read
@@ -146,6 +146,9 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
             _say(on_skip, f"{len(old)} run(s) below {d} are labelled{SUPERSEDED}: {old[0]['_why'].iat[0]} "
                           f"(e.g. {old[0]['run_dir'].iat[0]})")
         frames += found
+    for why, names in refused.items():
+        _say(on_skip, f"left out {names[0]}: {why}" if len(names) == 1 else
+             f"left out {len(names)} runs: {why}: {_names(names)}")
     if not frames:
         raise NoResults(f"no results in {', '.join(map(str, dirs))} (expected run directories holding "
                         f"{results.EVAL_CSV}{' of the result hashes asked for' if want is not None else ''})")

@@ -77,9 +77,9 @@ def judge(run_dir: Path) -> Identity:
     if why:
         return Identity("superseded", recorded, "s" + _digest({**key, "superseded": why}), _flatten(key), why)
     return Identity("refused", recorded, why=(
-        f"its recorded hash {recorded} is not the {spec.result_hash()} its recorded spec gives today "
-        "(a hash format older than today's; scripts/migrate_results.py brings such runs to today's format "
-        "where their settings are today's)"))
+        "its recorded result hash is not what its recorded spec gives today under any version (a hash format "
+        "older than today's; scripts/migrate_results.py brings such runs to today's format where today's code "
+        "reproduces them)"))
 
 
 def difference(key: tuple[tuple[str, str], ...], base: tuple[tuple[str, str], ...]) -> str:

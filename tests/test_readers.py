@@ -63,7 +63,7 @@ def test_runs_of_an_older_hash_format_are_left_out_by_name(tmp_path):
     (tmp_path / "a/swimmer/trpo/seed2/eval.csv").write_text((tmp_path / "a/swimmer/trpo/seed0/eval.csv").read_text())
     r = invoke("compare", str(tmp_path / "a"), "--out", str(tmp_path / "cmp"))
     assert r.exit_code == 0, r.output
-    assert "left out" in r.output and "seed1: its recorded hash 0123456789abcdef" in r.output
+    assert "seed1: its recorded result hash is not what its recorded spec gives today" in r.output
     assert "seed2: no config.json" in r.output
     returns = pd.read_csv(tmp_path / "cmp" / "compare_returns.csv")
     assert returns["seeds"].tolist() == [1] and returns["mean"].tolist() == [40.0]
