@@ -17,6 +17,9 @@ from harness import agent as agent_file
 from harness import api, executor, results
 from harness.grid import build_grid
 
+# heavy (`make test-fast` skips them): tiny trained agents of every algorithm, loaded in fresh processes.
+pytestmark = pytest.mark.heavy
+
 BUDGET = 500  # one update of every algorithm under the tiny preset (SLBO: one stage of 500)
 # The plugin that fails on purpose runs here without failing.
 EXTRA = {"failing": {"fail_at": [10**9]}}

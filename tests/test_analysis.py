@@ -64,6 +64,7 @@ def _band_at(ax, line, x: float) -> tuple[float, float]:
     return ys[0], ys[-1]
 
 
+@pytest.mark.heavy
 def test_draw_unequal_runs_makes_png_and_pdf(synthetic, tmp_path, monkeypatch):
     """What is drawn, not only that files exist: each panel's mean line over the seeds (SAC's seed
     2 stopped early: its last step is the other two seeds' mean), the band of the kind asked, the
@@ -150,6 +151,7 @@ def test_probability_of_improvement():
     assert analysis.probability_of_improvement(lo, lo) == 0.5
 
 
+@pytest.mark.heavy
 def test_compare_merges_two_directories(synthetic, tmp_path):
     other = tmp_path / "b"
     for seed in range(3):
@@ -211,6 +213,7 @@ def drawn(monkeypatch):
     return figures
 
 
+@pytest.mark.heavy
 def test_plot_draws_the_runs_found(synthetic, tmp_path, drawn):
     """Planted bugs that fail it: --algos ignored (random drawn too); a task's panel left out; the
     curves' means over seeds wrong."""

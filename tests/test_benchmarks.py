@@ -8,6 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+# heavy (`make test-fast` skips them): each test runs a benchmark script.
+pytestmark = pytest.mark.heavy
+
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 

@@ -18,6 +18,7 @@ SHAPES = {"slbo": (2, 5, 2, "l2"), "slbo-mse": (2, 5, 2, "squared"), "mb-trpo": 
 
 @pytest.mark.parametrize("check", list(conformance.CHECKS))
 @pytest.mark.parametrize("name", ALGORITHMS)
+@pytest.mark.heavy
 def test_algorithm_conforms(name, check):
     conformance.CHECKS[check](name, "point", conformance.default_budget(name))
 
@@ -40,6 +41,7 @@ def test_a_broken_algorithm_is_reported(monkeypatch):
     assert "samples =" in results["learn takes exactly n samples"]
 
 
+@pytest.mark.heavy
 def test_harness_check_passes_the_example_plugin_and_fails_a_broken_one(harness_cli):
     # conftest's HARNESS_PLUGINS has examples/reinforce.py (passes) and `failing` (raises after 500 samples)
     r = harness_cli("check", "reinforce")

@@ -19,6 +19,9 @@ from harness import api, executor, video
 from harness.cli import main
 from harness.grid import build_grid
 
+# heavy (`make test-fast` skips them): a shared grid of trained runs, evaluated in subprocesses; videos.
+pytestmark = pytest.mark.heavy
+
 
 def _cli(*args: str):
     """The command in this process (a subprocess costs seconds of imports): (exit code, stdout, stderr)."""

@@ -67,6 +67,7 @@ def reference(tmp_path) -> Path:
 
 
 @pytest.mark.parametrize("damage", ["header only", "row changed"])
+@pytest.mark.heavy
 def test_resume_restores_eval_rows_the_checkpoint_wrote(tmp_path, monkeypatch, reference, damage):
     """Planted bug that fails it: a restore that compares row counts only (`row changed` keeps the
     count and the CRLF line endings, and changes one number)."""
@@ -107,6 +108,7 @@ DAMAGE = {
 
 
 @pytest.mark.parametrize("damage", DAMAGE)
+@pytest.mark.heavy
 def test_compare_flags_and_skips_a_damaged_finished_run(tmp_path, damage):
     _two_seeds(tmp_path)
     path = tmp_path / "point/random/seed1/eval.csv"
@@ -120,6 +122,7 @@ def test_compare_flags_and_skips_a_damaged_finished_run(tmp_path, damage):
     assert status["state"] == "finished"  # nothing rewritten
 
 
+@pytest.mark.heavy
 def test_status_plot_collect_flag_a_damaged_finished_run(tmp_path):
     _two_seeds(tmp_path)
     (tmp_path / "point/random/seed1/eval.csv").write_bytes(bytes(range(256)))
@@ -135,6 +138,7 @@ def test_status_plot_collect_flag_a_damaged_finished_run(tmp_path):
 
 
 @pytest.mark.parametrize("content", [bytes(range(256)), b"[1, 2]", None])
+@pytest.mark.heavy
 def test_damaged_status_is_unknown_and_the_grid_goes_on(tmp_path, content):
     _two_seeds(tmp_path)
     path = tmp_path / "point/random/seed1/status.json"
@@ -183,6 +187,7 @@ def test_checkpoint_refused_by_weights_only_is_reported_on_the_terminal(tmp_path
 # --- 5. a full disk ------------------------------------------------------------------------------
 
 
+@pytest.mark.heavy
 def test_disk_full_fails_the_run_stops_the_grid_and_the_rerun_resumes(tmp_path, monkeypatch, reference):
     """Simulated ENOSPC (the fault-injection script uses a real tmpfs): the 2nd checkpoint write
     fails half-way."""

@@ -15,6 +15,9 @@ from click.testing import CliRunner
 
 from harness.cli import main
 
+# heavy (`make test-fast` skips them): drivers, workers and Dask clusters in subprocesses.
+pytestmark = pytest.mark.heavy
+
 # Long enough (about 2 x 200 s of swimmer steps) that both workers are still busy when the driver dies.
 LONG_GRID = ["run", "--algos", "random", "--envs", "swimmer", "--seeds", "2", "--steps", "1M", "--eval-every", "100k",
              "--eval-episodes", "1", "--workers", "2"]

@@ -26,6 +26,7 @@ def _status(out: Path, run: str) -> dict:
 
 
 @pytest.mark.parametrize("backend", ["process", "serial"])
+@pytest.mark.heavy
 def test_toy_grid_end_to_end(harness_cli, tmp_path, backend):
     r = harness_cli("run", "--algos", "random", *TOY, "--seeds", "2", "--workers", "2", "--executor", backend,
                     "--out", str(tmp_path))
@@ -83,6 +84,7 @@ def test_evaluate_sums_each_episode_to_its_own_end(deterministic):
     assert len(set(np.round(got, 6))) == 4
 
 
+@pytest.mark.heavy
 def test_same_seed_gives_identical_csv_and_resume_skips(harness_cli, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     for out in (a, b):
@@ -95,6 +97,7 @@ def test_same_seed_gives_identical_csv_and_resume_skips(harness_cli, tmp_path):
     assert (a / "point/random/seed0/eval.csv").stat().st_mtime_ns == before
 
 
+@pytest.mark.heavy
 def test_failures_are_isolated(harness_cli, tmp_path):
     r = harness_cli("run", "--algos", "random,failing", *TOY, "--seeds", "1", "--workers", "2",
                     "--set", "failing.failure=raise,exit,nan", "--out", str(tmp_path))
@@ -182,6 +185,7 @@ def test_bad_out_is_one_line_exit_2_and_writes_nothing(tmp_path, where):
     assert sorted(tmp_path.iterdir()) == before and not Path("point").exists()
 
 
+@pytest.mark.heavy
 def test_figure_budget_nan_is_one_line():
     r = CliRunner().invoke(main, ["figure", "demo", "--budget", "nan", "--yes"])
     assert r.exit_code == 2 and r.output.strip() == (

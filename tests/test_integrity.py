@@ -172,6 +172,7 @@ def test_a_fifo_planted_as_a_run_file_is_never_opened(tmp_path, name):
 # --- stalled workers -------------------------------------------------------------------------
 
 
+@pytest.mark.heavy
 def test_a_stopped_worker_is_reported_stalled_and_the_grid_goes_on(tmp_path):
     """Bug: a worker stopped with SIGSTOP (or a learn that hangs) kept its run "running" and the
     grid waited for it forever."""
@@ -232,6 +233,7 @@ def test_a_plugin_that_cannot_load_is_one_line_for_every_command(tmp_path, monke
         assert algos.REGISTRY["random"][0] == "replacing_random"
 
 
+@pytest.mark.heavy
 def test_a_missing_plugin_is_one_line_from_the_installed_command(tmp_path):
     """Bug: the plugins were imported when harness.cli was, so no handler could catch it."""
     env = {**os.environ, "HARNESS_PLUGINS": "no_such_plugin"}
@@ -331,6 +333,7 @@ def test_the_local_dask_cluster_starts_no_more_workers_than_runs(tmp_path, monke
 # --- the tiny preset: seconds a run, "no data" is not divergence -----------------------------
 
 
+@pytest.mark.heavy
 def test_tiny_trpo_on_swimmer_runs_and_no_data_is_not_divergence(tmp_path):
     """Bug: no 500-step episode ends in tiny's 250-step batch; TRPO logged NaN for "no data" and the
     runner failed the run as diverged. The preset also left the budget at 1M."""
@@ -370,6 +373,7 @@ def _first_updates(name: str) -> int:
 
 
 @pytest.mark.parametrize("name, task", _pairs())
+@pytest.mark.heavy
 def test_the_tiny_preset_learns_without_divergence_on_every_pair(name, task):
     """Bug: tiny failed TRPO on swimmer (NaN for "no data"); every registered pair is checked."""
     cls, settings = algos.get(name)

@@ -66,6 +66,7 @@ def test_resume_that_compares_row_counts_only(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("module", [test_sac, test_sac_v1])
+@pytest.mark.heavy
 def test_sac_restore_that_restarts_the_episode(monkeypatch, module):
     plant(monkeypatch, sac.SAC, "load_state_dict", 'self.obs = state["obs"].numpy()', "self.obs = self.env.reset()[0]")
     caught(module.test_state_dict_round_trip_continues_identically)

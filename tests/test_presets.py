@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 import algos
 from harness import figures
 
 
+@pytest.mark.heavy
 def test_tiny_preset_runs_a_grid_in_seconds(tmp_path, harness_cli):
     r = harness_cli("run", "--algos", "slbo,trpo", "--envs", "point", "--steps", "1000", "--eval-every", "500",
                     "--eval-episodes", "2", "--workers", "1", "--preset", "tiny", "--set", "trpo.max_kl=0.02",
@@ -20,6 +23,7 @@ def test_tiny_preset_runs_a_grid_in_seconds(tmp_path, harness_cli):
     assert json.dumps(trpo).count('"samples_per_update": 250') and json.dumps(trpo).count('"max_kl": 0.02')
 
 
+@pytest.mark.heavy
 def test_unknown_preset_is_one_line(tmp_path, harness_cli):
     r = harness_cli("run", "--algos", "trpo", "--envs", "point", "--preset", "huge", "--out", str(tmp_path))
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "valid: tiny, demo" in r.stderr
@@ -31,6 +35,7 @@ def test_the_demo_figure_uses_the_demo_preset():
         assert curves[algo] == {k: tuple(v) if isinstance(v, list) else v for k, v in algos.preset(algo, "demo").items()}
 
 
+@pytest.mark.heavy
 def test_run_names_show_the_preset_and_what_the_user_set(tmp_path, harness_cli):
     r = harness_cli("run", "--algos", "slbo,trpo", "--envs", "point", "--steps", "1000", "--eval-every", "500",
                     "--eval-episodes", "2", "--workers", "1", "--preset", "tiny", "--set", "trpo.max_kl=0.02,0.05",

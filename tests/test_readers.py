@@ -153,6 +153,7 @@ def test_a_full_disk_gives_one_line_and_no_partial_file(tmp_path, monkeypatch):
     assert not list(out.glob(".*tmp"))
 
 
+@pytest.mark.heavy
 def test_a_figure_from_two_directories_never_mixes_hashes(tmp_path):
     """Planted bug: reading every run below --from by its coordinates puts the other-hash runs
     (longer, higher) into the figure's trpo curve."""

@@ -270,6 +270,7 @@ def test_humanoid_is_rllabs_simple_humanoid():
     assert model.ntendon == 0
 
 
+@pytest.mark.heavy
 def test_humanoid_stays_finite_under_extreme_actions():
     # gymnasium's full humanoid at rllab's dt 0.01 RK4 reached joint speeds of 100-10^7 rad/s under
     # this drive (2 of these 40 episodes; a learning run diverged so). 100 rad/s is far beyond

@@ -14,6 +14,9 @@ import pytest
 
 import algos
 
+# heavy (`make test-fast` skips them): real grids killed, resumed and run side by side in subprocesses.
+pytestmark = pytest.mark.heavy
+
 
 def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "harness.cli", *args]

@@ -135,6 +135,7 @@ def _params(agent: SAC) -> list[torch.Tensor]:
     ]
 
 
+@pytest.mark.heavy
 def test_state_dict_round_trip_continues_identically():
     """Resumed against uninterrupted. Planted bug that fails it: a restore that restarts the
     episode in progress (the checkpoint falls 30 steps into a 50-step point episode)."""
@@ -161,6 +162,7 @@ def test_state_dict_round_trip_continues_identically():
     np.testing.assert_array_equal(a.act(np.ones(2), deterministic=False), b.act(np.ones(2), deterministic=False))
 
 
+@pytest.mark.heavy
 def test_same_seed_same_result_and_act_does_not_touch_training_rng():
     a, b = _agent(seed=7), _agent(seed=7)
     a.learn(150)
@@ -345,6 +347,7 @@ def test_settings_refuse_unknown_activation_and_order():
     assert isinstance(_agent().policy.net[1], torch.nn.Tanh)  # the paper's tanh policy by default
 
 
+@pytest.mark.heavy
 def test_random_steps_can_outlast_the_start_of_learning():
     # the SAC authors' warm-up: updates from learning_starts (100) on, uniform actions until random_steps
     for random_steps, first_policy_action in ((150, 150), (None, SMALL["learning_starts"])):

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from algos.sac import SAC, SACSettings
 from harness.runner import evaluate
 from harness.tasks import get_task
+
+# heavy (`make test-fast` skips them): learning checks (tens of seconds).
+pytestmark = pytest.mark.heavy
 
 torch.set_num_threads(1)
 

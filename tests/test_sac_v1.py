@@ -71,6 +71,7 @@ def test_critic_step_regresses_on_those_targets():
 
 
 # ------------------------------------------------------------------ fixed temperature, targets
+@pytest.mark.heavy
 def test_temperature_stays_fixed_and_v_target_tracks_v():
     """Planted bugs that fail it: a temperature that moves; V' not updated, or its polyak weights
     swapped (V' = 0.005 V'_before + 0.995 V)."""
@@ -101,6 +102,7 @@ def test_reward_scale_per_task_and_explicit():
         SACv1Settings(autotune_alpha=True).validate()
 
 
+@pytest.mark.heavy
 def test_state_dict_round_trip_continues_identically():
     """Resumed against uninterrupted. Planted bug that fails it: a restore that restarts the
     episode in progress (the checkpoint falls 30 steps into a 50-step point episode)."""

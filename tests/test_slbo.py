@@ -75,6 +75,7 @@ def test_multi_step_rollout_resets_to_the_real_state_at_an_episode_end():
         torch.testing.assert_close(without, ((e1.pow(2).mean(-1) + e2.pow(2).mean(-1)) / 2).mean())
 
 
+@pytest.mark.heavy
 def test_model_learns_a_linear_system():
     rng = np.random.default_rng(0)
     A = np.array([[0.9, 0.1, 0.0], [0.0, 0.95, 0.1], [-0.1, 0.0, 0.9]], np.float32)
@@ -193,6 +194,7 @@ def test_a_diverging_model_ends_its_rollouts_with_finite_data():
 
 @pytest.mark.parametrize("task_name", ["halfcheetah", "hopper"])
 @pytest.mark.parametrize("blow_up", [False, True])
+@pytest.mark.heavy
 def test_looking_for_ends_in_blocks_gives_the_per_step_result(task_name, blow_up):
     # Imagined steps run in blocks, each looked at once for terminations and non-finite
     # predictions; a block with an end is redone from the step after it. Looking after every step
@@ -248,6 +250,7 @@ def _small(settings, **kw):
                                model_hidden=[64, 64], total_samples=1000, **kw)
 
 
+@pytest.mark.heavy
 def test_state_dict_round_trip_continues_identically():
     cls, settings = algos.get("slbo")
     task = get_task("point")
@@ -261,6 +264,7 @@ def test_state_dict_round_trip_continues_identically():
     np.testing.assert_array_equal(a.act(obs, True), b.act(obs, True))
 
 
+@pytest.mark.heavy
 def test_one_learn_call_over_several_stages_equals_one_call_per_stage():
     # (A bug once ran only the first stage of a learn() call longer than a stage, e.g. with
     # `--eval-every` above the stage size.)
@@ -279,6 +283,7 @@ def test_one_learn_call_over_several_stages_equals_one_call_per_stage():
     np.testing.assert_array_equal(a.act(obs, True), b.act(obs, True))
 
 
+@pytest.mark.heavy
 def test_slbo_learns_point():
     """Planted bugs that fail it: random play (-40); a policy at its first stage's level (seed 0: -19)."""
     cls, settings = algos.get("slbo")

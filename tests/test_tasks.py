@@ -59,6 +59,7 @@ def _random_transitions(name: str, n: int, seed: int = 0):
 
 
 @pytest.mark.parametrize("name", WITH_REWARD_FN)
+@pytest.mark.heavy
 def test_batched_reward_and_termination_match_env_step(name):
     task = get_task(name)
     batch, reward, terminated = _random_transitions(name, 2000)

@@ -9,6 +9,9 @@ from algos.trpo import TRPO, ModelFreeTRPOSettings
 from harness.runner import evaluate
 from harness.tasks import get_task
 
+# heavy (`make test-fast` skips them): learning checks (tens of seconds).
+pytestmark = pytest.mark.heavy
+
 torch.set_num_threads(1)
 
 

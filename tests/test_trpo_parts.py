@@ -406,6 +406,7 @@ def test_columns_start_from_resets_and_end_in_time_outs():
     assert row["episodes"] == int(buf["terminals"][:4000].sum())
 
 
+@pytest.mark.heavy
 def test_columns_and_continuous_are_the_same_without_early_termination():
     # halfcheetah never terminates: its 500-step episodes fill the columns exactly (results of
     # version 1 stand there, `TRPO.result_version`)
@@ -419,6 +420,7 @@ def test_columns_and_continuous_are_the_same_without_early_termination():
     assert not torch.equal(_params(a2), _params(b2))
 
 
+@pytest.mark.heavy
 def test_columns_checkpoint_mid_column_continues_identically():
     a = _columns_trpo("walker2d", "columns")
     a.learn(1234)
