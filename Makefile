@@ -15,7 +15,8 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)  ## virtual environment with the package and test extras
 
-test: $(STAMP)  ## the test suite CI runs (long learning checks skipped)
+test: $(STAMP)  ## the test suite CI runs: lint, then every test but the long learning checks
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -m "not slow" -q
 
 test-fast: $(STAMP)  ## the quick tests for the edit-run loop (under a minute; `heavy` and `slow` skipped)

@@ -58,7 +58,6 @@ from algos.env_state import get_env_state, set_env_state
 from algos.nets import mlp
 from algos.replay import Batch, ReplayBuffer
 
-
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
 UPDATE_ORDERS = ("critic-then-actor", "simultaneous")
 

@@ -46,7 +46,6 @@ from algos.common.value import ValueFunction, make_value_fitter
 from algos.dataset import OUNoise
 from algos.env_state import get_env_state, set_env_state
 
-
 BATCH_LAYOUTS = ("columns", "continuous")
 NORMALISER_UPDATES = ("batch", "stage")
 # Tasks on which the two layouts make the same batches: no early termination, and episodes (500

@@ -16,7 +16,6 @@ import contextlib
 import dataclasses
 import time
 
-import numpy as np
 import torch
 
 import algos

@@ -100,9 +100,10 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     (the same result key but the seed): runs of one label on one task from cells of other settings
     are labelled apart (`label [what differs]`), superseded ones `label (superseded)`, and runs
     with no usable record of what they were are left out. The same run (its result hash) found in
-    several directories is kept once: the copy that reached the most steps (the first directory's on a tie). `want`: only runs of
-    these result hashes (a figure's); the others are left out, named where they would have
-    shared a curve, but for those in `elsewhere` (asked for by another read). Runs that have not finished are kept up to where they stopped, and named."""
+    several directories is kept once: the copy that reached the most steps (the first directory's
+    on a tie). `want`: only runs of these result hashes (a figure's); the others are left out,
+    named where they would have shared a curve, but for those in `elsewhere` (asked for by another
+    read). Runs that have not finished are kept up to where they stopped, and named."""
     frames, unfinished, other_hash, refused = [], [], [], {}
     for d in map(Path, dirs):
         if not d.is_dir():
@@ -172,7 +173,8 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
         clash = []
         for run_dir in other_hash:
             try:
-                row = pd.read_csv(io.BytesIO(results.read_bytes(run_dir / results.EVAL_CSV)), nrows=1, dtype={"variant": str}, keep_default_na=False)
+                row = pd.read_csv(io.BytesIO(results.read_bytes(run_dir / results.EVAL_CSV)), nrows=1,
+                                  dtype={"variant": str}, keep_default_na=False)
                 if (row["task"].iat[0], label(row["algo"].iat[0], row["variant"].iat[0])) in wanted:
                     clash.append(str(run_dir))
             except (OSError, ValueError, KeyError, IndexError, pd.errors.ParserError):

@@ -152,7 +152,7 @@ def _combine(verdicts: list[str]) -> str:
 
 
 def markdown(table: pd.DataFrame, overall: dict[str, str], header: str) -> str:
-    lines = [f"# The paper's claims, judged from these runs\n", header, "",
+    lines = ["# The paper's claims, judged from these runs\n", header, "",
              "| claim | verdict |", "|---|---|"]
     lines += [f"| {claim} | {verdict} |" for claim, verdict in overall.items()]
     lines += ["", table.to_markdown(index=False), "", __doc__.split("\n\n", 1)[1].strip(), ""]

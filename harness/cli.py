@@ -719,7 +719,8 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
     through the harness's evaluation, printing each return beside the run's eval.csv value."""
     import csv
 
-    from harness import api, video as video_module
+    from harness import api
+    from harness import video as video_module
 
     if episodes is not None and episodes <= 0:
         fail(f"--episodes must be positive, got {episodes}")

@@ -475,7 +475,7 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
         raise ValueError(f"stall_timeout must be positive seconds, got {stall_timeout}")
     for spec in specs:
         unsafe = results.unsafe_run_path(out, spec.run_name)
-        if unsafe and not (spec in plan([spec], out)[1]):  # a finished run is only read
+        if unsafe and spec not in plan([spec], out)[1]:  # a finished run is only read
             raise UnsafeRunDir(f"{unsafe}: a run directory must not lead outside {out}; nothing was run or "
                                "written (remove the link, or use another --out)")
     todo, done, conflicts = plan(specs, out)

@@ -8,7 +8,6 @@ every run interpolated onto a common step grid first; one fixed colour per algor
 from __future__ import annotations
 
 import warnings
-
 from pathlib import Path
 
 import matplotlib

@@ -12,8 +12,8 @@ import contextlib
 import dataclasses
 import errno
 import os
-import shutil
 import platform
+import shutil
 import subprocess
 import sys
 import threading

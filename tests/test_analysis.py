@@ -185,7 +185,8 @@ def test_collect_writes_one_tidy_csv(synthetic, tmp_path, monkeypatch):
     (["compare", "{synthetic}", "--at", "1M"], "was not reached by any run"),
     (["collect", "{empty}"], "no results in"),
     (["plot", "{empty}", "--out", "{empty}/x"], "no results in"),
-    (["plot", "{synthetic}", "--out", "{empty}/x", "--envs", "ant"], "--envs: ant not in the results; found: halfcheetah, swimmer"),
+    (["plot", "{synthetic}", "--out", "{empty}/x", "--envs", "ant"],
+     "--envs: ant not in the results; found: halfcheetah, swimmer"),
     (["figure", "figure2"], "unknown figure 'figure2'; valid: figure1"),
     (["figure", "multistep", "--envs", "cheetah"], "unknown task 'cheetah'; valid: point, swimmer"),
 ])

@@ -11,7 +11,6 @@ import pytest
 import torch
 from torch import nn
 
-import algos
 from algos.common.normaliser import RunningNormaliser
 from algos.common.policy import GaussianPolicy, NumpyActor, TorchActor
 from algos.common.trpo_step import TRPOSettings, policy_params, policy_step

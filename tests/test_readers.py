@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import errno
 import json
-import os
-from pathlib import Path
 
 import numpy as np
 import pandas as pd

@@ -131,7 +131,8 @@ def _random_batch(n=512, obs_dim=5, act_dim=3, seed=0):
 
 def _kl_between(policy, old_policy, obs_n):
     with torch.no_grad():
-        return mean_kl(old_policy.mean_normalised(obs_n), old_policy.log_std, policy.mean_normalised(obs_n), policy.log_std).item()
+        return mean_kl(old_policy.mean_normalised(obs_n), old_policy.log_std, policy.mean_normalised(obs_n),
+                       policy.log_std).item()
 
 
 def test_accepted_step_respects_trust_region_and_improves_surrogate():
@@ -377,7 +378,8 @@ def test_acting_does_not_move_the_learning_stream_and_seed_reproduces():
 
 
 def test_entropy_bonus_switches_off_after_budget_fraction():
-    algo = TRPO(get_task("point"), ModelFreeTRPOSettings(entropy_coef=0.005, total_samples=1000, samples_per_update=100, n_envs=1), seed=0)
+    settings = ModelFreeTRPOSettings(entropy_coef=0.005, total_samples=1000, samples_per_update=100, n_envs=1)
+    algo = TRPO(get_task("point"), settings, seed=0)
     algo.learn(1000)
     coefs = [row["entropy_coef"] for row in algo.pop_diagnostics()]
     assert coefs == [0.005] * 4 + [0.0] * 6  # updates at 100..400 are before 500 = half the budget

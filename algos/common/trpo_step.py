@@ -23,7 +23,7 @@ from torch import nn
 from algos.base import AlgorithmError, Settings, field
 from algos.common import tanh_mlp
 from algos.common.gae import gae_advantages
-from algos.common.policy import EntropyKind, GaussianPolicy
+from algos.common.policy import GaussianPolicy
 from algos.common.value import ValueFitter, ValueFunction
 
 
