@@ -506,8 +506,10 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
             for (_, _, _, marks, _), group, sub in plans:
                 for s in group:
                     click.echo(f"{marks.get(s.run_name, 'run'):<48} {sub / s.run_name}")
-            click.echo(f"executor: {opts['backend']}" + (f" at {opts['address']}" if opts["address"] else "")
-                       + f", {min(opts['workers'], max(len(todo), 1))} worker(s); nothing was run or written")
+            at_once = (f"as many runs at once as the cluster at {opts['address']} has workers (the estimate above "
+                       f"assumes --workers {opts['workers']})" if opts["address"]
+                       else f"{min(opts['workers'], max(len(todo), 1))} worker(s)")
+            click.echo(f"executor: {opts['backend']}, {at_once}; nothing was run or written")
             return
         for (_, _, conflicts, _, _), _, sub in plans:
             if conflicts:

@@ -182,7 +182,8 @@ def test_figure_dry_run_prints_the_plan_and_writes_nothing(tmp_path):
                "--out", str(tmp_path / "res"))
     assert r.exit_code == 0, r.output
     assert "figure1: 350 runs (300 curve runs, 50 for the dotted line)" in r.output
-    assert "executor: dask at tcp://127.0.0.1:1" in r.output and not (tmp_path / "res").exists()
+    assert "executor: dask, as many runs at once as the cluster at tcp://127.0.0.1:1 has workers" in r.output
+    assert not (tmp_path / "res").exists()
 
 
 @pytest.mark.parametrize("args,message", [
