@@ -23,6 +23,6 @@ def test_slbo_learns_swimmer_in_five_stages():
     algo = cls(task, settings, seed=0)
     algo.learn(50_000)  # five stages at the paper's settings
     returns = evaluate(algo, task, seed=0, episodes=10, deterministic=False)
-    # Today's code at 50k (results/curated/session4/faithful/swimmer): SLBO seeds 0-2 at 21, 92, 94,
+    # Today's code at 50k (results/curated/figure1-100k/runs/swimmer): SLBO seeds 0-2 at 21, 92, 94,
     # random play at most +1.0 in all 21 of its evaluations: 10 is half the weakest seed, 10x random's best.
     assert returns.mean() > 10.0, returns.mean()
