@@ -95,8 +95,7 @@ def samples_done(spec: RunSpec, out: Path) -> int:
     status = results.read_status(run_dir)
     if not status or status.get("hash") != spec.result_hash() or not (run_dir / results.CHECKPOINT).exists():
         return 0
-    steps = status.get("checkpoint_steps", status.get("steps"))  # runs before checkpoint_steps: steps
-    return max(steps or 0, 0)
+    return max(status.get("checkpoint_steps") or 0, 0)
 
 
 def begun_with_other_settings(spec: RunSpec, out: Path) -> bool:

@@ -233,10 +233,13 @@ def file_digest(path: Path) -> tuple[int, str]:
 
 
 def eval_problem(run_dir: Path, status: dict[str, Any] | None) -> str | None:
-    """Why a finished run's eval.csv cannot be trusted (it changed since the run finished), or None.
-    Runs finished before checksums were recorded have none to check."""
-    if not status or status.get("state") != "finished" or "eval_sha256" not in status:
+    """Why a finished run's eval.csv cannot be trusted (it changed since the run finished, or its
+    status records no checksum to check it by), or None."""
+    if not status or status.get("state") != "finished":
         return None
+    if "eval_sha256" not in status:
+        return (f"its {STATUS} records no checksum of {EVAL_CSV} (a format older than today's; "
+                "scripts/migrate_results.py --statuses adds it)")
     try:
         rows, digest = file_digest(run_dir / EVAL_CSV)
     except OSError as e:

@@ -25,6 +25,13 @@ hash kept as `migrated_from`); a group without is not copied, and the report say
 SRC is changed. Usage:
 
     python scripts/migrate_results.py SRC [--evidence DIR ...] --out OUT
+
+`--statuses DIR` instead brings the status.json of every finished run below DIR to today's format
+in place: the checksum and row count of its eval.csv as it is now (`eval_sha256`, `eval_rows`,
+which finished runs record since checksums exist; readers check the file against them), and
+`checkpoint_steps` (0 unless recorded). Run it on files known to be intact (committed ones).
+
+    python scripts/migrate_results.py --statuses results/curated
 """
 
 from __future__ import annotations
@@ -84,12 +91,35 @@ def seedless(spec: RunSpec) -> dict:
     return key
 
 
+def migrate_statuses(root: Path) -> int:
+    """Finished runs' status.json with today's fields, in place; returns how many changed."""
+    changed = 0
+    for run_dir in results.find_runs(root):
+        status = json.loads((run_dir / results.STATUS).read_text())
+        if status.get("state") != "finished":
+            continue
+        new = dict(status)
+        if "eval_sha256" not in new:
+            new["eval_rows"], new["eval_sha256"] = results.file_digest(run_dir / results.EVAL_CSV)
+        new.setdefault("checkpoint_steps", 0)
+        if new != status:
+            results.write_json_atomic(run_dir / results.STATUS, new)
+            changed += 1
+    return changed
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("src", type=Path)
+    parser.add_argument("src", type=Path, nargs="?")
     parser.add_argument("--evidence", type=Path, action="append", default=[])
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("--statuses", type=Path, help="bring the finished runs' status.json below this folder to today's format")
     args = parser.parse_args()
+    if args.statuses:
+        print(f"{migrate_statuses(args.statuses)} status.json file(s) brought to today's format below {args.statuses}")
+        return 0
+    if args.src is None or args.out is None:
+        parser.error("SRC and --out are needed (or --statuses DIR)")
 
     reruns = []
     for d in args.evidence:

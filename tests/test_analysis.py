@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from harness import analysis, plots
 from harness.cli import main
-from harness.results import EVAL_COLUMNS
+from harness.results import EVAL_COLUMNS, file_digest
 
 
 def write_run(root: Path, task: str, algo: str, seed: int, steps, returns, variant: str = "",
@@ -37,7 +37,9 @@ def _record(run: Path, algo: str, task: str, seed: int, budget: int, variant: st
                              (kv.split("=") for kv in variant.split(",") if kv)))
     spec = RunSpec(algo, task, seed, max(budget, 1), overrides, eval_every, eval_episodes)
     (run / "config.json").write_text(json.dumps({"spec": spec.to_dict(), "hash": spec.result_hash()}))
-    (run / "status.json").write_text(json.dumps({"state": "finished", "hash": spec.result_hash()}))
+    rows, digest = file_digest(run / "eval.csv")
+    (run / "status.json").write_text(json.dumps({"state": "finished", "hash": spec.result_hash(),
+                                                 "eval_rows": rows, "eval_sha256": digest}))
 
 
 @pytest.fixture
