@@ -104,7 +104,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     on a tie). `want`: only runs of these result hashes (a figure's); the others are left out,
     named where they would have shared a curve, but for those in `elsewhere` (asked for by another
     read). Runs that have not finished are kept up to where they stopped, and named."""
-    frames, unfinished, other_hash, refused = [], [], [], {}
+    frames, other_hash, refused = [], [], {}
     for d in map(Path, dirs):
         if not d.is_dir():
             raise NoResults(f"{d} is not a directory")
@@ -135,8 +135,6 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
             state = (status or {}).get("state", "unknown")
             if state == "running" and not results.is_locked(run_dir):
                 state = "stopped"
-            if state != "finished":
-                unfinished.append(f"{run_dir} ({state} at {int(df['steps'].max()):,})")
             if kind == "unjudged":
                 _say(on_skip, f"{run_dir}: {ident.why}")
             found.append(df.assign(superseded=kind == "superseded", state=state,
@@ -185,7 +183,9 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
         rest = len(other_hash) - len(clash)
         if rest:
             _say(on_skip, f"left out {rest} other run(s) below {', '.join(map(str, dirs))} that are not asked for")
-    if unfinished:
+    runs = df.groupby("run_dir", sort=False).agg(state=("state", "first"), steps=("steps", "max"))
+    unfinished = [f"{d} ({r.state} at {int(r.steps):,})" for d, r in runs.iterrows() if r.state != "finished"]
+    if unfinished:  # counted once each, after duplicates are dropped
         _say(on_skip, f"{len(unfinished)} run(s) have not finished and count up to where they stopped: "
                       f"{_names(unfinished)}")
     return df.drop(columns=["_key", "_why"]).sort_values(RUN_KEYS + ["steps"]).reset_index(drop=True)
