@@ -1,9 +1,10 @@
-"""Copy the runs a figure drew (its runs.csv) into one folder, for curating: each run's record
+"""Copy the runs a figure drew (its runs.csv) into folders, for curating: each run's record
 (config.json, status.json, eval.csv, diagnostics.csv and agent.pt where present; never
-checkpoints or logs) under DEST/<task>/<algo[@variant]>/seed<N>, the dotted line's runs under
-DEST/dotted/. A run already at its place with the same result hash is left; another is refused.
+checkpoints or logs) under CURVES/<task>/<algo[@variant]>/seed<N>, the dotted line's runs under
+DOTTED/ alike (apart, so that `harness compare CURVES` shows the curves alone). A run already at
+its place with the same result hash is left; another is refused.
 
-    python scripts/copy_runs.py results/figure1/runs.csv results/curated/figure1-100k/runs
+    python scripts/copy_runs.py results/figure1/runs.csv results/curated/figure1-100k/runs results/curated/figure1-100k/dotted
 """
 
 from __future__ import annotations
@@ -17,14 +18,14 @@ from pathlib import Path
 KEEP = ("config.json", "status.json", "eval.csv", "diagnostics.csv", "agent.pt")
 
 
-def main(runs_csv: Path, dest: Path) -> int:
+def main(runs_csv: Path, dest: Path, dotted: Path) -> int:
     copied = kept = 0
     with open(runs_csv, newline="") as f:
         rows = list(csv.DictReader(f))
     for row in rows:
         src = Path(row["run_dir"])
         name = Path(*src.parts[-3:])  # task/algo[@variant]/seed<N>, as the runner names it
-        target = dest / ("dotted" if row["role"] == "dotted line" else "") / name
+        target = (dotted if row["role"] == "dotted line" else dest) / name
         if target.exists():
             recorded = json.loads((target / "config.json").read_text())["hash"]
             if recorded != row["hash"]:
@@ -36,11 +37,11 @@ def main(runs_csv: Path, dest: Path) -> int:
             if (src / file).is_file():
                 shutil.copy2(src / file, target / file)
         copied += 1
-    print(f"{copied} run(s) copied into {dest}, {kept} already there")
+    print(f"{copied} run(s) copied into {dest} and {dotted}, {kept} already there")
     return 0
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
+    if len(sys.argv) != 4:
         sys.exit(__doc__)
-    sys.exit(main(Path(sys.argv[1]), Path(sys.argv[2])))
+    sys.exit(main(Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])))
