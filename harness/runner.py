@@ -143,7 +143,14 @@ class _Heartbeat:
     def __init__(self, lock: results.RunLock) -> None:
         self.lock, self.algo = lock, None
         self.stopped = threading.Event()
-        threading.Thread(target=self._beat, name="run-heartbeat", daemon=True).start()
+        self.thread = threading.Thread(target=self._beat, name="run-heartbeat", daemon=True)
+        self.thread.start()
+
+    def stop(self) -> None:
+        """Stop and join the thread: one left running when the interpreter exits after a serial run
+        aborts the process (`terminate called without an active exception`, exit -6)."""
+        self.stopped.set()
+        self.thread.join(timeout=5.0)
 
     def _beat(self) -> None:
         last = None
@@ -242,7 +249,7 @@ def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True, ten
         return {"run": spec.run_name, "state": "failed", "error": reason, "disk_full": True, "notes": list(notes)}
     finally:
         if _heartbeat is not None:
-            _heartbeat.stopped.set()
+            _heartbeat.stop()
             _heartbeat = None
         lock.release()
 
