@@ -26,7 +26,7 @@ import torch
 from algos.base import Algorithm, AlgorithmError, Task, field
 from algos.common.denormals import flush_denormals
 from algos.common.normaliser import RunningNormaliser
-from algos.common.policy import GaussianPolicy
+from algos.common.policy import ActsWithGaussianPolicy, GaussianPolicy
 from algos.common.trpo_step import TRPOSettings, trpo_update
 from algos.common.value import ValueFunction, make_value_fitter
 from algos.dataset import OUNoise, TransitionDataset
@@ -88,7 +88,7 @@ class SLBOSettings(TRPOSettings):
             raise AlgorithmError("samples_per_stage and n_inner must be >= 1, n_model and n_policy >= 0")
 
 
-class SLBO(Algorithm):
+class SLBO(ActsWithGaussianPolicy, Algorithm):
     name = "slbo"
     Settings = SLBOSettings
     needs_reward_fn = True
@@ -212,24 +212,6 @@ class SLBO(Algorithm):
 
 
     # --- acting ---------------------------------------------------------------------------
-    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float32)
-        action = self._actor.mean(obs) if deterministic else self._actor.sample(obs, self.act_rng)
-        return action.astype(np.float32)  # unclipped, as collection (the env bounds the torque)
-
-    # --- the agent (what `act` needs) ---------------------------------------------------------
-    def agent_state(self) -> dict[str, Any]:
-        """The policy, its state normaliser and the acting RNG (no model, dataset or value function)."""
-        return copy.deepcopy({"samples": self.samples, "normaliser": self.normaliser.state_dict(),
-                              "policy": self.policy.state_dict(), "act_rng": self.act_rng.bit_generator.state})
-
-    def load_agent_state(self, state: dict[str, Any]) -> None:
-        self.samples = int(state["samples"])
-        self.normaliser.load_state_dict(state["normaliser"])
-        self.policy.load_state_dict(state["policy"])
-        self.act_rng.bit_generator.state = state["act_rng"]
-        self._actor = self.policy.actor(self.settings.kernels)
-
     # --- checkpoints ----------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return copy.deepcopy({

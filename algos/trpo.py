@@ -40,7 +40,7 @@ import torch
 
 from algos.base import Algorithm, AlgorithmError, Task, field
 from algos.common.normaliser import RunningNormaliser
-from algos.common.policy import GaussianPolicy
+from algos.common.policy import ActsWithGaussianPolicy, GaussianPolicy
 from algos.common.trpo_step import TransitionBatch, TRPOSettings, trpo_update
 from algos.common.value import ValueFunction, make_value_fitter
 from algos.dataset import OUNoise
@@ -81,7 +81,7 @@ class ModelFreeTRPOSettings(TRPOSettings):
             raise AlgorithmError("normaliser_update=stage needs stage_updates >= 1 and stage_collect >= 1")
 
 
-class TRPO(Algorithm):
+class TRPO(ActsWithGaussianPolicy, Algorithm):
     name = "trpo"
     Settings = ModelFreeTRPOSettings
 
@@ -230,24 +230,6 @@ class TRPO(Algorithm):
         self._finished_returns, self._finished_lengths = [], []
 
     # --- acting ---------------------------------------------------------------------------
-    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float32)
-        action = self._actor.mean(obs) if deterministic else self._actor.sample(obs, self.act_rng)
-        return action.astype(np.float32)  # unclipped, as collection
-
-    # --- the agent (what `act` needs) ---------------------------------------------------------
-    def agent_state(self) -> dict[str, Any]:
-        """The policy, its state normaliser and the acting RNG."""
-        return copy.deepcopy({"samples": self.samples, "normaliser": self.normaliser.state_dict(),
-                              "policy": self.policy.state_dict(), "act_rng": self.act_rng.bit_generator.state})
-
-    def load_agent_state(self, state: dict[str, Any]) -> None:
-        self.samples = int(state["samples"])
-        self.normaliser.load_state_dict(state["normaliser"])
-        self.policy.load_state_dict(state["policy"])
-        self.act_rng.bit_generator.state = state["act_rng"]
-        self._actor = self.policy.actor(self.settings.kernels)
-
     # --- checkpoints ----------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         state = {

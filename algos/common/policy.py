@@ -20,6 +20,7 @@ Two entropy bonuses are offered (`entropy(kind, mean)`):
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Literal
 
@@ -144,3 +145,26 @@ class TorchActor:
         mean = self.mean(obs)
         std = self.policy.log_std.detach().exp().numpy()
         return mean + std * rng.standard_normal(mean.shape, dtype=np.float32)
+
+
+class ActsWithGaussianPolicy:
+    """Acting and the saved agent of an algorithm whose policy is a `GaussianPolicy` on a shared
+    state normaliser (TRPO, SLBO): it needs `policy`, `normaliser`, `act_rng`, `samples`,
+    `settings.kernels` and keeps `_actor` (the policy's actor for those kernels)."""
+
+    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        action = self._actor.mean(obs) if deterministic else self._actor.sample(obs, self.act_rng)
+        return action.astype(np.float32)  # unclipped, as collection (the env bounds the torque)
+
+    def agent_state(self) -> dict:
+        """The policy, its state normaliser and the acting RNG (nothing learning needs besides)."""
+        return copy.deepcopy({"samples": self.samples, "normaliser": self.normaliser.state_dict(),
+                              "policy": self.policy.state_dict(), "act_rng": self.act_rng.bit_generator.state})
+
+    def load_agent_state(self, state: dict) -> None:
+        self.samples = int(state["samples"])
+        self.normaliser.load_state_dict(state["normaliser"])
+        self.policy.load_state_dict(state["policy"])
+        self.act_rng.bit_generator.state = state["act_rng"]
+        self._actor = self.policy.actor(self.settings.kernels)
