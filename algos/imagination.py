@@ -30,6 +30,7 @@ import torch
 from torch import nn
 
 from algos.base import RewardFn, TerminationFn
+from algos.common import compiled
 from algos.common.policy import GaussianPolicy
 from algos.common.trpo_step import TransitionBatch
 from algos.dynamics import PREDICTION_CLIP, DynamicsModel
@@ -92,6 +93,25 @@ class _FusedStep:
         self.clip_high = torch.where(factor == 0, 0.0, PREDICTION_CLIP)
         self.clip_factor = factor if bool(((factor != 0) & (factor != 1)).any()) else None
         self.action_std = policy.log_std.detach().exp()
+        self.feature_major = self._feature_major() if compiled.available() else None
+        if self.feature_major is None:
+            compiled.note_unavailable()
+
+    def _feature_major(self) -> tuple:
+        """The same weights transposed for `compiled.imagined_steps` (layer by layer (out, in + 1))."""
+        def numpy(x: torch.Tensor) -> np.ndarray:
+            return np.ascontiguousarray(x.numpy(), dtype=np.float32)
+
+        def stacked(layers: list[torch.Tensor]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            shapes = np.array([w.T.shape for w in layers], dtype=np.int64).reshape(-1, 2)
+            offsets = np.cumsum([0] + [w.numel() for w in layers[:-1]]).astype(np.int64)[: len(layers)]
+            flat = np.concatenate([numpy(w.T).ravel() for w in layers]) if layers else np.zeros(0, np.float32)
+            return flat, shapes, offsets
+
+        factor = self.clip_factor if self.clip_factor is not None else torch.ones(len(self.clip_low))
+        return (numpy(self.w_in.T), self.policy_hidden, *stacked(self.policy_layers), numpy(self.policy_last.T),
+                numpy(self.w_action.T), *stacked(self.model_hidden), numpy(self.w_out.T), numpy(self.clip_low),
+                numpy(self.clip_high), numpy(factor))
 
 
 def _with_ones(rows: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -222,8 +242,7 @@ def _rollouts(f: _FusedStep, starts: np.ndarray, resets: ResetFn, reward_fn: Rew
     t = 0
     while t < horizon:
         t_end = min(t + r.block_length(t, check_every), horizon)
-        for u in range(t, t_end):
-            r.step(u)
+        r.run(t, t_end)
         end = r.first_end(t, t_end)
         if end is None:
             t = t_end
@@ -255,6 +274,7 @@ class _Rollouts:
         self.n_ends = 0
         self.state_at, self.action_at = self.states.unbind(0), self.actions.unbind(0)
         self.states_np = self.states.numpy()  # the finiteness sum: numpy's costs half of torch's at this size
+        self.actions_np = self.actions.numpy()
         # Each hidden layer's activations go into the first columns of a buffer whose last column
         # is one (the next layer's bias).
         self.z = torch.empty((n, f.w_in.shape[1]))
@@ -272,6 +292,15 @@ class _Rollouts:
 
     def unnormalised(self, x: torch.Tensor) -> torch.Tensor:  # (..., d + 1) -> (..., d) raw units
         return x[..., : self.obs_dim] * self.f.std + self.f.mean
+
+    def run(self, t0: int, t1: int) -> None:
+        """Steps t0..t1-1: one compiled call (`compiled.imagined_steps`) where numba runs, else
+        `step` after step."""
+        if self.f.feature_major is not None:
+            compiled.imagined_steps(self.states_np, self.actions_np, t0, t1, self.f.feature_major)
+        else:
+            for t in range(t0, t1):
+                self.step(t)
 
     def step(self, t: int) -> None:
         """states[t + 1] from states[t]: the policy's action, then the model's prediction."""

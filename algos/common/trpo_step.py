@@ -294,7 +294,7 @@ def policy_step(
 
         @torch.no_grad()
         def evaluate() -> tuple[float, float]:
-            new_mean = policy.mean_normalised(obs_n)
+            new_mean = tanh_mlp.evaluate(policy.mean_net, obs_n) if fast else policy.mean_normalised(obs_n)
             surr_new = surrogate(new_mean, policy.log_std).item()
             return surr_new, mean_kl(old_mean, old_log_std, new_mean, policy.log_std).item()
 
@@ -313,6 +313,14 @@ def policy_step(
         "backtracks": float(result.backtracks),
         "policy_std": policy.log_std.detach().exp().mean().item(),
     }
+
+
+def values_of(value_fn: ValueFunction, obs_n: torch.Tensor, kernels: str) -> torch.Tensor:
+    """V at normalised states: through `tanh_mlp.evaluate` (the compiled tanh) with the fast
+    kernels, the module itself with the plain ones."""
+    if kernels == "fast":
+        return tanh_mlp.evaluate(value_fn.net, obs_n).squeeze(-1)
+    return value_fn.value_normalised(obs_n)
 
 
 def trpo_update(
@@ -340,7 +348,7 @@ def trpo_update(
     with torch.no_grad():
         # One normalisation and one value forward for s and s' together (latency-bound sizes).
         both_n = policy.normaliser(torch.cat([batch.obs, batch.next_obs]).float())
-        both_values = value_fn.value_normalised(both_n)
+        both_values = values_of(value_fn, both_n, config.kernels)
     obs_n = both_n[:n]
     values, next_values = both_values[:n].numpy(), both_values[n:].numpy()
     terminals = batch.terminals.bool().numpy()
@@ -361,7 +369,7 @@ def trpo_update(
     value_fitter.fit(obs_n, targets, config.value_epochs, config.value_batch_size, generator, config.value_drop_last)
     seconds_value_fit = time.perf_counter() - fit_start
     with torch.no_grad():
-        new_values = value_fn.value_normalised(obs_n)
+        new_values = values_of(value_fn, obs_n, config.kernels)
         value_loss = (new_values - targets).pow(2).mean().item()
         explained = 1.0 - (targets - values_t).var().item() / max(targets.var().item(), 1e-12)
     diagnostics.update(

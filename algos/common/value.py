@@ -12,10 +12,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
-from algos.common import tanh_mlp
+from algos.common import compiled, tanh_mlp
 from algos.common.normaliser import RunningNormaliser
 from algos.nets import mlp
 
@@ -186,11 +187,41 @@ class ValueFitter:
         self.steps = int(state["steps"])
 
 
+class CompiledValueFitter(ValueFitter):
+    """`ValueFitter`'s fit as one compiled call (`compiled.value_fit`): the same minibatches (one
+    `randperm` per epoch from the same generator), the same loss and Adam, BLAS for the products
+    and compiled loops between them. The same state as `ValueFitter`, so either continues the other."""
+
+    def __init__(self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-8) -> None:
+        super().__init__(value_fn, lr, betas, eps)
+        self.shapes = np.array(self.layout.shapes, dtype=np.int64)
+        self.offsets = np.cumsum([0] + [r * c for r, c in self.layout.shapes[:-1]]).astype(np.int64)
+
+    @torch.no_grad()
+    def fit(self, obs_n: torch.Tensor, targets: torch.Tensor, epochs: int = 5, batch_size: int = 64,
+            generator: torch.Generator | None = None, drop_last: bool = False) -> None:
+        params = [p for lin in self.linears for p in (lin.weight, lin.bias)]
+        flat = self.layout.from_params(torch.cat([p.detach().reshape(-1) for p in params]))
+        n = obs_n.shape[0]
+        perms = torch.stack([torch.randperm(n, generator=generator) for _ in range(epochs)]).numpy()
+        x_all = torch.cat([obs_n.float(), torch.ones(n, 1)], 1).numpy()
+        self.steps = compiled.value_fit(
+            flat.numpy(), np.empty(self.layout.size, np.float32), self.exp_avg.numpy(), self.exp_avg_sq.numpy(),
+            x_all, np.ascontiguousarray(targets.reshape(-1).float().numpy()), perms, batch_size, drop_last,
+            self.shapes, self.offsets, self.lr, self.betas, self.eps, self.steps)
+        torch.nn.utils.vector_to_parameters(self.layout.to_params(flat), params)
+
+
 def make_value_fitter(value_fn: ValueFunction, lr: float, kernels: str = "fast") -> ValueFitter | PlainValueFitter:
-    """The hand-written fit for a Linear/Tanh value network, else (or with kernels='plain') the plain one."""
+    """The compiled fit for a Linear/Tanh value network (the PyTorch hand-written one where numba
+    cannot run), else (or with kernels='plain') the plain one."""
     if kernels == "plain":
         return PlainValueFitter(value_fn, lr=lr)
     try:
+        if compiled.available():
+            return CompiledValueFitter(value_fn, lr=lr)
+        compiled.note_unavailable()
         return ValueFitter(value_fn, lr=lr)
     except TypeError as e:
         raise TypeError(f"{e}; the value network is not Linear/Tanh: set kernels=plain") from None
