@@ -300,6 +300,26 @@ def _limit_blas_threads() -> None:
         _state["threads_set"] = True
 
 
+def _warm_up() -> bool:
+    """Every kernel once on tiny inputs of the types the callers pass: compiles them (or loads
+    them from numba's cache) before a run's clock starts. True if the results are finite."""
+    shapes = np.array([[3, 2], [3, 1]], np.int64)
+    flat = np.full(9, 0.1, np.float32)
+    value_fit(flat, *[np.zeros(9, np.float32) for _ in range(3)], np.ones((4, 3), np.float32), np.ones(4, np.float32),
+              np.zeros((1, 4), np.int64), 4, False, shapes, np.array([0, 6], np.int64), 1e-3, (0.9, 0.999), 1e-8, 0)
+    x = np.full(4, 0.5, np.float32)
+    tanh_inplace(x)
+    tanh_and_slope(x, np.empty_like(x))
+    states = np.ones((2, 1, 3), np.float32)
+    weights = (np.full((4, 3), 0.1, np.float32), 2, np.zeros(0, np.float32), np.zeros((0, 2), np.int64),
+               np.zeros(0, np.int64), np.full((1, 2), 0.1, np.float32), np.full((2, 1), 0.1, np.float32),
+               np.full(6, 0.1, np.float32), np.array([[2, 3]], np.int64), np.zeros(1, np.int64),
+               np.full((3, 3), 0.1, np.float32), np.full(3, -100.0, np.float32), np.full(3, 100.0, np.float32),
+               np.ones(3, np.float32))
+    imagined_steps(states, np.zeros((1, 1, 1), np.float32), 0, 1, weights)
+    return bool(np.isfinite(flat).all() and np.isfinite(x).all() and np.isfinite(states).all())
+
+
 def available() -> bool:
     """Whether the compiled kernels load and run here (tried once per process, on a tiny fit)."""
     if "available" not in _state:
@@ -307,14 +327,8 @@ def available() -> bool:
             _state["available"], _state["reason"] = False, f"numba is not importable ({_IMPORT_ERROR})"
         else:
             try:
-                shapes = np.array([[3, 2], [3, 1]], np.int64)
-                flat = np.full(9, 0.1, np.float32)
-                zeros = [np.zeros(9, np.float32) for _ in range(3)]
-                value_fit(flat, *zeros, np.ones((4, 3), np.float32), np.ones(4, np.float32),
-                          np.zeros((1, 4), np.int64), 4, False, shapes, np.array([0, 6], np.int64), 1e-3,
-                          (0.9, 0.999), 1e-8, 0)
-                _state["available"] = bool(np.isfinite(flat).all())
-                _state["reason"] = None if _state["available"] else "a test fit gave non-finite weights"
+                _state["available"] = _warm_up()
+                _state["reason"] = None if _state["available"] else "a test call gave non-finite numbers"
             except Exception as e:  # numba's typing or linking errors (e.g. no BLAS for np.dot)
                 _state["available"], _state["reason"] = False, f"{type(e).__name__}: {str(e).splitlines()[0]}"
     return bool(_state["available"])
