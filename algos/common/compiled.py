@@ -217,71 +217,72 @@ def _imagined_steps(states, actions, t0, t1, w_in, n_policy_in, policy_w, policy
     n = states.shape[1]
     d1 = states.shape[2]
     act = actions.shape[2]
-    x = np.empty((d1, n), np.float32)
-    z = np.empty((w_in.shape[0], n), np.float32)
-    width = max(w_in.shape[0], policy_last.shape[1], w_out.shape[1])
+    n_z = w_in.shape[0]
+    n_model_in = n_z - n_policy_in
+    width = max(n_z, policy_last.shape[1], w_out.shape[1])
     for i in range(policy_shapes.shape[0]):
         width = max(width, policy_shapes[i, 0] + 1)
     for i in range(model_shapes.shape[0]):
         width = max(width, model_shapes[i, 0] + 1)
-    h = np.ones((2, width, n), np.float32)  # a layer's input (rows 0..units-1) and, at row units, ones
-    pre = np.empty((width, n), np.float32)
-    a_t = np.empty((act, n), np.float32)
-    clipped = np.empty((act, n), np.float32)
-    zm = np.empty((w_action.shape[0], n), np.float32)
-    out = np.empty((d1, n), np.float32)
+    # Flat buffers, (units, n) matrices as views: every elementwise loop runs over one contiguous range.
+    x = np.empty(d1 * n, np.float32)
+    z = np.empty(n_z * n, np.float32)
+    h = np.ones((2, width * n), np.float32)  # a layer's input: `units` rows of n, then a row of ones
+    pre = np.empty(width * n, np.float32)
+    a_t = np.empty(act * n, np.float32)
+    clipped = np.empty(act * n, np.float32)
+    zm = np.empty(n_model_in * n, np.float32)
+    out = np.empty(d1 * n, np.float32)
     one = np.float32(1.0)
-    n_model_in = w_in.shape[0] - n_policy_in
     for t in range(t0, t1):
         for r in range(n):
             for k in range(d1):
-                x[k, r] = states[t, r, k]
-        np.dot(w_in, x, z)
+                x[k * n + r] = states[t, r, k]
+        np.dot(w_in, x.reshape(d1, n), z.reshape(n_z, n))
         # the policy's mean action
-        cur = 0
-        units = n_policy_in
-        for k in range(units):
-            for r in range(n):
-                h[cur, k, r] = tanh(z[k, r])
+        cur, units = 0, n_policy_in
+        hc = h[0]
+        for i in range(units * n):
+            hc[i] = tanh(z[i])
         for i in range(policy_shapes.shape[0]):
             rows, cols = policy_shapes[i, 0], policy_shapes[i, 1]
-            for r in range(n):
-                h[cur, units, r] = one
+            hc = h[cur]
+            hc[units * n : (units + 1) * n] = one
             w = policy_w[policy_offsets[i] : policy_offsets[i] + rows * cols].reshape(rows, cols)
-            np.dot(w, h[cur, :cols], pre[:rows])
-            for k in range(rows):
-                for r in range(n):
-                    h[1 - cur, k, r] = tanh(pre[k, r])
+            np.dot(w, hc[: cols * n].reshape(cols, n), pre[: rows * n].reshape(rows, n))
+            hn = h[1 - cur]
+            for j in range(rows * n):
+                hn[j] = tanh(pre[j])
             cur, units = 1 - cur, rows
-        np.dot(policy_last, h[cur, :units], a_t)
+        np.dot(policy_last, h[cur][: units * n].reshape(units, n), a_t.reshape(act, n))
         for r in range(n):
             for j in range(act):
-                a = actions[t, r, j] + a_t[j, r]
+                a = actions[t, r, j] + a_t[j * n + r]
                 actions[t, r, j] = a
-                clipped[j, r] = _clamp(a, -one, one)
+                clipped[j * n + r] = _clamp(a, -one, one)
         # the model's prediction
-        np.dot(w_action, clipped, zm)
-        cur = 0
-        units = n_model_in
-        for k in range(units):
-            for r in range(n):
-                h[cur, k, r] = _relu(z[n_policy_in + k, r] + zm[k, r])
+        np.dot(w_action, clipped.reshape(act, n), zm.reshape(n_model_in, n))
+        cur, units = 0, n_model_in
+        hc = h[0]
+        offset = n_policy_in * n
+        for i in range(units * n):
+            hc[i] = _relu(z[offset + i] + zm[i])
         for i in range(model_shapes.shape[0]):
             rows, cols = model_shapes[i, 0], model_shapes[i, 1]
-            for r in range(n):
-                h[cur, units, r] = one
+            hc = h[cur]
+            hc[units * n : (units + 1) * n] = one
             w = model_w[model_offsets[i] : model_offsets[i] + rows * cols].reshape(rows, cols)
-            np.dot(w, h[cur, :cols], pre[:rows])
-            for k in range(rows):
-                for r in range(n):
-                    h[1 - cur, k, r] = _relu(pre[k, r])
+            np.dot(w, hc[: cols * n].reshape(cols, n), pre[: rows * n].reshape(rows, n))
+            hn = h[1 - cur]
+            for j in range(rows * n):
+                hn[j] = _relu(pre[j])
             cur, units = 1 - cur, rows
-        for r in range(n):
-            h[cur, units, r] = one
-        np.dot(w_out, h[cur, : units + 1], out)
+        hc = h[cur]
+        hc[units * n : (units + 1) * n] = one
+        np.dot(w_out, hc[: (units + 1) * n].reshape(units + 1, n), out.reshape(d1, n))
         for r in range(n):
             for k in range(d1):
-                states[t + 1, r, k] = _clamp(x[k, r] + out[k, r], clip_low[k], clip_high[k]) * clip_factor[k]
+                states[t + 1, r, k] = _clamp(x[k * n + r] + out[k * n + r], clip_low[k], clip_high[k]) * clip_factor[k]
 
 
 def imagined_steps(states: np.ndarray, actions: np.ndarray, t0: int, t1: int, weights: tuple) -> None:
