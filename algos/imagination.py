@@ -14,9 +14,10 @@ re-normalisation of the next state folded into its weights, the action noise is 
 whole rollout at once, states are written in place into one (horizon + 1) buffer, and biases are
 weight rows against a column of ones (plain matmuls), and the model's ±100 clip is one clamp.
 States return to raw units for the termination test once per block of steps (`imagine`), and for
-the rewards and TRPO once, at the end. A step is 12 kernels; the 500x500 matmul at batch 8 is
-~30 µs of a ~65 µs step and runs near this CPU's peak, and the same loop written in C++ against
-the same kernels measured ~20% faster, so the rest is mostly the small kernels themselves.
+the rewards and TRPO once, at the end. In PyTorch a step is 12 kernels; where numba runs, a block
+of steps is one compiled call (`compiled.imagined_steps`, the same weights feature-major), whose
+step is the 500x500 product at batch 8 (about 80 of its 100 µs on a 2-core AVX2 EPYC, BLAS's speed
+at this shape) and little else.
 """
 
 from __future__ import annotations

@@ -126,9 +126,17 @@ class EnsembleLinear(nn.Module):
         and bias gradients (the input gradient still comes from every row)."""
         if x.dim() == 2:
             x = x.expand(self.weight.shape[0], *x.shape)
+        if self.weight.shape[2] <= NARROW:
+            return _NarrowOutput.apply(x, self.weight, self.bias, weight_grad_rows or x.shape[1])
         if weight_grad_rows is None:
             return torch.baddbmm(self.bias, x, self.weight)
         return _FirstRowsWeightGrad.apply(x, self.weight, self.bias, weight_grad_rows)
+
+
+# A batched product with a narrow output (the Qs' last layer, 256 -> 1) is slow in MKL's bmm: at
+# batch 256 the forward, input-gradient and weight-gradient products took 275, 100 and 345 us,
+# the same products transposed or broadcast 96, 24 and 21 us.
+NARROW = 12
 
 
 class _FirstRowsWeightGrad(torch.autograd.Function):
@@ -151,6 +159,29 @@ class _FirstRowsWeightGrad(torch.autograd.Function):
         n = ctx.n
         grad_x = torch.matmul(grad_y, w.mT) if ctx.needs_input_grad[0] else None
         grad_w = torch.matmul(x[:, :n].mT, grad_y[:, :n])
+        grad_b = grad_y[:, :n].sum(1, keepdim=True)
+        return grad_x, grad_w, grad_b, None
+
+
+class _NarrowOutput(torch.autograd.Function):
+    """y = x @ w + b for a narrow w (n, in, out <= NARROW), in the shapes MKL is fast at: the
+    forward and the weight gradient transposed, the input gradient of a single output a broadcast
+    product. dL/dw and dL/db come from the first `n` rows of the batch (all of them by default)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, n: int) -> torch.Tensor:
+        ctx.save_for_backward(x, w)
+        ctx.n = n
+        return torch.baddbmm(b.mT, w.mT, x.mT).mT
+
+    @staticmethod
+    def backward(ctx, grad_y: torch.Tensor):
+        x, w = ctx.saved_tensors
+        n = ctx.n
+        grad_x = None
+        if ctx.needs_input_grad[0]:
+            grad_x = grad_y * w.mT if w.shape[2] == 1 else torch.bmm(grad_y, w.mT)
+        grad_w = torch.bmm(grad_y[:, :n].mT, x[:, :n]).mT
         grad_b = grad_y[:, :n].sum(1, keepdim=True)
         return grad_x, grad_w, grad_b, None
 

@@ -81,7 +81,7 @@ def versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
     out = {"python": platform.python_version()}
-    for pkg in ("torch", "numpy", "gymnasium", "mujoco", "dm-control", "slbo-bench"):
+    for pkg in ("torch", "numpy", "numba", "gymnasium", "mujoco", "dm-control", "slbo-bench"):
         try:
             out[pkg] = version(pkg)
         except PackageNotFoundError:

@@ -11,6 +11,10 @@ every saved layer input carries a trailing column of ones, so a layer, its forwa
 derivative and its weight gradient (bias included) are each one plain matmul: no broadcast bias
 copies, bias sums or transposed copies. `BlockLayout` maps flat vectors between this layout and
 the order of `net.parameters()`.
+
+Two things make the same maths faster on a CPU: the tanh of a large batch is the compiled one
+(`compiled.tanh`, where numba runs), and a narrow output layer (a few action dims) is multiplied
+transposed, the shape MKL is fast at (`NARROW`).
 """
 
 from __future__ import annotations

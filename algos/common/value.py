@@ -4,8 +4,9 @@
 The fit is 315 Adam steps on 64 samples per TRPO update (SLBO does 800 updates per stage), so it
 is latency-bound: autograd and torch.optim.Adam cost ~450-700 us a step on one CPU thread, mostly
 dispatch. `ValueFitter` does the same maths -- mean squared error, backprop through the tanh MLP,
-Adam with torch's defaults -- in 14 kernels a step. `tests/test_trpo_parts.py` checks it against
-autograd + torch.optim.Adam.
+Adam with torch's defaults -- in 14 kernels a step, and `CompiledValueFitter` the whole fit in one
+compiled call (about 4x faster again; `compiled.py`). `tests/test_kernels.py` checks both against
+autograd + torch.optim.Adam (`PlainValueFitter`).
 """
 
 from __future__ import annotations
