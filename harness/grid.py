@@ -311,9 +311,13 @@ def build_grid(
 # SLBO 101-115 s a stage of 10k on halfcheetah and walker2d (obs 24), 130-160 s on humanoid (39)
 # and ant (44); SAC (sac-v1) 1.1-1.3e-2 s a sample on walker2d, 1.4-1.8e-2 on humanoid and ant;
 # TRPO 2e-4 on walker2d, 3-5e-4 on humanoid and ant. Alone on an idle core, runs take 0.7-0.8x
-# this (benchmarks/, README "Speed"). MB-TRPO ≈ 2,000 model steps + 200 TRPO updates a stage.
-SECONDS_PER_SAMPLE = {"random": 1e-4, "trpo": 2e-4, "sac": 8e-3, "sac-v1": 1e-2, "slbo": 9e-3,
-                      "slbo-mse": 9e-3, "mb-trpo": 3.5e-3}
+# this (benchmarks/, docs/speed.md). MB-TRPO ≈ 2,000 model steps + 200 TRPO updates a stage.
+# Those runs used the PyTorch kernels; the compiled ones (algos/common/compiled.py) take an SLBO
+# stage to 0.68x, measured side by side (benchmarks/bench_slbo.py), and MB-TRPO's to about 0.77x
+# (its model fit, which they do not change, is a larger share): the SLBO-family figures below are
+# the runs' times scaled by those ratios.
+SECONDS_PER_SAMPLE = {"random": 1e-4, "trpo": 2e-4, "sac": 8e-3, "sac-v1": 1e-2, "slbo": 6.1e-3,
+                      "slbo-mse": 6.1e-3, "mb-trpo": 2.7e-3}
 
 
 def spec_seconds(spec: RunSpec, samples: int | None = None) -> float:
