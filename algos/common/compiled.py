@@ -199,6 +199,28 @@ def _relu(x):
     return np.float32(0.0) if x < 0 else x
 
 
+@_njit(inline="always")
+def _hidden_layers(h, pre, cur, units, n, weights, shapes, offsets, relu):
+    """The hidden layers after the first, feature-major: h[cur] holds `units` rows of n (a row of
+    ones goes after them); each layer's activations go to the other buffer. ReLU or tanh units.
+    Returns (the buffer holding the last layer's activations, their rows)."""
+    for i in range(shapes.shape[0]):
+        rows, cols = shapes[i, 0], shapes[i, 1]
+        hc = h[cur]
+        hc[units * n : (units + 1) * n] = np.float32(1.0)
+        w = weights[offsets[i] : offsets[i] + rows * cols].reshape(rows, cols)
+        np.dot(w, hc[: cols * n].reshape(cols, n), pre[: rows * n].reshape(rows, n))
+        hn = h[1 - cur]
+        if relu:
+            for j in range(rows * n):
+                hn[j] = _relu(pre[j])
+        else:
+            for j in range(rows * n):
+                hn[j] = tanh(pre[j])
+        cur, units = 1 - cur, rows
+    return cur, units
+
+
 @_njit()
 def _imagined_steps(states, actions, t0, t1, w_in, n_policy_in, policy_w, policy_shapes, policy_offsets, policy_last,
                     w_action, model_w, model_shapes, model_offsets, w_out, clip_low, clip_high, clip_factor):
@@ -244,16 +266,7 @@ def _imagined_steps(states, actions, t0, t1, w_in, n_policy_in, policy_w, policy
         hc = h[0]
         for i in range(units * n):
             hc[i] = tanh(z[i])
-        for i in range(policy_shapes.shape[0]):
-            rows, cols = policy_shapes[i, 0], policy_shapes[i, 1]
-            hc = h[cur]
-            hc[units * n : (units + 1) * n] = one
-            w = policy_w[policy_offsets[i] : policy_offsets[i] + rows * cols].reshape(rows, cols)
-            np.dot(w, hc[: cols * n].reshape(cols, n), pre[: rows * n].reshape(rows, n))
-            hn = h[1 - cur]
-            for j in range(rows * n):
-                hn[j] = tanh(pre[j])
-            cur, units = 1 - cur, rows
+        cur, units = _hidden_layers(h, pre, cur, units, n, policy_w, policy_shapes, policy_offsets, False)
         np.dot(policy_last, h[cur][: units * n].reshape(units, n), a_t.reshape(act, n))
         for r in range(n):
             for j in range(act):
@@ -267,16 +280,7 @@ def _imagined_steps(states, actions, t0, t1, w_in, n_policy_in, policy_w, policy
         offset = n_policy_in * n
         for i in range(units * n):
             hc[i] = _relu(z[offset + i] + zm[i])
-        for i in range(model_shapes.shape[0]):
-            rows, cols = model_shapes[i, 0], model_shapes[i, 1]
-            hc = h[cur]
-            hc[units * n : (units + 1) * n] = one
-            w = model_w[model_offsets[i] : model_offsets[i] + rows * cols].reshape(rows, cols)
-            np.dot(w, hc[: cols * n].reshape(cols, n), pre[: rows * n].reshape(rows, n))
-            hn = h[1 - cur]
-            for j in range(rows * n):
-                hn[j] = _relu(pre[j])
-            cur, units = 1 - cur, rows
+        cur, units = _hidden_layers(h, pre, cur, units, n, model_w, model_shapes, model_offsets, True)
         hc = h[cur]
         hc[units * n : (units + 1) * n] = one
         np.dot(w_out, hc[: (units + 1) * n].reshape(units + 1, n), out.reshape(d1, n))
