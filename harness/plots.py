@@ -86,14 +86,17 @@ def _grid_shape(n: int) -> tuple[int, int]:
     return -(-n // cols), cols
 
 
-def describe(seeds: dict[str, int], band_kind: str, mode: str, episodes: list[int]) -> str:
-    """The line under a figure's title: seeds, band and evaluation, as they are."""
-    counts = sorted(set(seeds.values()))
+def describe(seeds: dict[str, int | tuple[int, int]], band_kind: str, mode: str, episodes: list[int]) -> str:
+    """The line under a figure's title: seeds, band and evaluation, as they are. `seeds`: per
+    curve, its number of seeds, or (fewest, most) when that differs from panel to panel."""
+    ranges = {lab: (n, n) if isinstance(n, int) else n for lab, n in seeds.items()}
+    counts = sorted({n for pair in ranges.values() for n in pair})
     if len(counts) == 1:
         n = counts[0]
         seeds_text = f"{n} seed{'s' if n != 1 else ''} per curve"
     else:
-        seeds_text = "seeds per curve: " + ", ".join(f"{lab} {n}" for lab, n in seeds.items())
+        seeds_text = "seeds per curve: " + ", ".join(
+            f"{lab} {lo}" if lo == hi else f"{lab} {lo}-{hi} (by task)" for lab, (lo, hi) in ranges.items())
     if counts and max(counts) == 1:
         band_text = "one seed: its evaluations, no band"
     else:
@@ -120,7 +123,7 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
     for ax in flat[len(tasks):]:
         ax.remove()
     rng = np.random.default_rng(0)
-    seeds: dict[str, int] = {}
+    seeds: dict[str, tuple[int, int]] = {}  # per curve: (fewest, most) seeds on a panel
     handles: dict[str, object] = {}
     for ax, task in zip(flat, tasks):
         task_df = df[df["task"] == task]
@@ -131,7 +134,8 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
                 if runs.empty:
                     continue
                 n = runs["seed"].nunique()
-                seeds[lab] = max(seeds.get(lab, 0), n)
+                lo, hi = seeds.get(lab, (n, n))
+                seeds[lab] = (min(lo, n), max(hi, n))
                 wide = runs.pivot_table(index="steps", columns="seed", values="value", dropna=False)
                 steps = wide.index.to_numpy()
                 with warnings.catch_warnings():  # a step no seed reached: NaN, not drawn

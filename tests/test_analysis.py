@@ -345,3 +345,17 @@ def test_runs_of_an_older_algorithm_code_version_are_labelled_superseded(tmp_pat
     assert "trpo's code version 1 on walker2d (today 2)" in superseded(root / "walker2d/trpo/seed0")
     _config(root / "walker2d/trpo/seed0", spec, spec.result_hash())
     assert superseded(root / "walker2d/trpo/seed0") is None
+
+
+@pytest.mark.heavy
+def test_a_curve_with_fewer_seeds_on_some_panels_says_so_in_the_title(synthetic, tmp_path, monkeypatch):
+    """Planted bug: the title gave each curve its most seeds on any panel (trpo "3" where
+    halfcheetah's panel drew one)."""
+    df = analysis.load_evals([synthetic])
+    df = df[~((df["task"] == "halfcheetah") & (df["algo"] == "trpo") & (df["seed"] != df["seed"].min()))]
+    titles = []
+    real_save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda fig, stem: (titles.append(fig._suptitle.get_text()),
+                                                           real_save(fig, stem))[1])
+    plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "test", tmp_path / "fig")
+    assert "trpo 1-3 (by task)" in titles[-1] and "curves of one seed: no band" in titles[-1], titles[-1]

@@ -234,6 +234,9 @@ def test_titles_say_seeds_and_band_truthfully():
     text = plots.describe({"slbo": 3, "trpo": 3}, "std", "deterministic", [10])
     assert text == "3 seeds per curve; mean over seeds with ±1 std; evaluation: mean action, 10 episodes"
     assert "seeds per curve: slbo 3, trpo 1" in plots.describe({"slbo": 3, "trpo": 1}, "se", "stochastic", [5])
+    # a curve with 3 seeds on some panels and 1 on others says so (the most alone overstated it)
+    text = plots.describe({"slbo": 3, "mb-trpo": (1, 3)}, "std", "stochastic", [10])
+    assert "slbo 3, mb-trpo 1-3 (by task)" in text and "curves of one seed: no band" in text
 
 
 def test_performance_profile_by_hand():
