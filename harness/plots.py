@@ -7,6 +7,7 @@ every run interpolated onto a common step grid first; one fixed colour per algor
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -86,6 +87,30 @@ def _grid_shape(n: int) -> tuple[int, int]:
     return -(-n // cols), cols
 
 
+def _panels(fig, n: int, rows: int, cols: int) -> list:
+    """`n` panels, `cols` to a row; a last row with fewer panels is centred beneath the others."""
+    grid = fig.add_gridspec(rows, 2 * cols)
+    axes = []
+    for i in range(n):
+        r, c = divmod(i, cols)
+        shift = cols - min(cols, n - r * cols)  # half-columns to the right: centres a short row
+        axes.append(fig.add_subplot(grid[r, 2 * c + shift:2 * c + shift + 2]))
+    return axes
+
+
+def _wrap(text: str, width: int) -> str:
+    """`text` in lines of at most `width` characters where it can, broken only after ", " or "; "
+    (so that a curve's name and its seed count stay on one line)."""
+    pieces = re.split(r"(?<=[,;]) ", text)
+    lines = [pieces[0]]
+    for piece in pieces[1:]:
+        if len(lines[-1]) + 1 + len(piece) > width:
+            lines.append(piece)
+        else:
+            lines[-1] += " " + piece
+    return "\n".join(lines)
+
+
 def describe(seeds: dict[str, int | tuple[int, int]], band_kind: str, mode: str, episodes: list[int]) -> str:
     """The line under a figure's title: seeds, band and evaluation, as they are. `seeds`: per
     curve, its number of seeds, or (fewest, most) when that differs from panel to panel."""
@@ -118,10 +143,9 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
     styles = styles_for(curves)
     sns.set_theme(style="whitegrid", context="paper")
     rows, cols = _grid_shape(len(tasks))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows + 0.6), squeeze=False)
-    flat = list(axes.ravel())
-    for ax in flat[len(tasks):]:
-        ax.remove()
+    width = 3.6 * cols
+    fig = plt.figure(figsize=(width, 3.0 * rows + 0.6))
+    flat = _panels(fig, len(tasks), rows, cols)
     rng = np.random.default_rng(0)
     seeds: dict[str, tuple[int, int]] = {}  # per curve: (fewest, most) seeds on a panel
     handles: dict[str, object] = {}
@@ -155,13 +179,13 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
         ax.set_xlabel("real samples")
         ax.xaxis.set_major_formatter(FuncFormatter(samples_label))
         ax.margins(x=0)
-    for r in range(rows):
-        axes[r][0].set_ylabel("average return")
+    for ax in flat[::cols]:  # the first panel of each row
+        ax.set_ylabel("average return")
     order = [lab for lab, _ in curves if lab in handles] + [k for k in handles if k not in dict(curves)]
     fig.legend([handles[k] for k in order], order, loc="lower center", ncol=min(len(order), 4), frameon=False,
                bbox_to_anchor=(0.5, 0.0))
     episodes = [int(e) for e in df["episodes"].dropna().unique()] if "episodes" in df else []
-    fig.suptitle(f"{title}\n{describe(seeds, band_kind, mode, episodes)}", fontsize=10)
+    fig.suptitle(f"{title}\n{_wrap(describe(seeds, band_kind, mode, episodes), int(width * 14))}", fontsize=10)
     legend_rows = -(-len(order) // 4)
     fig.tight_layout(rect=(0, min(0.06 * legend_rows / rows + 0.02, 0.3), 1, 1))
     return _save(fig, out_stem)
@@ -212,7 +236,8 @@ def draw_aggregate(scores: dict[str, list[np.ndarray]], curves: list[tuple[str, 
         right.plot(taus, performance_profile(np.concatenate(scores[lab]), taus), color=colour, ls=style, label=lab)
     right.set_xlabel("normalised score τ")
     right.set_ylabel("fraction of runs with score > τ")
-    right.legend(frameon=False, fontsize=8)
+    ncol = min(len(labels), 3)  # beneath the panels: the profiles' right half is where their tails run
+    fig.legend(*right.get_legend_handles_labels(), loc="lower center", ncol=ncol, frameon=False, fontsize=8)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, min(0.035 * -(-len(labels) // ncol) + 0.005, 0.3), 1, 1))
     return _save(fig, out_stem)

@@ -359,3 +359,30 @@ def test_a_curve_with_fewer_seeds_on_some_panels_says_so_in_the_title(synthetic,
                                                            real_save(fig, stem))[1])
     plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "test", tmp_path / "fig")
     assert "trpo 1-3 (by task)" in titles[-1] and "curves of one seed: no band" in titles[-1], titles[-1]
+
+
+def test_five_panels_are_three_above_and_two_centred_below():
+    """Planted bug that fails it: the short row left-aligned (an empty slot at its right)."""
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(10.8, 6.6))
+    try:
+        axes = plots._panels(fig, 5, 2, 3)
+        boxes = [ax.get_position() for ax in axes]
+        assert len({round(b.y0, 6) for b in boxes[:3]}) == 1 and boxes[3].y0 < boxes[0].y0
+        above = (boxes[0].x0 + boxes[2].x1) / 2
+        below = (boxes[3].x0 + boxes[4].x1) / 2
+        assert below == pytest.approx(above, abs=1e-6)
+        assert boxes[3].width == pytest.approx(boxes[0].width)
+    finally:
+        plt.close(fig)
+
+
+def test_a_long_title_line_wraps_between_curves_never_inside_one():
+    text = plots.describe({f"variant {i} of an algorithm": (1, 3) for i in range(8)}, "std", "stochastic", [10])
+    wrapped = plots._wrap(text, 80)
+    lines = wrapped.split("\n")
+    assert len(lines) > 1 and all(len(line) <= 80 for line in lines)
+    assert wrapped.replace("\n", " ") == text
+    for i in range(8):  # each curve's name and seed range on one line
+        assert sum(f"variant {i} of an algorithm 1-3 (by task)" in line for line in lines) == 1
