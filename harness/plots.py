@@ -236,7 +236,7 @@ def draw_aggregate(scores: dict[str, list[np.ndarray]], curves: list[tuple[str, 
         right.plot(taus, performance_profile(np.concatenate(scores[lab]), taus), color=colour, ls=style, label=lab)
     right.set_xlabel("normalised score τ")
     right.set_ylabel("fraction of runs with score > τ")
-    ncol = min(len(labels), 3)  # beneath the panels: the profiles' right half is where their tails run
+    ncol = max(1, min(len(labels), 3))  # beneath the panels: the profiles' right half is where their tails run
     fig.legend(*right.get_legend_handles_labels(), loc="lower center", ncol=ncol, frameon=False, fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout(rect=(0, min(0.035 * -(-len(labels) // ncol) + 0.005, 0.3), 1, 1))
