@@ -54,6 +54,7 @@ from torch import nn
 
 from algos.base import Algorithm, AlgorithmError, Settings, Task, field
 from algos.common.denormals import flush_denormals
+from algos.common.tanh_mlp import NARROW
 from algos.env_state import get_env_state, set_env_state
 from algos.nets import mlp
 from algos.replay import Batch, ReplayBuffer
@@ -133,10 +134,10 @@ class EnsembleLinear(nn.Module):
         return _FirstRowsWeightGrad.apply(x, self.weight, self.bias, weight_grad_rows)
 
 
-# A batched product with a narrow output (the Qs' last layer, 256 -> 1) is slow in MKL's bmm: at
-# batch 256 the forward, input-gradient and weight-gradient products took 275, 100 and 345 us,
-# the same products transposed or broadcast 96, 24 and 21 us.
-NARROW = 12
+# A batched product with a narrow output (the Qs' last layer, 256 -> 1; `NARROW` outputs or fewer,
+# as for TRPO's policy) is slow in MKL's bmm: at batch 256 the forward, input-gradient and
+# weight-gradient products took 275, 100 and 345 us, the same products transposed or broadcast
+# 96, 24 and 21 us.
 
 
 class _FirstRowsWeightGrad(torch.autograd.Function):
