@@ -62,7 +62,7 @@ def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, d
         if dotted:
             n = final.groupby("task").size()
             n_text = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
-            dotted_label = f"{spec.dotted.name}: mean final return of {n_text} run(s)"
+            dotted_label = f"{spec.dotted.name}: mean final return of {n_text} {'run' if n.max() == 1 else 'runs'}"
     if dotted_runs and not dotted:
         warn(f"no finished runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
     folder.mkdir(parents=True, exist_ok=True)

@@ -119,11 +119,16 @@ def runs_for(spec: FigureSpec, budget: int, seeds: list[int], eval_every: int, e
 DOTTED_DIR = "dotted"  # below the figure's folder: the dotted line's runs (e.g. TRPO after 8x the samples)
 
 
+def plural(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def title(spec: FigureSpec, budget: int, seeds: int, tasks: tuple[str, ...]) -> str:
     """The figure's title, saying where it departs from the paper's budget, seeds or tasks."""
     text = spec.title
     if budget != spec.budget or seeds != spec.seeds or tasks != spec.tasks:
-        text += f" (scaled down: {budget:,} samples, {seeds} seed(s); full figure: {spec.budget:,}, {spec.seeds})"
+        text += (f" (scaled down: {budget:,} samples, {plural(seeds, 'seed')};"
+                 f" full figure: {spec.budget:,} samples, {plural(spec.seeds, 'seed')})")
     beyond = [t for t in tasks if t not in spec.tasks]
     if beyond:
         text += f"; {', '.join(beyond)} not in the paper's figure"

@@ -386,3 +386,13 @@ def test_a_long_title_line_wraps_between_curves_never_inside_one():
     assert wrapped.replace("\n", " ") == text
     for i in range(8):  # each curve's name and seed range on one line
         assert sum(f"variant {i} of an algorithm 1-3 (by task)" in line for line in lines) == 1
+
+
+def test_a_scaled_figures_title_counts_its_seeds_in_words():
+    from harness import figures
+
+    spec = figures.FIGURES["figure1"]
+    assert figures.title(spec, spec.budget, spec.seeds, spec.tasks) == spec.title
+    one = figures.title(spec, 100_000, 1, spec.tasks)
+    assert "100,000 samples, 1 seed; full figure: 1,000,000 samples, 10 seeds)" in one, one
+    assert "3 seeds;" in figures.title(spec, 100_000, 3, spec.tasks)
