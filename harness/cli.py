@@ -508,7 +508,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
                     click.echo(f"{marks.get(s.run_name, 'run'):<48} {sub / s.run_name}")
             at_once = (f"as many runs at once as the cluster at {opts['address']} has workers (the estimate above "
                        f"assumes --workers {opts['workers']})" if opts["address"]
-                       else f"{min(opts['workers'], max(len(todo), 1))} worker(s)")
+                       else f"{min(opts['workers'], len(todo))} worker(s)" if todo else "no run to start")
             click.echo(f"executor: {opts['backend']}, {at_once}; nothing was run or written")
             return
         for (_, _, conflicts, _, _), _, sub in plans:

@@ -186,6 +186,21 @@ def test_figure_dry_run_prints_the_plan_and_writes_nothing(tmp_path):
     assert not (tmp_path / "res").exists()
 
 
+def test_a_figure_whose_runs_all_exist_plans_no_run(tmp_path):
+    """Planted bug: the plan of a figure with nothing to run named a worker to run it on."""
+    root = tmp_path / "r"
+    for algo in ("slbo", "slbo-mse", "mb-trpo", "trpo", "sac-v1", "random"):
+        write_run(root, "swimmer", algo, 0, [0, 5000, 10000], [0, 5, 9], eval_every=500, eval_episodes=10)
+    write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 20, 40], eval_every=4000,
+              eval_episodes=10)
+    r = invoke("figure", "figure1", "--dry-run", "--envs", "swimmer", "--budget", "10k", "--seeds", "1",
+               "--from", str(root), "--out", str(tmp_path / "res"))
+    assert r.exit_code == 0, r.output
+    assert "figure1: 7 runs (6 curve runs, 1 for the dotted line); 7 reused from --from, 0 to run" in r.output
+    assert "executor: process, no run to start; nothing was run or written" in r.output
+    assert not (tmp_path / "res").exists()
+
+
 @pytest.mark.parametrize("args,message", [
     (["--workers", "0"], "--workers must be positive"),
     (["--threads", "0"], "--threads must be positive"),
