@@ -31,7 +31,7 @@ def main() -> None:
             start = time.perf_counter()
             outcome = run_grid(specs, Path(out), workers=workers, echo=lambda _: None)
             wall = time.perf_counter() - start
-            assert not outcome["failed"], outcome
+            assert not outcome.failed, outcome
         rates[workers] = args.runs * budget / wall
         print(f"{workers} worker(s): {args.runs} runs of {args.algo} on {args.env} x {budget} samples "
               f"in {wall:.1f}s = {rates[workers]:.0f} samples/s")

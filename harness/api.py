@@ -2,6 +2,7 @@
 trained agent and act with it or evaluate it. The same code paths as the command line.
 
     from harness import api
+    api.run(["trpo"], ["halfcheetah"], seeds=2, steps="100k", out="results/nb", dry_run=True)  # the plan
     api.run(["trpo"], ["halfcheetah"], seeds=2, steps="100k", out="results/nb")
     df = api.results("results/nb")                 # one tidy row per evaluation
     agent = api.load_agent("results/nb/halfcheetah/trpo/seed0")
@@ -27,44 +28,54 @@ EVALUATE_COLUMNS = ["algo", "task", "seed", "variant", "steps", "mode", "eval_se
                     "return_std", "run_return_mean", "run_episodes", "same_protocol", "run_dir"]
 
 
-def _names(value: str | Iterable[str]) -> list[str]:
-    return [x.strip() for x in value.split(",") if x.strip()] if isinstance(value, str) else list(value)
+def run(algos: str | Iterable[str], envs: str | Iterable[str] | None = None, seeds: int | Iterable[int] = 1,
+        steps: int | str | None = None, out: str | Path = "results", settings: dict[str, dict[str, Any]] | None = None,
+        preset: str | None = None, eval_every: int | str | None = None, eval_episodes: int | None = None,
+        workers: int | None = None, executor: str = "process", force: bool = False, tensorboard: bool = False,
+        keep_checkpoint: bool = False, device: str = "cpu", threads: int = 1, dry_run: bool = False,
+        yes: bool = False, echo: Callable[[str], None] = print):
+    """Run a grid as `harness run` does, with its defaults (the paper's five tasks, 1M samples,
+    an evaluation every 10k samples of 10 episodes, one worker per CPU) and its checks:
+    algorithms × tasks × seeds (an int N: seeds 0..N-1) × swept settings (`settings={"slbo":
+    {"multi_step": [1, 2]}}`: a list sweeps, a single value sets); None takes the preset's value,
+    else the default. Finished runs are skipped.
 
+    Returns the `harness.executor.Outcome` (ran, skipped, failed, busy); with `dry_run`, the
+    `harness.plan.Plan` (its lines printed through `echo`), and nothing is run or written. Raises
+    `harness.grid.GridError` (one line) for a request the CLI would refuse, for finished runs of
+    other settings in `out` without `force`, and for a grid estimated above an hour without `yes`
+    (the CLI's rule without a terminal)."""
+    import os
 
-def run(algos: str | Iterable[str], envs: str | Iterable[str], seeds: int | Iterable[int] = 1,
-        steps: int | str = 100_000, out: str | Path = "results", settings: dict[str, dict[str, Any]] | None = None,
-        preset: str | None = None, eval_every: int | str = 10_000, eval_episodes: int = 10, workers: int = 1,
-        executor: str = "process", force: bool = False, tensorboard: bool = False, keep_checkpoint: bool = False,
-        echo: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run a grid (as `harness run`): algorithms × tasks × seeds (an int N: seeds 0..N-1) × swept
-    settings (`settings={"slbo": {"multi_step": [1, 2]}}`: a list sweeps, a single value sets);
-    finished runs are skipped. Returns {"ran", "skipped", "failed", "busy"}. Raises
-    harness.grid.GridError for a request the CLI would refuse."""
-    import algos as registry
     from harness import executor as grid_executor
-    from harness.grid import GridError, build_grid, parse_count
+    from harness import plan
+    from harness.grid import GridError
 
-    algo_names, task_names = _names(algos), _names(envs)
-    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
-    budget = parse_count(steps, "steps") if isinstance(steps, str) else int(steps)
-    every = parse_count(eval_every, "eval_every") if isinstance(eval_every, str) else int(eval_every)
-    overrides = {a: {k: list(v) if isinstance(v, list) else [v] for k, v in fields.items()}
-                 for a, fields in (settings or {}).items()}
-    unknown = [a for a in overrides if a not in algo_names]
-    if unknown:
-        raise GridError(f"settings for {', '.join(unknown)}, which is not among the algorithms {', '.join(algo_names)}")
-    named = {a: set(fields) for a, fields in overrides.items()}
-    if preset is not None:
-        if preset not in registry.PRESETS:
-            raise GridError(f"unknown preset {preset!r}; valid: {', '.join(registry.PRESETS)}")
-        for a in algo_names:
-            if a in registry.names():
-                for key, value in registry.preset(a, preset).items():
-                    overrides.setdefault(a, {}).setdefault(key, [value])
-    specs = build_grid(algo_names, task_names, seed_list, budget, overrides, every, eval_episodes,
-                       preset=preset, named=named)
-    return grid_executor.run_grid(specs, Path(out), workers=workers, backend=executor, force=force, echo=echo,
+    request = plan.Request.make(algos, envs, seeds if isinstance(seeds, int) else None,
+                                None if isinstance(seeds, int) else list(seeds), steps, eval_every, eval_episodes,
+                                settings=settings, preset=preset, device=device, threads=threads)
+    for note in request.notes:
+        echo(f"note: {note}")
+    how = grid_executor.Execution(os.cpu_count() or 1 if workers is None else workers, executor, force=force,
                                   tensorboard=tensorboard, keep_checkpoint=keep_checkpoint)
+    if how.problem():
+        raise GridError(how.problem())
+    grid = plan.Plan.of(request.specs(), Path(out))
+    cores = plan.machine_cores() if executor != "dask" else None
+    line = grid.cost_line(how.workers, cores)
+    if line:
+        echo(line)
+    if dry_run:
+        for text in grid.lines():
+            echo(text)
+        echo(grid.summary())
+        return grid
+    if grid.conflicts and not force:
+        raise GridError(grid.conflict_message())
+    est = grid.estimate(how.workers, cores)
+    if est is not None and est.hours > 1 and not yes:
+        raise GridError(f"not started: the grid is estimated at {est.hours:.1f} h (pass yes=True to start it)")
+    return grid_executor.execute(grid, how, echo)
 
 
 def results(*dirs: str | Path, on_skip: Callable[[str], None] | None = None):

@@ -14,8 +14,8 @@ from pathlib import Path
 import click
 
 import algos
-from harness import results, tasks
-from harness.grid import MAX_SEED, GridError, build_grid, parse_count, parse_overrides
+from harness import plan, results, tasks
+from harness.grid import MAX_SEED, GridError, parse_count
 
 
 def fail(message: str) -> typing.NoReturn:
@@ -30,14 +30,6 @@ def warn(message: str) -> None:
 
 def _csv_list(text: str | None) -> list[str]:
     return [x.strip() for x in (text or "").split(",") if x.strip()]
-
-
-def _unique(values: list, option: str, notes: list[str]) -> list:
-    """Each value once: a grid point given twice is one run, not two runs racing for one directory."""
-    unique = list(dict.fromkeys(values))
-    if len(unique) < len(values):
-        notes.append(f"{option}: a value given twice is run once ({', '.join(map(str, unique))})")
-    return unique
 
 
 def _writable_dir(text: str, option: str) -> Path:
@@ -166,26 +158,6 @@ def check_cmd(algo, task, budget) -> None:
         sys.exit(1)
 
 
-def _seed_list(seeds: str | None, seed_list: str | None) -> list[int]:
-    if seed_list:
-        try:
-            values = [int(s) for s in _csv_list(seed_list)]
-        except ValueError:
-            fail(f"--seed-list {seed_list!r} must be comma-separated integers, e.g. 0,3,7")
-        if any(v < 0 for v in values) or not values:
-            fail(f"--seed-list {seed_list!r} must hold non-negative integers")
-        return values
-    try:
-        n = int(seeds)
-    except ValueError:
-        fail(f"--seeds {seeds!r} must be a positive integer (seeds 0..N-1)")
-    if n <= 0:
-        fail(f"--seeds must be positive, got {n}")
-    if n > MAX_SEED + 1:
-        fail(f"--seeds {n} is too many; seeds are 0..{MAX_SEED}")
-    return list(range(n))
-
-
 def grid_options(f):
     """The options `harness run` and `harness figure` share: one meaning, one set of checks."""
     options = [
@@ -234,122 +206,74 @@ def parse_duration(text: str, option: str) -> float:
     return value
 
 
-def _check_grid_options(workers, threads, device, eval_episodes, backend, address, dashboard, preset,
-                        stall_timeout, tensorboard) -> None:
+def _given(name: str, value):
+    """`value` if the user gave option `name`, None where it is click's default: the request then
+    takes the preset's value, or its own default."""
+    source = click.get_current_context().get_parameter_source(name)
+    return None if source in (None, click.core.ParameterSource.DEFAULT) else value
+
+
+def _execution(opts: dict, force: bool = False):
+    """The executor's options, checked (one line, exit 2)."""
     from harness import executor
 
-    parse_duration(stall_timeout, "--stall-timeout")
-    if tensorboard:
-        from harness.tensorboard import missing
-
-        if missing():
-            fail(missing())
-    if workers <= 0:
-        fail(f"--workers must be positive, got {workers}")
-    if threads <= 0:
-        fail(f"--threads must be positive, got {threads}")
-    if eval_episodes <= 0:
-        fail(f"--eval-episodes must be positive, got {eval_episodes}")
-    if address and backend != "dask":
-        fail("--address needs --executor dask")
-    if dashboard and (backend != "dask" or address):
-        fail("--dashboard needs --executor dask without --address (a scheduler you start serves its own)")
-    if address and executor.check_address(address):
-        fail(executor.check_address(address))
-    if backend == "dask":
-        try:
-            import distributed  # noqa: F401
-        except ImportError:
-            fail("--executor dask needs the optional Dask extra: pip install -e '.[dask]'")
-    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
-        fail(f"--device {device!r} is not valid; accepted: cpu, cuda, cuda:N")
-    if device.startswith("cuda"):
-        import torch
-
-        if not torch.cuda.is_available():
-            fail(f"--device {device}: no CUDA device is available here; use --device cpu")
-    if preset is not None and preset not in algos.PRESETS:
-        fail(f"unknown preset {preset!r}; valid: {', '.join(algos.PRESETS)}")
+    how = executor.Execution(opts["workers"], opts["backend"], opts["address"], opts["dashboard"], opts["tensorboard"],
+                             opts["keep_checkpoint"], parse_duration(opts["stall_timeout"], "--stall-timeout"), force)
+    if how.problem():
+        fail(how.problem())
+    return how
 
 
-def _confirm_cost(todo: list, resumed: dict[str, int], workers: int, yes: bool, dry_run: bool, what: str = "") -> None:
+def _request(algo_text, env_text, seeds, seed_list, steps, eval_every, sets, opts, **defaults):
+    """The request from the command line (one line, exit 2, for anything refused)."""
+    try:
+        request = plan.Request.make(algo_text, env_text, seeds, seed_list, steps, eval_every,
+                                    _given("eval_episodes", opts["eval_episodes"]), sets, None, opts["preset"],
+                                    opts["device"], opts["threads"], **defaults)
+    except GridError as e:
+        fail(str(e))
+    for note in request.notes:
+        click.echo(f"harness: note: {note}", err=True)
+    return request
+
+
+def _confirm_cost(grid: "plan.Plan", how, yes: bool, dry_run: bool, what: str = "") -> None:
     """Print the estimate (core-hours, and hours on the runs that can run at once: never more
-    than the runs there are, never less than the longest run) and ask before a grid above an hour.
-    Without a terminal to ask on, a grid above an hour is not started (exit 2) unless --yes."""
-    from harness.grid import estimate_seconds, spec_seconds
-
-    core = estimate_seconds(todo, resumed)
-    if not todo:
-        return
-    parallel = min(workers, len(todo))
-    longest = max(spec_seconds(s, max(s.budget - resumed.get(s.run_name, 0), 0)) for s in todo)
-    hours = max(core / parallel, longest) / 3600
-    if core / 3600 >= 0.05:  # a grid of minutes needs no estimate
-        click.echo(f"{what}{len(todo)} run(s) to run: estimated {core / 3600:.1f} core-hours at the measured speeds, "
-                   f"about {hours:.1f} h on {parallel} worker(s)")
-    if hours <= 1 or yes or dry_run:
+    than the runs there are or, on one machine, its cores; never less than the longest run) and
+    ask before a grid above an hour. Without a terminal to ask on, a grid above an hour is not
+    started (exit 2) unless --yes."""
+    cores = plan.machine_cores() if how.backend != "dask" or how.address is None else None
+    line = grid.cost_line(how.workers, cores, what)
+    if line:
+        click.echo(line)
+    est = grid.estimate(how.workers, cores)
+    if est is None or est.hours <= 1 or yes or dry_run:
         return
     if not sys.stdin.isatty():
-        fail(f"not started: the grid is estimated at {hours:.1f} h (pass --yes to start it without asking)")
+        fail(f"not started: the grid is estimated at {est.hours:.1f} h (pass --yes to start it without asking)")
     if not click.confirm("start?", default=False):
         fail("not started (pass --yes to start without asking)")
 
 
-def _preset_budget(preset: str | None, opts: dict, **given: str | None) -> tuple:
-    """A preset's own budget and evaluation (tiny: seconds a run) where the command line left
-    those options at their defaults; `given`: the command's values of steps and eval_every.
-    Sets opts["eval_episodes"] likewise; returns the given values, in order, possibly replaced."""
-    if preset is None:
-        return tuple(given.values())
-    ctx = click.get_current_context()
-    own = algos.preset_run(preset)
-
-    def default(name: str) -> bool:
-        return ctx.get_parameter_source(name) in (None, click.core.ParameterSource.DEFAULT)
-
-    if "eval_episodes" in own and default("eval_episodes"):
-        opts["eval_episodes"] = own["eval_episodes"]
-    return tuple(str(own[k]) if k in own and (v is None or default(k)) else v for k, v in given.items())
-
-
-def _plan_marks(specs: list, out_path: Path) -> tuple[list, list, list, dict[str, str], dict[str, int]]:
-    """(to run, finished, conflicting, {run name: what the dry run says}, {run name: samples done})."""
-    from harness import executor
-
-    todo, done, conflicts = executor.plan(specs, out_path)
-    resumed = {s.run_name: executor.samples_done(s, out_path) for s in todo}
-    marks = {s.run_name: "skip (finished)" for s in done}
-    marks.update({s.run_name: f"resume ({resumed[s.run_name]:,} of {s.budget:,} done)" for s in todo
-                  if resumed[s.run_name]})
-    marks.update({s.run_name: "run (unfinished one, other settings: kept aside)" for s in todo
-                  if executor.begun_with_other_settings(s, out_path)})
-    marks.update({s.run_name: "CONFLICT (finished with other settings)" for s, _ in conflicts})
-    return todo, done, conflicts, marks, resumed
-
-
-def _run_groups(groups: list[tuple[list, Path]], opts: dict, force: bool = False) -> list[str]:
-    """Run each (specs, output directory) group through the executor; the failed runs' names.
-    SIGTERM (kill, a scheduler's stop) is handled as Ctrl-C: runs marked interrupted, workers stopped."""
+def _execute(plans: list, how) -> list[str]:
+    """Execute each plan (one output directory each); the failed runs' names. SIGTERM (kill, a
+    scheduler's stop) is handled as Ctrl-C: runs marked interrupted, workers stopped."""
     from harness import executor
 
     signal.signal(signal.SIGTERM, _terminate)
     failed, busy = [], []
     try:
-        for specs, out_path in groups:
-            if not specs:
+        for grid in plans:
+            if not grid.entries:
                 continue
-            outcome = executor.run_grid(specs, out_path, workers=opts["workers"], threads=opts["threads"],
-                                        backend=opts["backend"], force=force, echo=click.echo,
-                                        address=opts["address"], dashboard=opts["dashboard"],
-                                        tensorboard=opts["tensorboard"], keep_checkpoint=opts["keep_checkpoint"],
-                                        stall_timeout=parse_duration(opts["stall_timeout"], "--stall-timeout"))
-            failed += outcome["failed"]
-            busy += outcome["busy"]
+            outcome = executor.execute(grid, how, click.echo)
+            failed += outcome.failed
+            busy += outcome.busy
     except KeyboardInterrupt as e:
         terminated = isinstance(e, executor.Terminated)
         click.echo(f"{'terminated' if terminated else 'interrupted'}; rerun the same command to resume", err=True)
         sys.exit(143 if terminated else 130)
-    except (executor.DaskUnavailable, executor.UnsafeRunDir) as e:
+    except (executor.DaskUnavailable, executor.UnsafeRunDir, executor.Conflict) as e:
         fail(str(e))
     except OSError as e:
         _stop_on_disk_full(e)
@@ -372,55 +296,24 @@ def _run_groups(groups: list[tuple[list, Path]], opts: dict, force: bool = False
 @grid_options
 def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every, force, **opts) -> None:
     """Run a grid of algorithms × tasks × seeds (× swept settings); finished runs are skipped."""
-    _check_grid_options(**{k: opts[k] for k in _GRID_CHECKED})
-    preset = opts["preset"]
-    steps, eval_every = _preset_budget(preset, opts, steps=steps, eval_every=eval_every)
-    notes: list[str] = []
-    algo_names = _unique(_csv_list(algo_text), "--algos", notes)
-    env_names = _unique(_csv_list(env_text), "--envs", notes)
-    if not algo_names:
-        fail("--algos is empty; valid: " + ", ".join(algos.names()))
-    if not env_names:
-        fail("--envs is empty; valid: " + ", ".join(tasks.names()))
-    try:
-        budget = parse_count(steps, "--steps")
-        every = parse_count(eval_every, "--eval-every")
-        overrides = parse_overrides(sets, algo_names, notes) if sets else {}
-        named = {a: set(fields) for a, fields in overrides.items()}  # what the user set: in run names
-        if preset is not None:
-            for a in algo_names:
-                if a in algos.names():
-                    for key, value in algos.preset(a, preset).items():
-                        overrides.setdefault(a, {}).setdefault(key, [value])
-        seed_values = _unique(_seed_list(seeds, seed_list), "--seed-list", notes)
-        specs = build_grid(algo_names, env_names, seed_values, budget, overrides, every,
-                           opts["eval_episodes"], opts["device"], opts["threads"], preset=preset, named=named)
-    except GridError as e:
-        fail(str(e))
+    how = _execution(opts, force)
+    request = _request(algo_text, env_text, seeds, seed_list, _given("steps", steps), _given("eval_every", eval_every),
+                       sets, opts)
     out_path = _writable_dir(out, "--out")
-    for note in notes:
-        click.echo(f"harness: note: {note}", err=True)
-    todo, done, conflicts, marks, resumed = _plan_marks(specs, out_path)
-    _confirm_cost(todo, resumed, opts["workers"], opts["yes"], opts["dry_run"])
+    grid = plan.Plan.of(request.specs(), out_path)
+    _confirm_cost(grid, how, opts["yes"], opts["dry_run"])
     if opts["dry_run"]:
-        for s in specs:
-            click.echo(f"{marks.get(s.run_name, 'run'):<48} {out_path / s.run_name}")
-        click.echo(f"{len(specs)} runs: {len(todo)} to run, {len(done)} finished, {len(conflicts)} conflicting")
+        for line in grid.lines():
+            click.echo(line)
+        click.echo(grid.summary())
         return
-    if conflicts and not force:
-        first = conflicts[0][0].run_name
-        fail(f"{len(conflicts)} finished run(s) in {out} were made with other settings or an older settings "
-             f"schema (e.g. {first}); "
-             "use another --out, or --force to replace them (the old runs are kept aside)")
-    failed = _run_groups([(specs, out_path)], opts, force)
+    if grid.conflicts and not force:
+        fail(grid.conflict_message())
+    failed = _execute([grid], how)
     if failed:
         click.echo(f"{len(failed)} run(s) failed: " + ", ".join(failed), err=True)
         click.echo("see each run's status.json and run.log; rerun the same command to retry them", err=True)
         sys.exit(1)
-
-
-_GRID_CHECKED = ("workers", "threads", "device", "eval_episodes", "backend", "address", "dashboard", "preset",
-                 "stall_timeout", "tensorboard")
 
 
 def _terminate(signum, frame) -> None:
@@ -461,23 +354,23 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
     OUT/NAME/NAME.png and .pdf, the aggregate figure, the compare tables and, for figure1, claims.md."""
     from harness import analysis, assemble, figures
 
-    _check_grid_options(**{k: opts[k] for k in _GRID_CHECKED})
+    how = _execution(opts)
     if name not in figures.FIGURES:
         fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
     spec = figures.FIGURES[name]
-    budget, eval_every = _preset_budget(opts["preset"], opts, steps=budget, eval_every=eval_every)
+    task_names = tuple(_csv_list(env_text)) or spec.tasks
+    unknown = [t for t in task_names if t not in tasks.names()]
+    if unknown:
+        fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
+    if seeds is not None and seeds <= 0:
+        fail("--budget and --seeds must be positive")
+    request = _request(list(dict.fromkeys(c.algo for c in spec.curves)), task_names,
+                       seeds if seeds is not None else spec.seeds, None, budget, eval_every, (), opts,
+                       default_budget=spec.budget,
+                       default_eval_every=spec.eval_every_at, default_eval_episodes=spec.eval_episodes,
+                       budget_flag="--budget")
     try:
-        steps = parse_count(budget, "--budget") if budget else spec.budget
-        n_seeds = seeds if seeds is not None else spec.seeds
-        if steps <= 0 or n_seeds <= 0:
-            fail("--budget and --seeds must be positive")
-        task_names = tuple(_csv_list(env_text)) or spec.tasks
-        unknown = [t for t in task_names if t not in tasks.names()]
-        if unknown:
-            fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
-        every = parse_count(eval_every, "--eval-every") if eval_every else max(min(10_000, steps // 20), 1)
-        curve_runs, dotted_runs, names = figures.runs_for(spec, steps, list(range(n_seeds)), every, opts["eval_episodes"],
-                                                   task_names, opts["device"], opts["threads"], opts["preset"])
+        curve_runs, dotted_runs, names = figures.runs_for(spec, request)
     except GridError as e:
         fail(str(e))
     sources = []
@@ -486,46 +379,49 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
             fail(f"--from {d}: not a directory (give a folder of runs, e.g. results/curated/figure1-100k/runs)")
         sources.append(Path(d))
     folder = _writable_dir(out, "--out") / name
-    dotted_dir = folder / figures.DOTTED_DIR
-    reuse = assemble.finished_runs(sources) if sources else {}
-    groups = [([s for s in group if s.result_hash() not in reuse], sub)
-              for group, sub in ((curve_runs, folder), (dotted_runs, dotted_dir))]
-    total = len(curve_runs) + len(dotted_runs)
-    reused = total - sum(len(g) for g, _ in groups)
-    if not draw_only:
-        plans = [(_plan_marks(group, sub), group, sub) for group, sub in groups]
-        todo = [s for (plan, _, _) in plans for s in plan[0]]
-        resumed = {k: v for (plan, _, _) in plans for k, v in plan[4].items()}
-        click.echo(f"{name}: {total} runs ({len(curve_runs)} curve runs, {len(dotted_runs)} for the dotted line); "
-                   f"{reused} reused from --from, {len(todo)} to run")
-        _confirm_cost(todo, resumed, opts["workers"], opts["yes"], opts["dry_run"], f"{name}: ")
-        if opts["dry_run"]:
-            for s in curve_runs + dotted_runs:
-                if s.result_hash() in reuse:
-                    click.echo(f"{'reuse':<48} {reuse[s.result_hash()]}")
-            for (_, _, _, marks, _), group, sub in plans:
-                for s in group:
-                    click.echo(f"{marks.get(s.run_name, 'run'):<48} {sub / s.run_name}")
-            at_once = (f"as many runs at once as the cluster at {opts['address']} has workers (the estimate above "
-                       f"assumes --workers {opts['workers']})" if opts["address"]
-                       else f"{min(opts['workers'], len(todo))} worker(s)" if todo else "no run to start")
-            click.echo(f"executor: {opts['backend']}, {at_once}; nothing was run or written")
-            return
-        for (_, _, conflicts, _, _), _, sub in plans:
-            if conflicts:
-                fail(f"{len(conflicts)} finished run(s) in {sub} were made with other settings "
-                     f"(e.g. {conflicts[0][0].run_name}); use another --out")
-        failed = _run_groups(groups, opts)
-        if failed:
-            click.echo(f"{len(failed)} run(s) failed; the figure shows the others", err=True)
+    reusable = plan.Reusable.below(sources)
+    plans = [plan.Plan.of(curve_runs, folder, reusable.by_hash),
+             plan.Plan.of(dotted_runs, folder / figures.DOTTED_DIR, reusable.by_hash)]
+    # runs that differ from the wanted ones in one setting only (below --from or in the figure's folder)
+    near = plan.Reusable.below(sources + [folder]).near_misses((curve_runs, 1), (dotted_runs, spec.dotted_factor))
+    for line in near:
+        warn(line)
+    if not draw_only and _run_figure(name, plans, how, opts):
+        return  # a dry run
     _refuse_unsafe_outputs([folder / f.format(name=name) for f in assemble.OUTPUTS])
     try:
-        assemble.draw(spec, name, folder, sources, curve_runs, dotted_runs, names, steps, n_seeds, task_names, band,
-                      mode, warn, click.echo)
+        assemble.draw(spec, name, folder, sources, curve_runs, dotted_runs, names, request.budget, len(request.seeds),
+                      task_names, band, mode, warn, click.echo)
     except analysis.NoResults as e:
-        fail(str(e))
+        fail(str(e) + (f"; {near[0]}" if near else ""))
     except OSError as e:
         _output_failed(e)
+
+
+def _run_figure(name: str, plans: list, how, opts: dict) -> bool:
+    """The figure's runs that are not there yet (its curves' plan and its dotted line's): the dry
+    run (True), or the runs (False: the figure is drawn from what finished)."""
+    both = plans[0] + plans[1]
+    total, reused = len(both.entries), len(both.reused)
+    click.echo(f"{name}: {total} runs ({len(plans[0].entries)} curve runs, {len(plans[1].entries)} for the dotted line); "
+               f"{reused} reused from --from, {len(both.to_run())} to run")
+    _confirm_cost(both, how, opts["yes"], opts["dry_run"], f"{name}: ")
+    if opts["dry_run"]:
+        for line in both.lines():
+            click.echo(line)
+        todo = len(both.to_run())
+        at_once = (f"as many runs at once as the cluster at {how.address} has workers (the estimate above "
+                   f"assumes --workers {how.workers})" if how.address
+                   else f"{min(how.workers, todo)} worker(s)" if todo else "no run to start")
+        click.echo(f"executor: {how.backend}, {at_once}; nothing was run or written")
+        return True
+    for grid in plans:
+        if grid.conflicts:
+            fail(grid.conflict_message(force_offered=False))
+    failed = _execute(plans, how)
+    if failed:
+        click.echo(f"{len(failed)} run(s) failed; the figure shows the others", err=True)
+    return False
 
 
 def _refuse_unsafe_outputs(paths: list[Path]) -> None:

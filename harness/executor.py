@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import dataclasses
 import multiprocessing
 import os
 import re
@@ -29,7 +30,9 @@ from pathlib import Path
 from typing import Any, Callable
 
 from harness import results
-from harness.grid import RunSpec, spec_seconds
+from harness.identity import RunSpec
+from harness.plan import Plan, spec_seconds
+from harness.progress import Progress
 from harness.runner import disk_full
 
 
@@ -74,36 +77,6 @@ def _worker_init(threads: int, parent: int | None = None) -> None:
         _die_with_parent(parent)
 
 
-def plan(specs: list[RunSpec], out: Path) -> tuple[list[RunSpec], list[RunSpec], list[tuple[RunSpec, str]]]:
-    """Split the grid into (to run, finished and skipped, finished with a different hash)."""
-    todo, done, conflicts = [], [], []
-    for spec in specs:
-        status = results.read_status(out / spec.run_name)
-        if status and status.get("state") == "finished":
-            if status.get("hash") == spec.result_hash():
-                done.append(spec)
-            else:
-                conflicts.append((spec, status.get("hash", "?")))
-        else:
-            todo.append(spec)
-    return todo, done, conflicts
-
-
-def samples_done(spec: RunSpec, out: Path) -> int:
-    """Samples an unfinished run of these very settings has behind it: its checkpoint resumes there."""
-    run_dir = out / spec.run_name
-    status = results.read_status(run_dir)
-    if not status or status.get("hash") != spec.result_hash() or not (run_dir / results.CHECKPOINT).exists():
-        return 0
-    return max(status.get("checkpoint_steps") or 0, 0)
-
-
-def begun_with_other_settings(spec: RunSpec, out: Path) -> bool:
-    """An unfinished run in this run's directory with another result hash (kept aside when it starts)."""
-    status = results.read_status(out / spec.run_name)
-    return bool(status) and status.get("state") != "finished" and status.get("hash") not in (None, spec.result_hash())
-
-
 def set_aside(run_dir: Path) -> Path:
     """Keep a finished run that --force replaces: rename it (`seed<N>.replaced-<time>`, with a
     number after it where something already has that name), never delete it."""
@@ -119,115 +92,6 @@ STALL_TIMEOUT = 1800.0
 class UnsafeRunDir(ValueError):
     """A run directory reached through a symbolic link (or holding one): nothing is run or written
     (CLI: one line, exit 2)."""
-
-
-class Progress:
-    """Runs done / running / failed, samples/s and ETA, read from the runs' status files.
-
-    On a terminal (`live`, default: stderr is one) a single tqdm line redrawn every second, the
-    run messages printed above it; otherwise (a log file) one line every `every` seconds (60)."""
-
-    def __init__(self, specs: list[RunSpec], out: Path, echo: Callable[[str], None], every: float | None = None,
-                 live: bool | None = None):
-        self.specs, self.out, self.echo = specs, out, echo
-        self.live = sys.stderr.isatty() if live is None else live
-        self.every = every if every is not None else (1.0 if self.live else 60.0)
-        self.total = sum(s.budget for s in specs)
-        self.start = time.time()
-        self.last = self.start
-        self.finished: dict[str, dict[str, Any]] = {}
-        self.said: dict[str, int] = {}  # notes said per run, as they happened
-        # samples of resumed runs at the start: not counted in samples/s
-        self.at_start = {s.run_name: self._status_steps(s) for s in specs}
-        self.initial = sum(self.at_start.values())
-        self.bar = None
-        if self.live and specs:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=self.total, initial=self.initial, unit="sample", unit_scale=True,
-                            dynamic_ncols=True, file=sys.stderr, smoothing=0.05, mininterval=self.every)
-
-    def say(self, text: str) -> None:
-        if self.bar is None:
-            self.echo(text)
-        else:
-            with self.bar.external_write_mode():
-                self.echo(text)
-
-    def note(self, run: str, text: str) -> None:
-        """A run's note, said once, when it happens."""
-        self.said[run] = self.said.get(run, 0) + 1
-        self.say(f"note: {run}: {text}")
-
-    def poll_notes(self, specs: list[RunSpec]) -> None:
-        """Say the new notes that running runs of this grid keep in their status.json."""
-        for spec in specs:
-            status = results.read_status(self.out / spec.run_name)
-            if not status or status.get("state") != "running" or status.get("started", 0) < self.start:
-                continue  # not begun by this grid: its notes are an older run's
-            for text in (status.get("notes") or [])[self.said.get(spec.run_name, 0):]:
-                self.note(spec.run_name, str(text))
-
-    def record(self, summary: dict[str, Any]) -> None:
-        self.finished[summary["run"]] = summary
-        for note in (summary.get("notes") or [])[self.said.get(summary["run"], 0):]:
-            self.note(summary["run"], note)
-        if summary["state"] == "finished" and summary.get("already"):
-            self.say(f"finished {summary['run']} (by another process)")
-        elif summary["state"] == "finished":
-            self.say(f"finished {summary['run']}: return {summary['last_return']:.1f} "
-                      f"in {summary['wall_time']:.0f}s")
-        elif summary["state"] == "busy":
-            self.say(f"skipped {summary['run']}: running in another process")
-        else:
-            self.say(f"{summary['state']} {summary['run']}: {summary.get('error')}")
-
-    def _status_steps(self, spec: RunSpec) -> int:
-        return (results.read_status(self.out / spec.run_name) or {}).get("steps", 0) or 0
-
-    def _elsewhere(self, spec: RunSpec) -> bool:
-        """Finished or being run by another process: its samples are not this grid's work."""
-        done = self.finished.get(spec.run_name)
-        return bool(done) and (done["state"] == "busy" or bool(done.get("already")))
-
-    def _steps(self, ours: bool = False) -> int:
-        steps = 0
-        for s in self.specs:
-            if ours and self._elsewhere(s):
-                continue
-            done = self.finished.get(s.run_name)
-            if done and done["state"] == "finished":
-                steps += s.budget
-            elif not done:
-                steps += self._status_steps(s)
-            else:  # failed, or busy elsewhere: what it had when this grid began
-                steps += self.at_start[s.run_name]
-        return steps
-
-    def tick(self, running: int, force: bool = False) -> None:
-        now = time.time()
-        if not force and now - self.last < self.every:
-            return
-        self.last = now
-        steps = self._steps()
-        failed = sum(d["state"] not in ("finished", "busy") for d in self.finished.values())
-        ok = len(self.finished) - failed
-        counts = f"{ok}/{len(self.specs)} done, {running} running, {failed} failed"
-        if self.bar is not None:
-            self.bar.set_postfix_str(counts, refresh=False)
-            self.bar.update(max(steps, self.initial) - self.bar.n)
-            return
-        # the rate and the ETA count only the samples this grid makes itself
-        made = self._steps(ours=True) - sum(self.at_start[s.run_name] for s in self.specs if not self._elsewhere(s))
-        rate = made / max(now - self.start, 1e-9)
-        left = sum(s.budget - self._status_steps(s) for s in self.specs if s.run_name not in self.finished)
-        eta = left / rate if rate > 0 else float("inf")
-        eta_text = f"{eta / 60:.1f} min" if eta != float("inf") else "?"
-        self.echo(f"[{counts}] {rate:,.0f} samples/s, ETA {eta_text}")
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def run_serial(specs: list[RunSpec], out: Path, progress: Progress, options: dict[str, Any] | None = None) -> None:
@@ -457,62 +321,128 @@ def dask_executor(workers: int, threads: int, address: str | None,
     return client.get_executor(pure=False), close
 
 
-def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1, backend: str = "process",
-             force: bool = False, echo: Callable[[str], None] = print, address: str | None = None,
-             dashboard: str | None = None, tensorboard: bool = False, keep_checkpoint: bool = False,
-             stall_timeout: float | None = None) -> dict[str, Any]:
-    """`tensorboard`: each run also writes TensorBoard scalars in its directory; `keep_checkpoint`:
-    each finished run keeps its whole final checkpoint (its agent.pt is kept always).
-    `stall_timeout`: seconds without progress after which a run is reported stalled and the grid
-    goes on without it (None: STALL_TIMEOUT; the serial executor does not watch).
+@dataclasses.dataclass(frozen=True)
+class Execution:
+    """How a plan is executed: the options of `harness run`, `harness figure` and `api.run` that
+    leave the results alone. `stall_timeout`: seconds without progress after which a run is
+    reported stalled and the grid goes on without it (None: STALL_TIMEOUT; the serial executor
+    does not watch); `tensorboard`: each run also writes TensorBoard scalars; `keep_checkpoint`:
+    each finished run keeps its whole final checkpoint (its agent.pt is kept always)."""
+
+    workers: int = 1
+    backend: str = "process"  # process | serial | dask
+    address: str | None = None
+    dashboard: str | None = None
+    tensorboard: bool = False
+    keep_checkpoint: bool = False
+    stall_timeout: float | None = None
+    force: bool = False
+
+    def problem(self) -> str | None:
+        """What is wrong with these options (one line), or None."""
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers <= 0:
+            return f"--workers must be positive, got {self.workers!r}"
+        if self.backend not in BACKENDS:
+            return f"--executor {self.backend!r} is not valid; accepted: {', '.join(BACKENDS)}"
+        if self.stall_timeout is not None and not 0 < self.stall_timeout < float("inf"):
+            return f"--stall-timeout must be a positive, finite duration, got {self.stall_timeout!r}"
+        if self.tensorboard:
+            from harness.tensorboard import missing
+
+            if missing():
+                return missing()
+        if self.address and self.backend != "dask":
+            return "--address needs --executor dask"
+        if self.dashboard and (self.backend != "dask" or self.address):
+            return "--dashboard needs --executor dask without --address (a scheduler you start serves its own)"
+        if self.address and check_address(self.address):
+            return check_address(self.address)
+        if self.backend == "dask":
+            try:
+                import distributed  # noqa: F401
+            except ImportError:
+                return "--executor dask needs the optional Dask extra: pip install -e '.[dask]'"
+        return None
+
+
+BACKENDS = ("process", "serial", "dask")
+
+
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """What executing a plan did: runs started, finished runs skipped, and the names of the runs
+    that failed (or stalled) and of those left to another process running them."""
+
+    ran: int
+    skipped: int
+    failed: list[str]
+    busy: list[str]
+    summaries: dict[str, dict[str, Any]]
+
+
+class Conflict(ValueError):
+    """Finished runs of other settings where the plan would write, and no --force."""
+
+
+def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> Outcome:
+    """Execute the plan's runs (its new, resumed and set-aside runs; with `force` its conflicting
+    ones too, the old runs kept aside) in the plan's order, longest first.
 
     Raises UnsafeRunDir, before anything is written, when a run to run is reached through a
-    symbolic link or holds one."""
-    out = Path(out)
-    options = {"tensorboard": tensorboard, "keep_checkpoint": keep_checkpoint}
-    if stall_timeout is not None and not stall_timeout > 0:
-        raise ValueError(f"stall_timeout must be positive seconds, got {stall_timeout}")
-    for spec in specs:
-        unsafe = results.unsafe_run_path(out, spec.run_name)
-        if unsafe and spec not in plan([spec], out)[1]:  # a finished run is only read
-            raise UnsafeRunDir(f"{unsafe}: a run directory must not lead outside {out}; nothing was run or "
+    symbolic link or holds one; Conflict when the plan has conflicts and `force` is off."""
+    problem = how.problem()
+    if problem:
+        raise ValueError(problem)
+    todo = grid.to_run(how.force)
+    for entry in todo:
+        unsafe = results.unsafe_run_path(entry.out, entry.name)
+        if unsafe:
+            raise UnsafeRunDir(f"{unsafe}: a run directory must not lead outside {entry.out}; nothing was run or "
                                "written (remove the link, or use another --out)")
-    todo, done, conflicts = plan(specs, out)
-    for spec in done:
-        problem = results.eval_problem(out / spec.run_name, results.read_status(out / spec.run_name))
-        if problem:
-            echo(f"warning: finished run {spec.run_name}: {problem}; left as it is (compare, plot and collect "
+    for entry in grid.finished:
+        if entry.problem:
+            echo(f"warning: finished run {entry.name}: {entry.problem}; left as it is (compare, plot and collect "
                  "skip it; delete the run directory to redo it)")
-    if conflicts and not force:
-        raise FileExistsError(conflicts)
+    if grid.conflicts and not how.force:
+        raise Conflict(grid.conflict_message())
+    outs = {e.out for e in todo}
+    if len(outs) > 1:
+        raise ValueError(f"a plan executes in one output directory at a time, not {len(outs)}")
+    out = outs.pop() if outs else None
+    threads = max((e.spec.threads for e in todo), default=1)
     # Connect to Dask before anything is renamed or written: a wrong --address changes nothing.
     # A local cluster starts no more worker processes than there are runs to run.
-    pool, close = dask_executor(min(workers, len(todo) + len(conflicts)), threads, address, dashboard) \
-        if backend == "dask" and (todo or conflicts) else (None, lambda: None)
+    pool, close = dask_executor(min(how.workers, len(todo)), threads, how.address, how.dashboard) \
+        if how.backend == "dask" and todo else (None, lambda: None)
+    options = {"tensorboard": how.tensorboard, "keep_checkpoint": how.keep_checkpoint}
     progress = None
     try:
-        for spec, _ in conflicts:
-            echo(f"--force: keeping the old {spec.run_name} as {set_aside(out / spec.run_name).name}")
-        todo += [s for s, _ in conflicts]
-        todo.sort(key=spec_seconds, reverse=True)  # longest runs first
-        if done:
-            echo(f"skipping {len(done)} finished run(s)")
-        if todo:
-            echo(f"running {len(todo)} run(s) on {workers if backend != 'serial' else 1} worker(s)")
-        progress = Progress(todo, out, echo)
-        if todo:
-            if backend == "serial":
-                run_serial(todo, out, progress, options)
-            elif backend == "dask":
-                run_pool(todo, out, workers, threads, progress, make_executor=lambda: pool, options=options,
-                         stall_timeout=stall_timeout)
+        for entry in grid.conflicts if how.force else ():
+            echo(f"--force: keeping the old {entry.name} as {set_aside(entry.run_dir).name}")
+        specs = sorted((e.spec for e in todo), key=spec_seconds, reverse=True)  # longest runs first
+        if grid.finished:
+            echo(f"skipping {len(grid.finished)} finished run(s)")
+        if specs:
+            echo(f"running {len(specs)} run(s) on {how.workers if how.backend != 'serial' else 1} worker(s)")
+        progress = Progress(specs, out or Path("."), echo)
+        if specs:
+            if how.backend == "serial":
+                run_serial(specs, out, progress, options)
             else:
-                run_pool(todo, out, workers, threads, progress, options=options, stall_timeout=stall_timeout)
+                run_pool(specs, out, how.workers, threads, progress, options=options, stall_timeout=how.stall_timeout,
+                         make_executor=(lambda: pool) if how.backend == "dask" else None)
             progress.tick(0, force=True)
     finally:
         if progress is not None:
             progress.close()
         close()
-    failed = [r for r, s in progress.finished.items() if s["state"] not in ("finished", "busy")]
-    busy = [r for r, s in progress.finished.items() if s["state"] == "busy"]
-    return {"ran": len(todo), "skipped": len(done), "failed": failed, "busy": busy}
+    done = progress.finished
+    failed = [r for r, s in done.items() if s["state"] not in (results.State.FINISHED, results.State.BUSY)]
+    busy = [r for r, s in done.items() if s["state"] == results.State.BUSY]
+    return Outcome(len(specs), len(grid.finished), failed, busy, dict(done))
+
+
+def run_grid(specs: list[RunSpec], out: Path, echo: Callable[[str], None] = print, **how: Any) -> Outcome:
+    """Plan and execute a list of specs in `out` in one call (scripts, benchmarks and tests);
+    `how`: the fields of Execution."""
+    return execute(Plan.of(specs, Path(out)), Execution(**how), echo)

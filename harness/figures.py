@@ -11,7 +11,8 @@ from typing import Any
 
 import algos
 from harness.analysis import label
-from harness.grid import RunSpec, build_grid
+from harness.grid import build_grid
+from harness.identity import RunSpec
 from harness.tasks import PAPER_TASKS
 
 
@@ -33,6 +34,15 @@ class FigureSpec:
     seeds: int
     dotted: Curve | None = None  # a dotted line on every panel: this curve's mean final return
     dotted_factor: int = 8  # after dotted_factor × the budget (TRPO after 8M in the paper's Figure 1)
+    # The evaluation protocol of its runs: every eval_every samples (one SLBO stage, as the paper
+    # and the curated runs), eval_episodes episodes; the dotted line's runs every dotted_factor × that.
+    eval_every: int = 10_000
+    eval_episodes: int = 10
+
+    def eval_every_at(self, budget: int) -> int:
+        """The evaluation interval at `budget`: the figure's own wherever the budget holds ten of
+        them, else a tenth of the budget (scaled-down figures keep ten evaluations a run)."""
+        return self.eval_every if budget >= 10 * self.eval_every else max(budget // 10, 1)
 
     @property
     def n_runs(self) -> int:
@@ -82,17 +92,15 @@ FIGURES["demo"] = FigureSpec(
     (Curve("slbo", _preset("slbo", "demo"), "slbo (2 inner x 10 policy, 2k per stage)", "demo"), Curve("trpo"),
      Curve("sac", _preset("sac", "demo"), "sac (64-64 Q, 1k random steps)", "demo"),
      Curve("random")),
-    20_000, 2,
+    20_000, 2, eval_every=2_000, eval_episodes=5,
 )
 
-def runs_for(spec: FigureSpec, budget: int, seeds: list[int], eval_every: int, eval_episodes: int,
-             tasks: tuple[str, ...] | None = None, device: str = "cpu", threads: int = 1,
-             preset: str | None = None) -> tuple[list[RunSpec], list[RunSpec], dict[str, str]]:
+def runs_for(spec: FigureSpec, request) -> tuple[list[RunSpec], list[RunSpec], dict[str, str]]:
     """(the curves' runs, the dotted line's runs, {the label the curves' runs carry: the curve's
-    legend}) of a possibly scaled-down figure. `preset` (e.g. tiny) sets every curve's algorithm's
-    settings where the curve does not set them itself."""
-    tasks = tasks or spec.tasks
-    curve_runs = []
+    legend}) of a possibly scaled-down figure: the request's tasks, seeds, budget, evaluation,
+    device and threads (`harness.plan.Request`). Its preset (e.g. tiny) sets every curve's
+    algorithm's settings where the curve does not set them itself."""
+    preset = request.preset
 
     def grid(curve: Curve, steps: int, every: int) -> list[RunSpec]:
         overrides = {curve.algo: {k: [v] for k, v in curve.overrides}}
@@ -101,18 +109,20 @@ def runs_for(spec: FigureSpec, budget: int, seeds: list[int], eval_every: int, e
             for key, value in algos.preset(curve.algo, preset).items():
                 overrides[curve.algo].setdefault(key, [value])
             shown = {curve.algo: {k for k, _ in curve.overrides}}
-        return build_grid([curve.algo], list(tasks), list(seeds), steps, overrides, every, eval_episodes,
-                          device, threads, preset=preset or curve.preset or None, named=shown if preset else None)
+        return build_grid([curve.algo], list(request.tasks), list(request.seeds), steps, overrides, every,
+                          request.eval_episodes, request.device, request.threads, preset=preset or curve.preset or None,
+                          named=shown if preset else None)
 
     labels = {}
+    curve_runs = []
     for curve in spec.curves:
-        runs = grid(curve, budget, eval_every)
+        runs = grid(curve, request.budget, request.eval_every)
         labels[label(runs[0].algo, runs[0].short_variant)] = curve_label(curve)
         curve_runs += runs
     dotted_runs = []
     if spec.dotted:
-        steps = budget * spec.dotted_factor
-        dotted_runs = grid(spec.dotted, steps, min(eval_every * spec.dotted_factor, steps))
+        steps = request.budget * spec.dotted_factor
+        dotted_runs = grid(spec.dotted, steps, min(request.eval_every * spec.dotted_factor, steps))
     return curve_runs, dotted_runs, labels
 
 

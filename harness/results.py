@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import enum
 import errno
 import hashlib
 import json
@@ -38,6 +39,26 @@ DIAGNOSTICS_CSV = "diagnostics.csv"
 LOG = "run.log"
 CHECKPOINT = "checkpoint.pt"
 LOCK = ".lock"
+
+
+
+class State(str, enum.Enum):
+    """A run's state, one vocabulary for status.json, `harness status`, the readers and the plan.
+    The first five are written in status.json; the others are what a reader sees."""
+
+    RUNNING = "running"
+    FINISHED = "finished"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"  # Ctrl-C or SIGTERM: resumes from its checkpoint
+    STALLED = "stalled"  # no progress for --stall-timeout: its worker was stopped
+    STOPPED = "stopped"  # status.json says running, but no process holds its lock (killed mid-way)
+    DAMAGED = "damaged"  # finished, but eval.csv is not what its checksum says
+    UNKNOWN = "unknown"  # no usable status.json
+    BUSY = "busy"  # running in another process (a second command on the same grid): left to it
+
+    __str__ = str.__str__
+    __format__ = str.__format__
+
 
 EVAL_COLUMNS = [
     "algo", "task", "seed", "variant", "steps", "wall_time",

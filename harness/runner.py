@@ -25,7 +25,7 @@ from typing import Any, Callable
 import numpy as np
 
 from harness import results
-from harness.grid import RunSpec
+from harness.identity import RunSpec
 
 # Evaluation episodes start from the same states at every evaluation of every algorithm with
 # this seed, so curves differ by the policy, not by the luck of the start states.

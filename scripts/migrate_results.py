@@ -46,7 +46,7 @@ import sys
 from pathlib import Path
 
 from harness import results
-from harness.grid import RunSpec
+from harness.identity import RunSpec
 
 COLUMNS = ["steps", "return_mean", "return_std", "det_return_mean", "det_return_std", "episodes"]
 

@@ -29,7 +29,7 @@ def _grid(out: Path, names: list[str], **options) -> list:
     overrides = {a: {**{k: [v] for k, v in algos.preset(a, "tiny").items()}, **EXTRA.get(a, {})} for a in names}
     specs = build_grid(names, ["point"], [0], BUDGET, overrides, BUDGET, 3, preset="tiny")
     outcome = executor.run_grid(specs, out, backend="serial", echo=lambda _: None, **options)
-    assert outcome["failed"] == []
+    assert outcome.failed == []
     return specs
 
 
@@ -95,7 +95,7 @@ def test_keep_checkpoint_keeps_the_final_checkpoint_through_the_process_pool(tmp
     names = ["trpo"]
     overrides = {"trpo": {k: [v] for k, v in algos.preset("trpo", "tiny").items()}}
     specs = build_grid(names, ["point"], [0], 1000, overrides, 500, 2, preset="tiny")
-    assert executor.run_grid(specs, tmp_path, workers=1, keep_checkpoint=True, echo=lambda _: None)["failed"] == []
+    assert executor.run_grid(specs, tmp_path, workers=1, keep_checkpoint=True, echo=lambda _: None).failed == []
     run = tmp_path / specs[0].run_name
     ckpt = torch.load(run / results.CHECKPOINT, weights_only=True)
     assert ckpt["hash"] == specs[0].result_hash() and ckpt["algo"]["samples"] == 1000
@@ -122,7 +122,7 @@ def test_python_api_runs_a_grid_loads_results_and_an_agent(tmp_path):
     frame of its eval.csv rows, api.load_agent not acting in the task's action shape."""
     outcome = api.run("trpo", "point", seeds=2, steps=500, out=tmp_path, preset="tiny", eval_every=250,
                       eval_episodes=2, executor="serial", settings={"trpo": {"max_kl": 0.02}}, echo=lambda _: None)
-    assert outcome["ran"] == 2 and outcome["failed"] == []
+    assert outcome.ran == 2 and outcome.failed == []
     df = api.results(tmp_path)
     assert len(df) == 2 * 3 and set(df["seed"]) == {0, 1} and set(df["steps"]) == {0, 250, 500}
     run = tmp_path / "point" / "trpo@tiny,max_kl=0.02" / "seed1"

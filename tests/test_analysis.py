@@ -31,7 +31,7 @@ def _record(run: Path, algo: str, task: str, seed: int, budget: int, variant: st
     pool by it), its state."""
     import json
 
-    from harness.grid import RunSpec
+    from harness.identity import RunSpec
 
     overrides = tuple(sorted((k, float(v) if "." in v else int(v)) for k, v in
                              (kv.split("=") for kv in variant.split(",") if kv)))
@@ -237,7 +237,7 @@ def test_figure_draw_only_from_existing_runs(tmp_path, drawn):
             write_run(folder, "swimmer", algo, seed, [0, 5000, 10000], [0, seed + 1, 3], eval_every=500,
                       eval_episodes=10)
     r = CliRunner().invoke(main, ["figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k",
-                                  "--seeds", "2", "--out", str(tmp_path)])
+                                  "--eval-every", "500", "--seeds", "2", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
     assert (folder / "figure1.png").stat().st_size > 1000 and (folder / "figure1.pdf").exists()
     # Planted bug that fails it: a curve drawn from one seed (seeds 0, 1 give 1 and 2 at 5000 samples).
@@ -253,7 +253,7 @@ def test_a_figure_on_a_task_outside_its_own(tmp_path, drawn):
         write_run(folder, "halfcheetah", "slbo", 0, [0, 5000, 10000], [0, h, 2 * h], variant=f"multi_step={h}",
                   eval_every=500, eval_episodes=10)
     r = CliRunner().invoke(main, ["figure", "multistep", "--draw-only", "--envs", "halfcheetah", "--budget", "10k",
-                                  "--seeds", "1", "--out", str(tmp_path)])
+                                  "--eval-every", "500", "--seeds", "1", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
     assert (folder / "multistep.png").stat().st_size > 1000
     # Planted bug that fails it: the variants pooled into one curve (each H is its own: 2h at 10k).
@@ -301,7 +301,7 @@ def test_runs_of_an_older_task_version_are_labelled_superseded_not_pooled(tmp_pa
     import hashlib
     import json
 
-    from harness.grid import RunSpec, superseded
+    from harness.identity import RunSpec, superseded
 
     root = tmp_path / "r"
     for seed, version in ((0, 1), (1, 2)):
@@ -332,7 +332,7 @@ def test_runs_of_an_older_algorithm_code_version_are_labelled_superseded(tmp_pat
     import hashlib
     import json
 
-    from harness.grid import RunSpec, superseded
+    from harness.identity import RunSpec, superseded
 
     assert "algo_version" not in RunSpec("trpo", "halfcheetah", 0, 5000, (), 5000, 5).result_key()
     spec = RunSpec("trpo", "walker2d", 0, 5000, (), 5000, 5)

@@ -35,7 +35,7 @@ def grid(tmp_path_factory):
     out = tmp_path_factory.mktemp("evaluate")
     overrides = {"trpo": {k: [v] for k, v in algos.preset("trpo", "tiny").items()}}
     specs = build_grid(["trpo"], ["point"], [0, 1], 500, overrides, 250, 3, preset="tiny")
-    assert executor.run_grid(specs, out, backend="serial", echo=lambda _: None)["failed"] == []
+    assert executor.run_grid(specs, out, backend="serial", echo=lambda _: None).failed == []
     return out, [out / s.run_name for s in specs]
 
 

@@ -24,7 +24,9 @@ from algos import conformance
 from algos.random_policy import RandomPolicy
 from harness import executor, results, runner, tasks
 from harness.cli import main
-from harness.grid import RunSpec, build_grid
+from harness.grid import build_grid
+from harness.identity import RunSpec
+from harness.progress import Progress
 
 
 def _spec(algo="random", task="point", seed=0, budget=1000, overrides=(), every=500, episodes=1, threads=1):
@@ -164,7 +166,7 @@ def test_a_fifo_planted_as_a_run_file_is_never_opened(tmp_path, name):
     state = results.read_status(run_dir)["state"]
     if name in ("eval.csv", "run.log"):  # refused with its reason; the FIFO stays as it was
         assert state == "failed" and "not a regular file" in results.read_status(run_dir)["error"]
-        assert outcome["failed"] == [spec.run_name]
+        assert outcome.failed == [spec.run_name]
     else:  # status and checkpoint: set aside; config: rewritten by the run
         assert state == "finished", results.read_status(run_dir)
 
@@ -181,7 +183,7 @@ def test_a_stopped_worker_is_reported_stalled_and_the_grid_goes_on(tmp_path):
     said = []
     with _deadline(240):
         outcome = executor.run_grid([stopped, healthy], tmp_path, workers=1, echo=said.append, stall_timeout=4)
-    assert outcome["failed"] == [stopped.run_name], outcome
+    assert outcome.failed == [stopped.run_name], outcome
     status = results.read_status(tmp_path / stopped.run_name)
     assert status["state"] == "stalled" and "no progress for 4s" in status["error"]
     assert results.read_status(tmp_path / healthy.run_name)["state"] == "finished"
@@ -257,7 +259,7 @@ def test_one_runs_os_error_in_the_serial_executor_fails_that_run_only(tmp_path, 
     monkeypatch.setattr(runner, "execute_run", flaky)
     said = []
     outcome = executor.run_grid([_spec(seed=0), _spec(seed=1)], tmp_path, backend="serial", echo=said.append)
-    assert outcome["failed"] == ["point/random/seed0"]
+    assert outcome.failed == ["point/random/seed0"]
     assert results.read_status(tmp_path / "point/random/seed1")["state"] == "finished"
     assert any("failed point/random/seed0: PermissionError" in line for line in said), said
 
@@ -303,7 +305,7 @@ def test_the_driver_says_a_workers_notes_from_its_status_once(tmp_path):
     """Bug: notes came only with a run's summary, hours after they happened."""
     spec = _spec()
     said = []
-    progress = executor.Progress([spec], tmp_path, said.append, live=False)
+    progress = Progress([spec], tmp_path, said.append, live=False)
     (tmp_path / spec.run_name).mkdir(parents=True)
     results.write_status(tmp_path / spec.run_name, "running", started=time.time(), notes=["eval.csv restored"])
     progress.poll_notes([spec])
@@ -343,7 +345,7 @@ def test_tiny_trpo_on_swimmer_runs_and_no_data_is_not_divergence(tmp_path):
     specs = build_grid(["trpo"], ["swimmer"], [0, 1], budget["steps"], overrides, budget["eval_every"],
                        budget["eval_episodes"], preset="tiny")
     outcome = executor.run_grid(specs, tmp_path, backend="serial", echo=_quiet)
-    assert outcome["failed"] == [] and outcome["ran"] == 2
+    assert outcome.failed == [] and outcome.ran == 2
     rows = results.read_csv(tmp_path / "swimmer/trpo@tiny/seed0/diagnostics.csv")
     assert rows[0]["episode_return"] == ""  # no data: an empty cell, not nan
     algo = type("A", (), {"samples": 250})()

@@ -1,6 +1,6 @@
 """The grid's progress report: a live line on a terminal, a line a minute in a log.
 
-The report reads the clock through `harness.executor.time`; the tests replace it with a clock they
+The report reads the clock through `harness.progress.time`; the tests replace it with a clock they
 move by hand, so what they check does not depend on how fast a loaded machine runs them."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import types
 
 import pytest
 
-from harness import executor, results
-from harness.executor import Progress
-from harness.grid import RunSpec
+from harness import progress, results
+from harness.progress import Progress
+from harness.identity import RunSpec
 
 
 def _specs(n: int) -> list[RunSpec]:
@@ -22,7 +22,7 @@ def _specs(n: int) -> list[RunSpec]:
 def clock(monkeypatch):
     """now[0] is the time the progress report reads."""
     now = [1000.0]
-    monkeypatch.setattr(executor, "time", types.SimpleNamespace(time=lambda: now[0]))
+    monkeypatch.setattr(progress, "time", types.SimpleNamespace(time=lambda: now[0]))
     return now
 
 

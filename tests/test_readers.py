@@ -163,7 +163,7 @@ def test_a_figure_from_two_directories_never_mixes_hashes(tmp_path):
     for seed in range(3):  # same coordinates, another protocol (so another hash)
         write_run(other, "swimmer", "trpo", seed, [0, 5000, 10000, 20000], [0, 90, 100, 110])
     r = invoke("figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k", "--seeds", "3",
-               "--out", str(tmp_path / "figs"), "--from", str(other), "--from", str(mine))
+               "--eval-every", "500", "--out", str(tmp_path / "figs"), "--from", str(other), "--from", str(mine))
     assert r.exit_code == 0, r.output
     assert "left out 3 run(s) of another result hash than the one asked for" in r.output
     returns = pd.read_csv(tmp_path / "figs/figure1/compare_returns.csv")
@@ -194,7 +194,7 @@ def test_a_figure_whose_runs_all_exist_plans_no_run(tmp_path):
     write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 20, 40], eval_every=4000,
               eval_episodes=10)
     r = invoke("figure", "figure1", "--dry-run", "--envs", "swimmer", "--budget", "10k", "--seeds", "1",
-               "--from", str(root), "--out", str(tmp_path / "res"))
+               "--eval-every", "500", "--from", str(root), "--out", str(tmp_path / "res"))
     assert r.exit_code == 0, r.output
     assert "figure1: 7 runs (6 curve runs, 1 for the dotted line); 7 reused from --from, 0 to run" in r.output
     assert "executor: process, no run to start; nothing was run or written" in r.output
@@ -312,7 +312,7 @@ def test_the_dotted_line_is_drawn_from_finished_runs_only(tmp_path):
               eval_episodes=10)
     (root / "dotted/swimmer/trpo/seed1/status.json").write_text(json.dumps({"state": "interrupted"}))
     r = invoke("figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k", "--seeds", "2",
-               "--out", str(tmp_path / "figs"), "--from", str(root))
+               "--eval-every", "500", "--out", str(tmp_path / "figs"), "--from", str(root))
     assert r.exit_code == 0, r.output
     assert "the dotted line leaves out 1 run(s) that have not reached 80,000" in r.output
     claims_md = (tmp_path / "figs/figure1/claims.md").read_text()

@@ -194,18 +194,21 @@ def test_an_unfinished_run_with_other_settings_is_kept_aside_not_overwritten(tmp
 
 
 def test_the_estimate_leaves_out_what_interrupted_runs_have_done(tmp_path):
-    from harness import executor
-    from harness.grid import RunSpec, estimate_seconds, spec_seconds
+    from harness.identity import RunSpec
+    from harness.plan import Action, Plan, estimate_seconds, spec_seconds
 
     spec = RunSpec("slbo", "point", 0, 100_000, (), 10_000, 10)
     run_dir = tmp_path / spec.run_name
     run_dir.mkdir(parents=True)
     (run_dir / "status.json").write_text(json.dumps({"state": "interrupted", "hash": spec.result_hash(),
                                                       "steps": 50_000, "checkpoint_steps": 40_000}))
-    assert executor.samples_done(spec, tmp_path) == 0  # no checkpoint: it starts over
+    (entry,) = Plan.of([spec], tmp_path).entries
+    assert (entry.action, entry.done) == (Action.RUN, 0)  # no checkpoint: it starts over
     (run_dir / "checkpoint.pt").write_bytes(b"")
-    assert executor.samples_done(spec, tmp_path) == 40_000  # where the checkpoint resumes, not the last eval
-    done = {spec.run_name: executor.samples_done(spec, tmp_path)}
-    assert estimate_seconds([spec], done) == pytest.approx(spec_seconds(spec) * 0.6)
+    (entry,) = Plan.of([spec], tmp_path).entries
+    assert (entry.action, entry.done) == (Action.RESUME, 40_000)  # where the checkpoint resumes, not the last eval
+    assert estimate_seconds([spec], {spec.run_name: entry.done}) == pytest.approx(spec_seconds(spec) * 0.6)
+    assert Plan.of([spec], tmp_path).estimate(1).core_hours * 3600 == pytest.approx(spec_seconds(spec) * 0.6)
     other = RunSpec("slbo", "point", 0, 200_000, (), 10_000, 10)  # same directory, another hash
-    assert executor.samples_done(other, tmp_path) == 0 and executor.begun_with_other_settings(other, tmp_path)
+    (entry,) = Plan.of([other], tmp_path).entries
+    assert (entry.action, entry.done) == (Action.SET_ASIDE, 0)

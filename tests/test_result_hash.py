@@ -7,8 +7,9 @@ import json
 
 import algos
 from algos.base import field
-from harness import executor, results
-from harness.grid import SETTINGS_SCHEMA, RunSpec
+from harness import results
+from harness.identity import SETTINGS_SCHEMA, RunSpec
+from harness.plan import Plan
 
 
 def _spec(**overrides) -> RunSpec:
@@ -47,8 +48,8 @@ def test_a_run_made_before_the_schema_is_reported_as_conflicting(tmp_path):
     run_dir = tmp_path / spec.run_name
     run_dir.mkdir(parents=True)
     results.write_status(run_dir, state="finished", hash=old_hash, steps=4000)
-    todo, done, conflicts = executor.plan([spec], tmp_path)
-    assert not done and [s for s, _ in conflicts] == [spec]
+    grid = Plan.of([spec], tmp_path)
+    assert not grid.finished and [e.spec for e in grid.conflicts] == [spec]
 
 
 def test_a_changed_task_changes_only_its_own_runs_hashes(monkeypatch):

@@ -1,0 +1,121 @@
+"""Progress of a grid as it runs: runs done / running / failed, samples/s and the ETA, read from
+the runs' status files; the runs' notes said once, as they happen."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from harness import results
+from harness.identity import RunSpec
+
+
+class Progress:
+    """Runs done / running / failed, samples/s and ETA, read from the runs' status files.
+
+    On a terminal (`live`, default: stderr is one) a single tqdm line redrawn every second, the
+    run messages printed above it; otherwise (a log file) one line every `every` seconds (60)."""
+
+    def __init__(self, specs: list[RunSpec], out: Path, echo: Callable[[str], None], every: float | None = None,
+                 live: bool | None = None):
+        self.specs, self.out, self.echo = specs, out, echo
+        self.live = sys.stderr.isatty() if live is None else live
+        self.every = every if every is not None else (1.0 if self.live else 60.0)
+        self.total = sum(s.budget for s in specs)
+        self.start = time.time()
+        self.last = self.start
+        self.finished: dict[str, dict[str, Any]] = {}
+        self.said: dict[str, int] = {}  # notes said per run, as they happened
+        # samples of resumed runs at the start: not counted in samples/s
+        self.at_start = {s.run_name: self._status_steps(s) for s in specs}
+        self.initial = sum(self.at_start.values())
+        self.bar = None
+        if self.live and specs:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, initial=self.initial, unit="sample", unit_scale=True,
+                            dynamic_ncols=True, file=sys.stderr, smoothing=0.05, mininterval=self.every)
+
+    def say(self, text: str) -> None:
+        if self.bar is None:
+            self.echo(text)
+        else:
+            with self.bar.external_write_mode():
+                self.echo(text)
+
+    def note(self, run: str, text: str) -> None:
+        """A run's note, said once, when it happens."""
+        self.said[run] = self.said.get(run, 0) + 1
+        self.say(f"note: {run}: {text}")
+
+    def poll_notes(self, specs: list[RunSpec]) -> None:
+        """Say the new notes that running runs of this grid keep in their status.json."""
+        for spec in specs:
+            status = results.read_status(self.out / spec.run_name)
+            if not status or status.get("state") != results.State.RUNNING or status.get("started", 0) < self.start:
+                continue  # not begun by this grid: its notes are an older run's
+            for text in (status.get("notes") or [])[self.said.get(spec.run_name, 0):]:
+                self.note(spec.run_name, str(text))
+
+    def record(self, summary: dict[str, Any]) -> None:
+        self.finished[summary["run"]] = summary
+        for note in (summary.get("notes") or [])[self.said.get(summary["run"], 0):]:
+            self.note(summary["run"], note)
+        if summary["state"] == results.State.FINISHED and summary.get("already"):
+            self.say(f"finished {summary['run']} (by another process)")
+        elif summary["state"] == results.State.FINISHED:
+            self.say(f"finished {summary['run']}: return {summary['last_return']:.1f} "
+                      f"in {summary['wall_time']:.0f}s")
+        elif summary["state"] == results.State.BUSY:
+            self.say(f"skipped {summary['run']}: running in another process")
+        else:
+            self.say(f"{summary['state']} {summary['run']}: {summary.get('error')}")
+
+    def _status_steps(self, spec: RunSpec) -> int:
+        return (results.read_status(self.out / spec.run_name) or {}).get("steps", 0) or 0
+
+    def _elsewhere(self, spec: RunSpec) -> bool:
+        """Finished or being run by another process: its samples are not this grid's work."""
+        done = self.finished.get(spec.run_name)
+        return bool(done) and (done["state"] == results.State.BUSY or bool(done.get("already")))
+
+    def _steps(self, ours: bool = False) -> int:
+        steps = 0
+        for s in self.specs:
+            if ours and self._elsewhere(s):
+                continue
+            done = self.finished.get(s.run_name)
+            if done and done["state"] == results.State.FINISHED:
+                steps += s.budget
+            elif not done:
+                steps += self._status_steps(s)
+            else:  # failed, or busy elsewhere: what it had when this grid began
+                steps += self.at_start[s.run_name]
+        return steps
+
+    def tick(self, running: int, force: bool = False) -> None:
+        now = time.time()
+        if not force and now - self.last < self.every:
+            return
+        self.last = now
+        steps = self._steps()
+        failed = sum(d["state"] not in (results.State.FINISHED, results.State.BUSY) for d in self.finished.values())
+        ok = len(self.finished) - failed
+        counts = f"{ok}/{len(self.specs)} done, {running} running, {failed} failed"
+        if self.bar is not None:
+            self.bar.set_postfix_str(counts, refresh=False)
+            self.bar.update(max(steps, self.initial) - self.bar.n)
+            return
+        # the rate and the ETA count only the samples this grid makes itself
+        made = self._steps(ours=True) - sum(self.at_start[s.run_name] for s in self.specs if not self._elsewhere(s))
+        rate = made / max(now - self.start, 1e-9)
+        left = sum(s.budget - self._status_steps(s) for s in self.specs if s.run_name not in self.finished)
+        eta = left / rate if rate > 0 else float("inf")
+        eta_text = f"{eta / 60:.1f} min" if eta != float("inf") else "?"
+        self.echo(f"[{counts}] {rate:,.0f} samples/s, ETA {eta_text}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
