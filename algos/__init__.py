@@ -1,4 +1,6 @@
-"""Algorithms behind one interface (`algos.base.Algorithm`), found by registry name.
+"""Algorithms behind one interface (`algos.base.Algorithm`), found by registry name. Other
+algorithms join the registry through `register` (the harness imports the modules named in
+$HARNESS_PLUGINS: `harness.plugins`).
 
 Imports are lazy so that `harness list` and the CLI's input checks do not import torch models.
 """
@@ -7,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import os
 from typing import Any
 
 # name -> (module, class, settings overrides that make this variant). SLBO, SLBO-MSE and MB-TRPO
@@ -51,9 +52,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
-class PluginError(Exception):
-    """A plugin of $HARNESS_PLUGINS that cannot be loaded, or one that would replace an algorithm
-    without saying so (the CLI: one line, exit 2)."""
+class RegistryError(Exception):
+    """A registration that would replace an algorithm without saying so."""
 
 
 def register(name: str, module: str, cls_name: str, overrides: dict[str, Any] | None = None,
@@ -65,7 +65,7 @@ def register(name: str, module: str, cls_name: str, overrides: dict[str, Any] | 
     entry = (module, cls_name, dict(overrides or {}))
     if name in REGISTRY and REGISTRY[name] != entry and not override:
         old_module, old_cls, _ = REGISTRY[name]
-        raise PluginError(f"algorithm {name!r} is already registered ({old_module}.{old_cls}); "
+        raise RegistryError(f"algorithm {name!r} is already registered ({old_module}.{old_cls}); "
                           f"{module}.{cls_name} may replace it only with register(..., override=True)")
     REGISTRY[name] = entry
     for preset, values in (presets or {}).items():
@@ -88,66 +88,17 @@ def preset_run(preset_name: str) -> dict[str, Any]:
 
 def preset(name: str, preset_name: str) -> dict[str, Any]:
     """The settings overrides of `preset_name` for algorithm `name` ({} where it has none)."""
-    check_plugins()
     if preset_name not in PRESETS:
         raise KeyError(f"unknown preset {preset_name!r}; valid: {', '.join(PRESETS)}")
     return dict(PRESETS[preset_name].get(name, {}))
 
 
-_plugins_loaded = False
-_plugin_error: PluginError | None = None
-
-
-def load_plugins() -> None:
-    """Import the comma-separated modules of $HARNESS_PLUGINS once (empty items, as a trailing
-    comma leaves, are skipped); they may call `register` (an algorithm) or `harness.tasks.register`
-    (a task). Worker processes inherit the variable, so plugins run on the process pool too.
-    Called on first use of the registries. A plugin that cannot be imported (no such module, or it
-    raised) is kept as a one-line PluginError that every lookup (`names`, `get`, `preset`,
-    `check_plugins`) raises: this import-time call never raises, so the CLI can say it in one line."""
-    global _plugins_loaded, _plugin_error
-    if _plugins_loaded:
-        return
-    _plugins_loaded = True  # before importing: a plugin importing harness.tasks calls back here
-    for plugin in (p.strip() for p in os.environ.get("HARNESS_PLUGINS", "").split(",")):
-        if not plugin:
-            continue
-        try:
-            importlib.import_module(plugin)
-        except PluginError as e:
-            _plugin_error = PluginError(f"plugin {plugin!r} (HARNESS_PLUGINS): {e}")
-        except ModuleNotFoundError as e:
-            if e.name is not None and plugin != e.name and not plugin.startswith(e.name + "."):
-                _plugin_error = PluginError(f"plugin {plugin!r} (HARNESS_PLUGINS) raised on import: {_one_line(e)}")
-            else:
-                _plugin_error = PluginError(f"HARNESS_PLUGINS names {plugin!r}, which is not an importable module "
-                                            "(is its folder on PYTHONPATH?)")
-        except Exception as e:  # noqa: BLE001 - whatever a plugin raises, it is said in one line
-            _plugin_error = PluginError(f"plugin {plugin!r} (HARNESS_PLUGINS) raised on import: {_one_line(e)}")
-        if _plugin_error is not None:
-            return
-
-
-def _one_line(e: BaseException) -> str:
-    text = (str(e).strip().splitlines() or [""])[0]
-    return f"{type(e).__name__}: {text[:160]}" if text else type(e).__name__
-
-
-def check_plugins() -> None:
-    """Load the plugins; raise PluginError if one could not be loaded."""
-    load_plugins()
-    if _plugin_error is not None:
-        raise _plugin_error
-
-
 def names() -> list[str]:
-    check_plugins()
     return list(REGISTRY)
 
 
 def get(name: str) -> tuple[type, Any]:
     """The algorithm class and its default settings for registry `name`."""
-    check_plugins()
     if name not in REGISTRY:
         raise KeyError(f"unknown algorithm {name!r}; valid: {', '.join(names())}")
     module, cls_name, overrides = REGISTRY[name]

@@ -22,27 +22,26 @@ import numpy as np
 import torch
 
 import algos
+from algos.common.errors import first_line
 
 
 class ConformanceError(AssertionError):
     """An algorithm breaks the harness's interface."""
 
 
-def _build(name: str, task_name: str, seed: int, budget: int):
-    from harness.tasks import get_task
-
+def _build(name: str, task, seed: int, budget: int):
     cls, settings = algos.get(name)
     values = algos.preset(name, "tiny")
     if "total_samples" in {f.name for f in dataclasses.fields(settings)}:
         values.setdefault("total_samples", budget)
-    return cls(get_task(task_name), dataclasses.replace(settings, **values), seed)
+    return cls(task, dataclasses.replace(settings, **values), seed)
 
 
 def _probe(algo, n: int = 4) -> np.ndarray:
     return np.random.default_rng(123).standard_normal((n, algo.task.obs_dim)).astype(np.float32)
 
 
-def check_learn_takes_exactly_n_samples(name: str, task: str, budget: int) -> None:
+def check_learn_takes_exactly_n_samples(name: str, task, budget: int) -> None:
     algo = _build(name, task, 0, budget)
     done = 0
     for n in (1, 7, budget // 2 - 8, budget - budget // 2):
@@ -58,7 +57,7 @@ def check_learn_takes_exactly_n_samples(name: str, task: str, budget: int) -> No
                                    "torch.load(weights_only=True) refuses: a run could never resume from it")
 
 
-def check_act(name: str, task: str, budget: int) -> None:
+def check_act(name: str, task, budget: int) -> None:
     algo = _build(name, task, 0, budget)
     algo.learn(budget // 2)
     obs = _probe(algo)
@@ -135,7 +134,7 @@ def _round_trip(state: dict) -> dict:
         raise ConformanceError(f"state_dict() is not plain data for torch.load(weights_only=True): {text}") from None
 
 
-def check_resume_equals_uninterrupted(name: str, task: str, budget: int) -> None:
+def check_resume_equals_uninterrupted(name: str, task, budget: int) -> None:
     first = budget // 2 + 3  # mid-update and mid-episode
     a = _build(name, task, 0, budget)
     a.learn(first)
@@ -165,8 +164,9 @@ def default_budget(name: str) -> int:
     return max(600, 2 * per_update + 100)
 
 
-def run_checks(name: str, task: str = "point", budget: int | None = None) -> list[tuple[str, str | None]]:
-    """Every check on algorithm `name`: [(check, None if it passed else what was wrong)]."""
+def run_checks(name: str, task, budget: int | None = None) -> list[tuple[str, str | None]]:
+    """Every check on algorithm `name` on `task` (a task object, as the harness's registry gives:
+    observation and action sizes, `make_env`): [(check, None if it passed else what was wrong)]."""
     budget = budget or default_budget(name)
     results = []
     for label, check in CHECKS.items():
@@ -176,6 +176,6 @@ def run_checks(name: str, task: str = "point", budget: int | None = None) -> lis
         except ConformanceError as e:
             results.append((label, str(e)))
         except Exception as e:  # noqa: BLE001 - a crash is a failed check too, said in one line
-            first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+            first = first_line(e, None)
             results.append((label, f"raised {type(e).__name__}" + (f": {first}" if first else "")))
     return results

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from algos.common.errors import first_line
 from harness import results
 
 AGENT = "agent.pt"
@@ -94,7 +95,7 @@ class Agent:
         """Returns of `episodes` episodes (default: the run's count) from the start states of `seed`
         (default: the run's), with sampled actions or the mean action; the run's own protocol by
         default, so the result equals its final eval.csv row."""
-        from harness.runner import evaluate
+        from harness.evaluation import evaluate
 
         self.reset()
         return evaluate(self.algorithm, self.task, self.info["seed"] if seed is None else seed,
@@ -118,7 +119,7 @@ def read(where: str | Path) -> dict[str, Any]:
     try:
         data = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as e:  # noqa: BLE001 - damaged, or holding objects that weights_only refuses
-        first = (str(e).strip().splitlines() or [""])[0][:160]
+        first = first_line(e)
         raise AgentError(f"{path} cannot be loaded with weights_only=True ({type(e).__name__}: {first})") from None
     if not isinstance(data, dict):
         raise AgentError(f"{path} holds a {type(data).__name__}, not an agent")
@@ -151,7 +152,7 @@ def load(where: str | Path) -> Agent:
     try:
         algorithm.load_agent_state(data["state"])
     except Exception as e:  # noqa: BLE001 - e.g. network sizes that do not match the settings
-        first = (str(e).strip().splitlines() or [""])[0][:160]
+        first = first_line(e)
         raise AgentError(f"{path}: {data['algo']} could not restore it ({type(e).__name__}: {first})") from None
     info = {k: v for k, v in data.items() if k != "state"}
     return Agent(algorithm, task, info, path, data["state"])

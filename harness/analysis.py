@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from harness import results
+from harness.identity import run_label
 
 RUN_KEYS = ["task", "algo", "variant", "seed"]
 MODES = {"stochastic": "return_mean", "deterministic": "det_return_mean"}
@@ -32,7 +33,8 @@ class NoResults(ValueError):
 
 
 def label(algo: str, variant: str) -> str:
-    return f"{algo} {variant}" if isinstance(variant, str) and variant else algo
+    """A run's label: its directory's name (`harness.identity.run_label`), e.g. trpo@tiny."""
+    return run_label(algo, variant)
 
 
 NUMERIC_COLUMNS = ["seed", "steps", "wall_time", "return_mean", "return_std", "det_return_mean",

@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 import algos
-from harness import plan, results, tasks
+from harness import plan, plugins, results, tasks
 from harness.grid import MAX_SEED, GridError, parse_count
 
 
@@ -70,8 +70,8 @@ class OneLineErrors(click.Group):
     def main(self, *args, **kwargs):
         kwargs["standalone_mode"] = False
         try:
-            algos.check_plugins()  # a broken $HARNESS_PLUGINS: one line for every command
-        except algos.PluginError as e:
+            plugins.check()  # a broken $HARNESS_PLUGINS: one line for every command
+        except plugins.PluginError as e:
             fail(str(e))
         try:
             code = super().main(*args, **kwargs)
@@ -149,7 +149,7 @@ def check_cmd(algo, task, budget) -> None:
         fail(str(e))
     if n is not None and n <= 0:
         fail(f"--budget must be positive, got {n}")
-    outcome = conformance.run_checks(algo, task, n)
+    outcome = conformance.run_checks(algo, tasks.get_task(task), n)
     for label, problem in outcome:
         click.echo(f"{'ok  ' if problem is None else 'FAIL'} {label}" + (f": {problem}" if problem else ""))
     failed = sum(problem is not None for _, problem in outcome)

@@ -114,108 +114,141 @@ def run_serial(specs: list[RunSpec], out: Path, progress: Progress, options: dic
 def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progress: Progress,
              make_executor: Callable[[], cf.Executor] | None = None, options: dict[str, Any] | None = None,
              stall_timeout: float | None = None) -> None:
-    from harness.runner import execute_run
+    """Run the specs on a spawned process pool of `workers` (or on the executor `make_executor`
+    gives, a Dask cluster's), round after round: a round ends when its runs are done or a worker
+    died hard, which breaks a process pool; the runs it lost are resubmitted on a fresh pool."""
+    _PoolRun(out, workers, threads, progress, make_executor, options or {},
+             STALL_TIMEOUT if stall_timeout is None else stall_timeout).run(list(specs))
 
-    def new_pool() -> cf.Executor:
-        if make_executor:
-            return make_executor()
-        return cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                      initializer=_worker_init, initargs=(threads, os.getpid()))
 
-    pending = list(specs)
-    crashes: dict[str, int] = {}
-    stalled: set[str] = set()
-    timeout = STALL_TIMEOUT if stall_timeout is None else stall_timeout
-    while pending:
-        pool_started = time.time()
-        stopped_by_us = False  # a stalled run's worker, killed here: not a crash of the others'
-        last_check = pool_started
-        pool = new_pool()
-        # A run that was in flight when a worker died is a suspect; it reruns alone, so that a
-        # second death is its own and an innocent run beside the culprit is not failed with it.
-        suspects = [s for s in pending if crashes.get(s.run_name)]
-        batch = suspects[:1] or pending
-        deferred = [s for s in pending if s not in batch]
-        futures = {pool.submit(execute_run, s.to_dict(), str(out), True, **(options or {})): s for s in batch}
-        pending = []
+class _PoolRun:
+    def __init__(self, out: Path, workers: int, threads: int, progress: Progress,
+                 make_executor: Callable[[], cf.Executor] | None, options: dict[str, Any], timeout: float) -> None:
+        self.out, self.workers, self.threads, self.progress = out, workers, threads, progress
+        self.make_executor, self.options, self.timeout = make_executor, options, timeout
+        self.crashes: dict[str, int] = {}
+        self.stalled: set[str] = set()
+
+    def new_pool(self) -> cf.Executor:
+        if self.make_executor:
+            return self.make_executor()
+        return cf.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                      initializer=_worker_init, initargs=(self.threads, os.getpid()))
+
+    def run(self, pending: list[RunSpec]) -> None:
+        while pending:
+            # A run that was in flight when a worker died is a suspect; it reruns alone, so that a
+            # second death is its own and an innocent run beside the culprit is not failed with it.
+            suspects = [s for s in pending if self.crashes.get(s.run_name)]
+            batch = suspects[:1] or pending
+            deferred = [s for s in pending if s not in batch]
+            pending = self.round(batch) + deferred
+
+    def round(self, batch: list[RunSpec]) -> list[RunSpec]:
+        """Run `batch` on a fresh pool; the runs to run again (lost to a worker's hard death)."""
+        from harness.runner import execute_run
+
+        self.pool_started = time.time()
+        self.stopped_by_us = False  # a stalled run's worker, killed here: not a crash of the others'
+        self.pool = pool = self.new_pool()
+        futures = {pool.submit(execute_run, s.to_dict(), str(self.out), True, **self.options): s for s in batch}
+        lost: list[RunSpec] = []
         try:
-            not_done = set(futures)
-            while not_done:
-                done, not_done = cf.wait(not_done, timeout=1.0, return_when=cf.FIRST_COMPLETED)
-                for f in done:
-                    spec = futures.pop(f)  # dropped at once: Dask recomputes results still referenced
-                    if spec.run_name in stalled:
-                        continue  # reported when it stalled
-                    try:
-                        summary = f.result()
-                    except cf.process.BrokenProcessPool:
-                        pending.append(spec)
-                        continue
-                    except Exception as e:  # noqa: BLE001 - e.g. a result that did not unpickle
-                        error = "no space left on device" if disk_full(e) else f"{type(e).__name__}: {e}"
-                        with contextlib.suppress(OSError):  # the disk may be full
-                            results.write_status(out / spec.run_name, "failed", error=error)
-                        summary = {"run": spec.run_name, "state": "failed", "error": error, "disk_full": disk_full(e)}
-                    progress.record(summary)
-                    if summary.get("disk_full"):
-                        raise DiskFull(summary["error"])
-                in_flight = [futures[f] for f in not_done if f in futures]
-                progress.poll_notes(in_flight)
-                if time.time() - last_check >= min(5.0, timeout / 4):
-                    last_check = time.time()
-                    for spec in _stalled(in_flight, out, pool, pool_started, timeout, make_executor is not None):
-                        stalled.add(spec.run_name)
-                        stopped_by_us = stopped_by_us or not make_executor
-                        for f in [f for f, s in futures.items() if s is spec]:
-                            f.cancel()  # on Dask the worker is the cluster's: it is left to it
-                            if make_executor:
-                                not_done.discard(f)
-                                futures.pop(f)
-                        error = (f"stalled: no progress for {timeout:.0f}s (--stall-timeout); "
-                                 + ("its worker was stopped" if not make_executor else "left to the Dask cluster")
-                                 + "; rerun the same command to resume it from its checkpoint")
-                        with contextlib.suppress(OSError):
-                            results.write_status(out / spec.run_name, "stalled", error=error)
-                        progress.record({"run": spec.run_name, "state": "stalled", "error": error})
-                # A pool queues one call ahead, so futures "running" can exceed its workers.
-                running = min(sum(1 for f in not_done if f.running()), workers)
-                progress.tick(running)
+            self.watch(futures, lost)
         except (KeyboardInterrupt, DiskFull) as e:
-            # Before stopping: once its workers are gone the pool marks every future done (broken).
-            in_flight = [spec for f, spec in futures.items() if not f.done()]
-            if make_executor:  # a cluster's executor: cancel our futures, its owner closes it
-                for f in futures:
-                    f.cancel()
-            else:
-                _stop(pool)
-            why = ("stopped: the disk is full" if isinstance(e, DiskFull)
-                   else f"interrupted ({'SIGTERM' if isinstance(e, Terminated) else 'Ctrl-C'})")
-            for spec in in_flight:
-                status = results.read_status(out / spec.run_name)
-                if status and status.get("state") == "running":
-                    with contextlib.suppress(OSError):  # a full disk may refuse this too
-                        results.write_status(out / spec.run_name, "interrupted", error=why)
+            self.interrupted(futures, e)
             raise
-        if not make_executor:
+        if not self.make_executor:
             pool.shutdown(wait=True, cancel_futures=True)
-        # After a hard crash, every run still in flight was lost; only those that had started
-        # are suspects (the others were merely pending).
+        return self.after_crash(lost)
+
+    def watch(self, futures: dict, lost: list[RunSpec]) -> None:
+        """Collect results as they come, say notes, report stalled runs, tick the progress."""
+        not_done = set(futures)
+        last_check = self.pool_started
+        while not_done:
+            done, not_done = cf.wait(not_done, timeout=1.0, return_when=cf.FIRST_COMPLETED)
+            for f in done:
+                spec = futures.pop(f)  # dropped at once: Dask recomputes results still referenced
+                if spec.run_name not in self.stalled:  # a stalled run was reported when it stalled
+                    self.collect(f, spec, lost)
+            in_flight = [futures[f] for f in not_done if f in futures]
+            self.progress.poll_notes(in_flight)
+            if time.time() - last_check >= min(5.0, self.timeout / 4):
+                last_check = time.time()
+                self.stop_stalled(in_flight, futures, not_done)
+            # A pool queues one call ahead, so futures "running" can exceed its workers.
+            self.progress.tick(min(sum(1 for f in not_done if f.running()), self.workers))
+
+    def collect(self, f: cf.Future, spec: RunSpec, lost: list[RunSpec]) -> None:
+        try:
+            summary = f.result()
+        except cf.process.BrokenProcessPool:
+            lost.append(spec)
+            return
+        except Exception as e:  # noqa: BLE001 - e.g. a result that did not unpickle
+            error = "no space left on device" if disk_full(e) else f"{type(e).__name__}: {e}"
+            with contextlib.suppress(OSError):  # the disk may be full
+                results.write_status(self.out / spec.run_name, results.State.FAILED, error=error)
+            summary = {"run": spec.run_name, "state": results.State.FAILED, "error": error, "disk_full": disk_full(e)}
+        self.progress.record(summary)
+        if summary.get("disk_full"):
+            raise DiskFull(summary["error"])
+
+    def stop_stalled(self, in_flight: list[RunSpec], futures: dict, not_done: set) -> None:
+        cluster = self.make_executor is not None
+        for spec in _stalled(in_flight, self.out, self.pool, self.pool_started, self.timeout, cluster):
+            self.stalled.add(spec.run_name)
+            self.stopped_by_us = self.stopped_by_us or not cluster
+            for f in [f for f, s in futures.items() if s is spec]:
+                f.cancel()  # on Dask the worker is the cluster's: it is left to it
+                if cluster:
+                    not_done.discard(f)
+                    futures.pop(f)
+            error = (f"stalled: no progress for {self.timeout:.0f}s (--stall-timeout); "
+                     + ("left to the Dask cluster" if cluster else "its worker was stopped")
+                     + "; rerun the same command to resume it from its checkpoint")
+            with contextlib.suppress(OSError):
+                results.write_status(self.out / spec.run_name, results.State.STALLED, error=error)
+            self.progress.record({"run": spec.run_name, "state": results.State.STALLED, "error": error})
+
+    def interrupted(self, futures: dict, e: BaseException) -> None:
+        """Ctrl-C, SIGTERM or a full disk: stop the workers, mark their runs interrupted."""
+        # Before stopping: once its workers are gone the pool marks every future done (broken).
+        in_flight = [spec for f, spec in futures.items() if not f.done()]
+        if self.make_executor:  # a cluster's executor: cancel our futures, its owner closes it
+            for f in futures:
+                f.cancel()
+        else:
+            _stop(self.pool)
+        why = ("stopped: the disk is full" if isinstance(e, DiskFull)
+               else f"interrupted ({'SIGTERM' if isinstance(e, Terminated) else 'Ctrl-C'})")
+        for spec in in_flight:
+            status = results.read_status(self.out / spec.run_name)
+            if status and status.get("state") == results.State.RUNNING:
+                with contextlib.suppress(OSError):  # a full disk may refuse this too
+                    results.write_status(self.out / spec.run_name, results.State.INTERRUPTED, error=why)
+
+    def after_crash(self, lost: list[RunSpec]) -> list[RunSpec]:
+        """After a hard crash every run in flight was lost; only those that had started are
+        suspects (the others were merely pending). A suspect that dies twice is failed."""
         retry = []
-        for spec in (s for s in pending if s.run_name not in stalled):
-            status = results.read_status(out / spec.run_name)
-            if stopped_by_us or not status or status.get("state") != "running" or status.get("started", 0) < pool_started:
+        for spec in (s for s in lost if s.run_name not in self.stalled):
+            status = results.read_status(self.out / spec.run_name)
+            if self.stopped_by_us or not status or status.get("state") != results.State.RUNNING \
+                    or status.get("started", 0) < self.pool_started:
                 retry.append(spec)
                 continue
-            crashes[spec.run_name] = crashes.get(spec.run_name, 0) + 1
-            if crashes[spec.run_name] >= 2:
+            self.crashes[spec.run_name] = self.crashes.get(spec.run_name, 0) + 1
+            if self.crashes[spec.run_name] >= 2:
                 error = "worker process died hard (segfault, os._exit or kill) twice while running this run"
-                results.write_status(out / spec.run_name, "failed", error=error)
-                progress.record({"run": spec.run_name, "state": "failed", "error": error})
+                results.write_status(self.out / spec.run_name, results.State.FAILED, error=error)
+                self.progress.record({"run": spec.run_name, "state": results.State.FAILED, "error": error})
             else:
                 retry.append(spec)
         if retry:
-            progress.say(f"a worker died; rebuilding the pool for {len(retry)} run(s)")
-        pending = retry + deferred
+            self.progress.say(f"a worker died; rebuilding the pool for {len(retry)} run(s)")
+        return retry
 
 
 def _stalled(in_flight: list[RunSpec], out: Path, pool: cf.Executor, pool_started: float, timeout: float,

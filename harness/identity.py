@@ -78,10 +78,15 @@ class RunSpec:
         return self.tag or self.variant
 
     @property
+    def label(self) -> str:
+        """The run's name without task and seed, as everything a user sees names it: its
+        directory, `compare`'s and `plot`'s labels, `--reference`, the API's frames."""
+        return run_label(self.algo, self.short_variant)
+
+    @property
     def run_name(self) -> str:
         """Directory of this run below the output folder: task/algo[@short_variant]/seed<N>."""
-        algo = self.algo + (f"@{_safe(self.short_variant)}" if self.short_variant else "")
-        return f"{self.task}/{algo}/seed{self.seed}"
+        return f"{self.task}/{self.label}/seed{self.seed}"
 
     def settings(self):
         cls, defaults = algos.get(self.algo)
@@ -140,6 +145,11 @@ def _format(v: Any) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + "-".join(_format(x) for x in v) + "]"
     return str(v)
+
+
+def run_label(algo: str, variant: str) -> str:
+    """algo, or algo@variant for settings other than the defaults (`trpo@tiny`, `slbo@multi_step=4`)."""
+    return algo + (f"@{_safe(variant)}" if isinstance(variant, str) and variant else "")
 
 
 def _safe(text: str) -> str:

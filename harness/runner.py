@@ -24,12 +24,10 @@ from typing import Any, Callable
 
 import numpy as np
 
+from algos.common.errors import one_line
 from harness import results
+from harness.evaluation import evaluate
 from harness.identity import RunSpec
-
-# Evaluation episodes start from the same states at every evaluation of every algorithm with
-# this seed, so curves differ by the policy, not by the luck of the start states.
-EVAL_SEED_OFFSET = 1_000_003
 
 
 class RunFailed(RuntimeError):
@@ -44,26 +42,6 @@ def limit_threads(threads: int) -> None:
     torch.set_num_threads(threads)
     with contextlib.suppress(RuntimeError):  # only settable once per process
         torch.set_num_interop_threads(1)
-
-
-def evaluate(algo, task, seed: int, episodes: int, deterministic: bool) -> np.ndarray:
-    """Returns of `episodes` episodes, stepped together so the policy acts on a batch."""
-    envs = [task.make_env() for _ in range(episodes)]
-    obs = np.stack([env.reset(seed=seed * EVAL_SEED_OFFSET % 2**31 + i)[0] for i, env in enumerate(envs)])
-    returns = np.zeros(episodes)
-    alive = np.ones(episodes, dtype=bool)
-    while alive.any():
-        idx = np.flatnonzero(alive)
-        actions = np.asarray(algo.act(obs[idx], deterministic=deterministic))
-        for j, i in enumerate(idx):
-            o, r, terminated, truncated, _ = envs[i].step(actions[j])
-            obs[i] = o
-            returns[i] += r
-            if terminated or truncated:
-                alive[i] = False
-    for env in envs:
-        env.close()
-    return returns
 
 
 def code_revision() -> str:
@@ -344,11 +322,6 @@ CHECKPOINT_KEYS = {"hash": str, "algo": dict, "eval_rows": int, "diagnostics_row
                    "eval_csv": dict, "diagnostics_csv": dict}
 
 
-def _first_line(e: BaseException) -> str:
-    text = (str(e).strip().splitlines() or [""])[0]
-    return f"{type(e).__name__}: {text[:160]}"
-
-
 def load_checkpoint(run_dir: Path, result_hash: str) -> tuple[dict[str, Any] | None, str | None]:
     """(the run's checkpoint if it is one of this very run, a note); loaded without executing pickled
     code. One that cannot be loaded safely is set aside (never deleted) and the note says so."""
@@ -362,7 +335,7 @@ def load_checkpoint(run_dir: Path, result_hash: str) -> tuple[dict[str, Any] | N
             ckpt = torch.load(f, weights_only=True)
     except Exception as e:  # noqa: BLE001 - corrupt, or code that weights_only refuses to run
         why = "weights_only=True refused it (it holds pickled code or objects)" if "weights_only" in str(e) \
-            else f"unreadable: {_first_line(e)}"
+            else f"unreadable: {one_line(e)}"
         aside = results.set_aside(path)
         return None, f"checkpoint.pt {why}; kept as {aside.name}; the run starts over"
     if not isinstance(ckpt, dict):
@@ -443,7 +416,7 @@ def _build_or_resume(spec: RunSpec, run_dir: Path, notes: list[str], build: Call
         algo.load_state_dict(ckpt["algo"])
     except Exception as e:  # noqa: BLE001 - a checkpoint of the wrong structure would fail every retry
         aside = results.set_aside(run_dir / results.CHECKPOINT)
-        _say(notes, f"checkpoint.pt has the wrong structure ({_first_line(e)}); kept as {aside.name}; "
+        _say(notes, f"checkpoint.pt has the wrong structure ({one_line(e)}); kept as {aside.name}; "
                      "the run starts over")
         # A half-restored algorithm is not trusted: build it again from the same seeds.
         _seed_globals(spec.seed)

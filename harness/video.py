@@ -1,6 +1,6 @@
 """One episode of a trained agent as an MP4 (`harness evaluate RUN_DIR --video FILE.mp4`).
 
-The episode is episode 0 of the harness's evaluation (`runner.evaluate`, one episode, the start
+The episode is episode 0 of the harness's evaluation (`harness.evaluation.evaluate`, one episode, the start
 state of the given seed), filmed with MuJoCo's offscreen renderer from a camera that follows the
 body, at about 30 frames a second of simulated time, and written by imageio's ffmpeg writer.
 
@@ -163,7 +163,7 @@ def _main() -> None:
         print(reason, file=sys.stderr, flush=True)
         os._exit(NO_GL)
     from harness import agent as agent_file
-    from harness.runner import evaluate
+    from harness.evaluation import evaluate
 
     try:
         trained = agent_file.load(args.agent)

@@ -7,6 +7,7 @@ import pytest
 
 import algos
 from algos import conformance
+from harness import tasks
 
 ALGORITHMS = [n for n in algos.names() if algos.REGISTRY[n][0] != "plugin_algos"]
 
@@ -20,7 +21,7 @@ SHAPES = {"slbo": (2, 5, 2, "l2"), "slbo-mse": (2, 5, 2, "squared"), "mb-trpo": 
 @pytest.mark.parametrize("name", ALGORITHMS)
 @pytest.mark.heavy
 def test_algorithm_conforms(name, check):
-    conformance.CHECKS[check](name, "point", conformance.default_budget(name))
+    conformance.CHECKS[check](name, tasks.get_task("point"), conformance.default_budget(name))
 
 
 def test_each_variant_is_checked_as_itself():
@@ -28,7 +29,7 @@ def test_each_variant_is_checked_as_itself():
     that fails it: the preset's SLBO entry overwriting what makes mb-trpo (n_inner 1 for all)."""
     built = {}
     for name in SHAPES:
-        settings = conformance._build(name, "point", 0, conformance.default_budget(name)).settings
+        settings = conformance._build(name, tasks.get_task("point"), 0, conformance.default_budget(name)).settings
         built[name] = (settings.n_inner, settings.n_model, settings.n_policy, settings.model_loss)
     assert built == SHAPES
 
@@ -37,7 +38,7 @@ def test_a_broken_algorithm_is_reported(monkeypatch):
     # An algorithm whose learn() overshoots its budget is caught, with what was wrong.
     cls, _ = algos.get("random")
     monkeypatch.setattr(cls, "learn", lambda self, n: setattr(self, "samples", self.samples + n + 1))
-    results = dict(conformance.run_checks("random"))
+    results = dict(conformance.run_checks("random", tasks.get_task("point")))
     assert "samples =" in results["learn takes exactly n samples"]
 
 

@@ -22,7 +22,7 @@ from click.testing import CliRunner
 import algos
 from algos import conformance
 from algos.random_policy import RandomPolicy
-from harness import executor, results, runner, tasks
+from harness import executor, plugins, results, runner, tasks
 from harness.cli import main
 from harness.grid import build_grid
 from harness.identity import RunSpec
@@ -102,7 +102,7 @@ def test_harness_check_and_a_run_catch_a_state_weights_only_refuses(tmp_path, mo
     """Bug: the checks round-tripped the state once, mid-way; one that weights_only refuses later
     passed `harness check`, and its runs wrote checkpoints they could never resume from."""
     monkeypatch.setitem(algos.REGISTRY, "late-numpy", (__name__, "LateNumpy", {}))
-    outcome = dict(conformance.run_checks("late-numpy"))
+    outcome = dict(conformance.run_checks("late-numpy", tasks.get_task("point")))
     assert "numpy.ndarray" in (outcome["learn takes exactly n samples"] or ""), outcome
     assert "\n" not in outcome["learn takes exactly n samples"]
     summary = runner.execute_run(_spec("late-numpy").to_dict(), str(tmp_path), in_worker=False)
@@ -220,8 +220,8 @@ def test_a_plugin_that_cannot_load_is_one_line_for_every_command(tmp_path, monke
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setenv("HARNESS_PLUGINS", value)
     monkeypatch.setattr(algos, "REGISTRY", dict(algos.REGISTRY))
-    monkeypatch.setattr(algos, "_plugins_loaded", False)
-    monkeypatch.setattr(algos, "_plugin_error", None)
+    monkeypatch.setattr(plugins, "_loaded", False)
+    monkeypatch.setattr(plugins, "_error", None)
     for name in PLUGINS:
         monkeypatch.delitem(sys.modules, name, raising=False)
     for command in (["status", str(tmp_path / "none")], ["list"]):

@@ -25,7 +25,7 @@ import test_trpo_parts
 
 from algos import dynamics, sac, trpo
 from algos.common import gae, trpo_step
-from harness import analysis, results, runner
+from harness import analysis, evaluation, results
 
 
 def plant(monkeypatch, owner, name: str, old: str, new: str) -> None:
@@ -86,7 +86,7 @@ def test_evaluation(monkeypatch, bug):
         "one reset seed": ("seed * EVAL_SEED_OFFSET % 2**31 + i)", "seed * EVAL_SEED_OFFSET % 2**31)"),
         "deterministic dropped": ("deterministic=deterministic", "deterministic=False"),
     }[bug]
-    plant(monkeypatch, runner, "evaluate", old, new)
+    plant(monkeypatch, evaluation, "evaluate", old, new)
     for deterministic in (True, False):
         caught(test_harness.test_evaluate_sums_each_episode_to_its_own_end, deterministic)
         if bug == "deterministic dropped":

@@ -10,8 +10,8 @@ import types
 import pytest
 
 from harness import progress, results
-from harness.progress import Progress
 from harness.identity import RunSpec
+from harness.progress import Progress
 
 
 def _specs(n: int) -> list[RunSpec]:

@@ -293,7 +293,7 @@ def test_slbo_learns_point():
                             model_hidden=[64, 64], total_samples=5000)
     algo = cls(task, s, seed=0)
     algo.learn(5000)
-    from harness.runner import evaluate
+    from harness.evaluation import evaluate
     returns = evaluate(algo, task, seed=0, episodes=10, deterministic=True)
     # Today's code, seeds 0, 1: -2.7, -3.2 after 5 stages; seed 1 after 4: -4.6; random play -40.
     assert returns.mean() > -4.0, returns.mean()

@@ -116,6 +116,6 @@ def get_task(name: str) -> TaskSpec:
 
 
 # Plugin modules ($HARNESS_PLUGINS) may register tasks: load them before any task is looked up.
-import algos  # noqa: E402
+from harness import plugins  # noqa: E402
 
-algos.load_plugins()
+plugins.load()
