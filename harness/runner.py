@@ -404,7 +404,8 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], ten
     if tensorboard:  # beside the CSVs (which stay the record); a resume hides the steps it redoes
         from harness.tensorboard import ScalarLog
 
-        run.scalars = ScalarLog(run_dir, purge_step=algo.samples)
+        # the checkpoint's own step was written before it and is not redone: hide only what came after
+        run.scalars = ScalarLog(run_dir, purge_step=algo.samples + 1 if ckpt else 0)
     last = run.train(resumed=bool(ckpt))
     return run.finish(settings, last, keep_checkpoint)
 
