@@ -71,11 +71,14 @@ def _lines(ax) -> dict[str, dict[float, float]]:
 
 def test_a_learning_curve_is_the_mean_of_its_seeds_and_its_band_their_spread(lopsided, axes):
     """Per panel and curve, the mean over seeds at each step (trpo at 1000: (0 + 1 + 8) / 3 = 3;
-    at 2000: 22 / 3) and the ±1 std band of those same values (population std of 0, 1, 8). Planted
+    at 2000: 22 / 3) and the ±1 std band of those same values (population std of 0, 1, 8); a curve
+    of two seeds has its band too; each panel's dotted line at its own task's value. Planted
     bugs that fail it: the median over seeds (1); the maximum (8); the band of the first step's
-    values drawn at every step."""
+    values drawn at every step; no band below three seeds; the first panel's dotted value on every
+    panel."""
     df = analysis.load_evals([lopsided])
-    plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "t", lopsided / "fig")
+    plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "t", lopsided / "fig",
+               dotted={"swimmer": 40.0, "halfcheetah": 70.0}, dotted_label="ref")
     (panels,) = axes
     assert [ax.get_title() for ax in panels] == ["Swimmer", "Half Cheetah"]
     for ax, k in zip(panels, (1, 10)):
@@ -87,6 +90,9 @@ def test_a_learning_curve_is_the_mean_of_its_seeds_and_its_band_their_spread(lop
         assert _band_at(ax, trpo, 1000) == pytest.approx((3 * k - std, 3 * k + std), rel=1e-6)
         assert _band_at(ax, trpo, 2000) == pytest.approx((22 / 3 * k - np.std([3, 3, 16]) * k,
                                                           22 / 3 * k + np.std([3, 3, 16]) * k), rel=1e-6)
+        sac = next(line for line in ax.get_lines() if line.get_label() == "sac")
+        assert _band_at(ax, sac, 1000) == pytest.approx((10.0 * k, 30.0 * k), rel=1e-6)
+    assert [set(_lines(ax)["ref"].values()) for ax in panels] == [{40.0}, {70.0}]
 
 
 def test_plot_draws_the_dotted_line_at_the_mean_final_return_of_its_runs(lopsided, tmp_path, axes):

@@ -360,3 +360,41 @@ def test_slbo_imagines_its_rollouts_of_its_horizon(monkeypatch):
     assert batch.obs.shape[0] == 60
     assert torch.nonzero(batch.timeouts | batch.terminals).flatten().tolist() == [19, 39, 59]
     assert update["imagined_return"] == pytest.approx(batch.rewards.sum().item() / 3)
+
+
+def test_trpo_update_without_advantage_standardisation_steps_on_the_raw_advantages():
+    """normalise_advantages off, on rewards around 3 (advantages far from mean 0, so that
+    standardising moves the step's direction, not only its length): the policy step is the one on
+    the raw GAE advantages. Planted bug that fails it: advantages standardised whatever the setting."""
+    policy, value_fn, batch = _update_setting()
+    batch = batch._replace(rewards=batch.rewards + 2.0)
+    twin_policy, twin_value = copy.deepcopy((policy, value_fn))
+    config = TRPOSettings(normalise_advantages=False)
+    obs_n = twin_policy.normaliser(batch.obs)
+    with torch.no_grad():
+        values = values_of(twin_value, obs_n, "fast").numpy()
+        next_values = values_of(twin_value, twin_policy.normaliser(batch.next_obs), "fast").numpy()
+    ends = (batch.terminals | batch.timeouts).numpy()
+    adv = gae_advantages(batch.rewards.numpy(), values, next_values, batch.terminals.numpy(), ends)
+    assert abs(adv.mean()) > adv.std()
+    d = trpo_update(policy, value_fn, PlainValueFitter(value_fn), batch, config, 0.0, torch.Generator().manual_seed(0))
+    policy_step(twin_policy, obs_n, batch.actions, torch.from_numpy(adv).float(), config)
+    assert d["step_accepted"] == 1.0
+    for a, b in zip(policy_params(policy), policy_params(twin_policy)):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_slbo_model_normaliser_learns_the_state_differences_of_the_stage():
+    """After a stage, the model's normaliser holds the mean and variance of the stage's s' - s
+    (and the shared state normaliser those of s). Planted bug that fails it: the model's
+    normaliser fed the next states instead of the differences (no fast test saw it before)."""
+    algo = _small_algo("slbo", "fast")
+    algo.learn(499)
+    stage = algo._stage  # the lists the stage's last step joins
+    algo.learn(1)
+    assert algo.stages_done == 1
+    obs, next_obs = np.asarray(stage["obs"], np.float64), np.asarray(stage["next_obs"], np.float64)
+    diff = algo.model.diff_normaliser
+    np.testing.assert_allclose(diff.mean.numpy(), (next_obs - obs).mean(0), rtol=1e-4, atol=1e-7)
+    np.testing.assert_allclose(diff.var.numpy(), (next_obs - obs).var(0), rtol=1e-4, atol=1e-9)
+    np.testing.assert_allclose(algo.normaliser.mean.numpy(), obs.mean(0), rtol=1e-4, atol=1e-7)
