@@ -127,7 +127,8 @@ def test_a_figure_draws_its_runs_dotted_line_and_lists_them_by_their_values(tmp_
         _run(root / "dotted", "swimmer", "trpo", seed, [0, 40000, 80000], [0, 900 - final, final], eval_every=4000,
              eval_episodes=10)
     r = CliRunner().invoke(main, ["figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k",
-                                  "--seeds", "2", "--out", str(tmp_path / "figs"), "--from", str(root)])
+                                  "--eval-every", "500", "--seeds", "2", "--out", str(tmp_path / "figs"),
+                                  "--from", str(root)])
     assert r.exit_code == 0, r.output
     lines = _lines(axes[0][0])
     assert lines["slbo"] == pytest.approx({0: 0.0, 5000: 2.5, 10000: 10.0})
