@@ -23,13 +23,10 @@ import pandas as pd
 
 from harness import results
 from harness.identity import run_label
+from harness.results import NoResults  # noqa: F401 - raised here, caught by the readers
 
 RUN_KEYS = ["task", "algo", "variant", "seed"]
 MODES = {"stochastic": "return_mean", "deterministic": "det_return_mean"}
-
-
-class NoResults(ValueError):
-    """A directory without results, or a request the results cannot answer (CLI: exit 2)."""
 
 
 def label(algo: str, variant: str) -> str:

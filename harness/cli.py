@@ -7,61 +7,15 @@ import errno
 import os
 import signal
 import sys
-import tempfile
 import typing
 from pathlib import Path
 
 import click
 
 import algos
-from harness import plan, plugins, results, tasks
-from harness.grid import MAX_SEED, GridError, parse_count
-
-
-def fail(message: str) -> typing.NoReturn:
-    """Bad input: one line on stderr, exit code 2, nothing touched."""
-    click.echo(f"harness: error: {message}", err=True)
-    sys.exit(2)
-
-
-def warn(message: str) -> None:
-    click.echo(f"harness: warning: {message}", err=True)
-
-
-def _csv_list(text: str | None) -> list[str]:
-    return [x.strip() for x in (text or "").split(",") if x.strip()]
-
-
-def _writable_dir(text: str, option: str) -> Path:
-    """`text` as a directory that exists or can be made, checked before anything is written."""
-    if not text.strip():
-        fail(f"{option} is empty; give a directory, e.g. {option} results")
-    path = Path(text)
-    if path.exists() and not path.is_dir():
-        fail(f"{option} {text}: exists and is not a directory")
-    parent = path
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        fail(f"{option} {text}: {parent} is a file, not a directory")
-    # os.access says yes to root and knows nothing of read-only mounts or /proc: try it.
-    try:
-        os.rmdir(tempfile.mkdtemp(prefix=".harness-probe-", dir=parent))
-    except OSError as e:
-        fail(f"{option} {text}: cannot write in {parent} ({e.strerror})")
-    return path
-
-
-def _writable_file(text: str, option: str) -> Path:
-    path = Path(text)
-    if not text.strip():
-        fail(f"{option} is empty; give a file path")
-    if path.is_dir():
-        fail(f"{option} {text} is a directory; give a file path")
-    if path.parent.exists() and not path.parent.is_dir():
-        fail(f"{option} {text}: {path.parent} is a file, not a directory")
-    _writable_dir(str(path.parent), option)
-    return path
+from harness import cli_readers, outputs, plan, plugins, results, tasks
+from harness.cli_common import csv_list, fail, output_failed, warn
+from harness.grid import GridError, parse_count
 
 
 class OneLineErrors(click.Group):
@@ -78,6 +32,8 @@ class OneLineErrors(click.Group):
         except click.exceptions.NoArgsIsHelpError as e:  # `harness` alone: the help, as click prints it
             click.echo(e.ctx.get_help(), err=True)
             sys.exit(2)
+        except (GridError, outputs.OutputError) as e:
+            fail(str(e))
         except click.UsageError as e:
             hint = f" (see: {e.ctx.command_path} --help)" if e.ctx else ""
             fail(" ".join(e.format_message().split()) + hint)
@@ -299,7 +255,7 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
     how = _execution(opts, force)
     request = _request(algo_text, env_text, seeds, seed_list, _given("steps", steps), _given("eval_every", eval_every),
                        sets, opts)
-    out_path = _writable_dir(out, "--out")
+    out_path = outputs.writable_dir(out, "--out")
     grid = plan.Plan.of(request.specs(), out_path)
     _confirm_cost(grid, how, opts["yes"], opts["dry_run"])
     if opts["dry_run"]:
@@ -358,7 +314,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
     if name not in figures.FIGURES:
         fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
     spec = figures.FIGURES[name]
-    task_names = tuple(_csv_list(env_text)) or spec.tasks
+    task_names = tuple(csv_list(env_text)) or spec.tasks
     unknown = [t for t in task_names if t not in tasks.names()]
     if unknown:
         fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
@@ -378,7 +334,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         if not Path(d).is_dir():
             fail(f"--from {d}: not a directory (give a folder of runs, e.g. results/curated/figure1-100k/runs)")
         sources.append(Path(d))
-    folder = _writable_dir(out, "--out") / name
+    folder = outputs.writable_dir(out, "--out") / name
     reusable = plan.Reusable.below(sources)
     plans = [plan.Plan.of(curve_runs, folder, reusable.by_hash),
              plan.Plan.of(dotted_runs, folder / figures.DOTTED_DIR, reusable.by_hash)]
@@ -388,14 +344,14 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         warn(line)
     if not draw_only and _run_figure(name, plans, how, opts):
         return  # a dry run
-    _refuse_unsafe_outputs([folder / f.format(name=name) for f in assemble.OUTPUTS])
+    outputs.refuse_unsafe([folder / f.format(name=name) for f in assemble.OUTPUTS])
     try:
         assemble.draw(spec, name, folder, sources, curve_runs, dotted_runs, names, request.budget, len(request.seeds),
                       task_names, band, mode, warn, click.echo)
     except analysis.NoResults as e:
         fail(str(e) + (f"; {near[0]}" if near else ""))
     except OSError as e:
-        _output_failed(e)
+        output_failed(e)
 
 
 def _run_figure(name: str, plans: list, how, opts: dict) -> bool:
@@ -424,153 +380,6 @@ def _run_figure(name: str, plans: list, how, opts: dict) -> bool:
     return False
 
 
-def _refuse_unsafe_outputs(paths: list[Path]) -> None:
-    """Refuse (one line, nothing written) an output file that is a symbolic link or not a regular
-    file, or that lies inside a run directory (a run's own files are never overwritten)."""
-    for path in paths:
-        if os.path.islink(path):
-            fail(f"{path} is a symbolic link; refusing to write through it (remove it or choose another output)")
-        if os.path.lexists(path) and not path.is_file():
-            fail(f"{path} exists and is not a regular file; choose another output")
-        run = _run_dir_holding(path)
-        if run is not None:
-            fail(f"{path} is inside the run directory {run}; write reader outputs outside run directories")
-
-
-def _run_dir_holding(path: Path) -> Path | None:
-    """The run directory (one holding config.json, status.json or eval.csv) that `path` would be
-    written into, if any."""
-    parent = Path(os.path.abspath(path)).parent
-    for d in [parent, *parent.parents]:
-        if any(os.path.lexists(d / f) for f in (results.CONFIG, results.STATUS)):
-            return d
-    if os.path.lexists(parent / results.EVAL_CSV):
-        return parent
-    return None
-
-
-def _output_failed(e: OSError) -> typing.NoReturn:
-    """A reader's output could not be written (full disk, read-only): one line; no partial file
-    is left (outputs are written to a temp file and renamed)."""
-    where = f" {e.filename}" if e.filename else ""
-    click.echo(f"harness: error: cannot write{where}: {e.strerror or e}", err=True)
-    sys.exit(1)
-
-
-@main.command("compare")
-@click.argument("directories", nargs=-1, required=True)
-@click.option("--at", "at_text", default=None, help="Budgets to compare at, e.g. 100k,200k (default: the last common one).")
-@click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
-@click.option("--normalise-by", "--reference", "reference", default="trpo", show_default=True,
-              help="Algorithm whose score is 1 in normalised scores (random's is 0).")
-@click.option("--reach", "reach_items", multiple=True, metavar="TASK=RETURN",
-              help="Samples needed to reach RETURN on TASK (default: the reference's final mean return).")
-@click.option("--out", default=".", show_default=True,
-              help="Where to write compare_*.csv and compare.md (never into a run directory).")
-def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None:
-    """Compare algorithms across result directories: per-task returns, IQM, P(improvement).
-    Runs are pooled only with runs of the same settings (result hash but the seed): others are
-    labelled apart, and every run left out or unfinished is named."""
-    from harness import compare, identity
-
-    try:
-        budgets = [parse_count(b, "--at") for b in _csv_list(at_text)] or None
-        if budgets and min(budgets) < 0:
-            fail(f"--at {at_text}: budgets are sample counts >= 0, e.g. 0,100k")
-        reach = None
-        if reach_items:
-            reach = {}
-            for item in reach_items:
-                task, _, value = item.partition("=")
-                try:
-                    reach[task] = float(value)
-                except ValueError:
-                    fail(f"--reach {item!r} must be TASK=RETURN, e.g. halfcheetah=1000")
-        out_dir = _writable_dir(out, "--out")
-        _refuse_unsafe_outputs([out_dir / f for f in compare.OUTPUT_FILES])
-        tables = compare.compare(list(directories), budgets, mode, reference, reach, warn, identity.judge)
-    except (GridError, compare.NoResults) as e:
-        fail(str(e))
-    click.echo(compare.format_terminal(tables))
-    try:
-        paths = compare.write(tables, out_dir)
-    except OSError as e:
-        _output_failed(e)
-    for p in paths:
-        click.echo(f"wrote {p}")
-
-
-@main.command("plot")
-@click.argument("directories", nargs=-1, required=True)
-@click.option("--out", "out_stem", required=True, help="Output file stem: writes STEM.png and STEM.pdf.")
-@click.option("--envs", "env_text", default=None, help="Only these tasks (default: every task found).")
-@click.option("--algos", "algo_text", default=None, help="Only these algorithms (default: every one found).")
-@click.option("--title", default="Learning curves", show_default=True)
-@click.option("--band", type=click.Choice(["std", "se", "ci95"]), default="std", show_default=True)
-@click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
-@click.option("--dotted", "dotted_dir", default=None, metavar="DIR",
-              help="Draw the mean final return of the runs below DIR as a dotted line on each panel "
-                   "(e.g. TRPO after 8x the samples).")
-@click.option("--dotted-label", default=None, help="The dotted line's legend (default: its runs' algorithm and budget).")
-def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode, dotted_dir, dotted_label) -> None:
-    """Learning curves (one panel per task, in the paper's order) of whatever runs lie below DIRECTORIES."""
-    from harness import analysis, identity, plots
-
-    stem = _writable_file(out_stem, "--out")
-    _refuse_unsafe_outputs([stem.with_suffix(".png"), stem.with_suffix(".pdf")])
-    try:
-        df = analysis.load_evals(list(directories), warn, identity.judge)
-        ref = analysis.load_evals([dotted_dir], warn, identity.judge) if dotted_dir else None
-    except analysis.NoResults as e:
-        fail(str(e))
-    for column, text, name in (("task", env_text, "--envs"), ("algo", algo_text, "--algos")):
-        wanted = _csv_list(text)
-        found = sorted(df[column].unique())
-        unknown = [w for w in wanted if w not in found]
-        if unknown:
-            fail(f"{name}: {', '.join(unknown)} not in the results; found: {', '.join(found)}")
-        if wanted:
-            df = df[df[column].isin(wanted)]
-    curves = list(df[["label", "algo"]].drop_duplicates().itertuples(index=False, name=None))
-    dotted = None
-    if ref is not None:
-        final = ref.sort_values("steps").groupby("run_dir").tail(1)
-        if final["label"].nunique() > 1:
-            fail(f"--dotted {dotted_dir}: holds runs of {final['label'].nunique()} curves "
-                 f"({', '.join(sorted(final['label'].unique()))}); give a folder of one")
-        dotted = final.groupby("task")[analysis.MODES[mode]].mean().to_dict()
-        if dotted_label is None:
-            dotted_label = f"{final['label'].iat[0]} at {int(final['steps'].max()):,} samples"
-    try:
-        for p in plots.draw(df, plots.paper_order(list(df["task"])), curves, title, stem, band, mode, dotted,
-                            dotted_label or ""):
-            click.echo(f"wrote {p}")
-    except OSError as e:
-        _output_failed(e)
-
-
-@main.command("collect")
-@click.argument("directory")
-@click.option("--output", default="evaluations.csv", show_default=True,
-              help="CSV path (never inside a run directory).")
-def collect_cmd(directory, output) -> None:
-    """One tidy CSV of every evaluation row below DIRECTORY, with each run's state and result hash."""
-    from harness import analysis, identity
-
-    path = _writable_file(output, "--output")
-    _refuse_unsafe_outputs([path])
-    try:
-        df = analysis.load_evals([directory], warn, identity.judge)
-    except analysis.NoResults as e:
-        fail(str(e))
-    try:
-        with results.atomic_file(path, newline="") as f:
-            df.drop(columns=["label", "cell"]).to_csv(f, index=False)
-    except OSError as e:
-        _output_failed(e)
-    click.echo(f"wrote {path}: {len(df)} rows from {df['run_dir'].nunique()} runs")
-
-
 @main.command("status")
 @click.argument("directory", type=click.Path())
 def status_cmd(directory: str) -> None:
@@ -583,14 +392,7 @@ def status_cmd(directory: str) -> None:
         fail(f"no runs found in {directory} (a run directory holds {results.CONFIG})")
     rows = []
     for run in runs:
-        st, problem = results.load_status(run)
-        st = st or {}
-        if problem:  # one damaged file must not hide the rest of the grid
-            st = {"state": "unknown", "error": f"status.json unusable: {problem}"}
-        elif results.eval_problem(run, st):
-            st = {**st, "state": "damaged", "error": results.eval_problem(run, st)}
-        if st.get("state") == "running" and not results.is_locked(run):
-            st["state"] = "stopped"
+        st = results.told_status(run)
         ret = st.get("last_return")
         wall = st.get("wall_time")
         rows.append((str(run.relative_to(directory)), st.get("state", "unknown"), str(st.get("steps", 0)),
@@ -601,77 +403,8 @@ def status_cmd(directory: str) -> None:
         click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
 
 
-@main.command("evaluate")
-@click.argument("run_dirs", nargs=-1, required=True)
-@click.option("--episodes", type=int, default=None,
-              help="Episodes per run (default: the run's own --eval-episodes; the paper's: 20).")
-@click.option("--seed", type=int, default=None, help="Seed of the episodes' start states (default: the run's).")
-@click.option("--deterministic", is_flag=True, help="Act with the mean action instead of sampled actions.")
-@click.option("--out", "out_csv", default=None, metavar="CSV",
-              help="Append one tidy row per run to this CSV (created if missing).")
-@click.option("--video", default=None, metavar="FILE.mp4",
-              help="Also film one episode of the (one) run as an MP4 (MuJoCo's offscreen renderer; MUJOCO_GL=egl "
-                   "needs no display).")
-def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> None:
-    """Evaluate the saved agents of finished runs (RUN_DIR: a run, a grid's directory, or an agent.pt)
-    through the harness's evaluation, printing each return beside the run's eval.csv value."""
-    import csv
-
-    from harness import api
-    from harness import video as video_module
-
-    if episodes is not None and episodes <= 0:
-        fail(f"--episodes must be positive, got {episodes}")
-    if seed is not None and not 0 <= seed <= MAX_SEED:
-        fail(f"--seed {seed} is out of range; seeds are 0..{MAX_SEED}")
-    out_path = _writable_file(out_csv, "--out") if out_csv is not None else None
-    if out_path is not None and out_path.exists():
-        with open(out_path, newline="") as f:
-            header = next(csv.reader(f), None)
-        if header != api.EVALUATE_COLUMNS:
-            fail(f"--out {out_csv} exists with other columns; give a new file (rows are only appended "
-                 f"to a file of `harness evaluate` rows)")
-    video_path = None
-    if video is not None:
-        video_path = _writable_file(video, "--video")
-        if video_path.suffix.lower() != ".mp4":
-            fail(f"--video {video}: give a file name ending in .mp4")
-        if video_path.exists() or video_path.is_symlink():
-            fail(f"--video {video} exists; give a new file name")
-    try:
-        agents = api.agent_paths(run_dirs, warn)
-    except api.AgentError as e:
-        fail(str(e))
-    if not agents:
-        fail("no saved agents found in " + ", ".join(run_dirs) + " (runs keep agent.pt when they finish)")
-    if video_path is not None and len(agents) > 1:
-        fail(f"--video films one run's episode; {len(agents)} runs were given")
-
-    def show(row) -> None:
-        run = row["run_dir"]
-        protocol = f"{row['episodes']} episodes, seed {row['eval_seed']}, {row['mode']}"
-        line = (f"{run}  {row['steps']:,} samples  return {row['return_mean']:.2f} ± {row['return_std']:.2f} "
-                f"({protocol})")
-        if row["run_return_mean"] == row["run_return_mean"]:  # not NaN
-            line += f"  eval.csv: {row['run_return_mean']:.2f} ({row['run_episodes']:.0f} episodes, seed {row['seed']})"
-        click.echo(line)
-
-    try:
-        frame = api.evaluate(*agents, episodes=episodes, seed=seed, deterministic=deterministic, each=show)
-    except api.AgentError as e:
-        fail(str(e))
-    if out_path is not None:
-        new = not out_path.exists()
-        with results.open_nofollow(out_path, "a", newline="") as f:
-            frame.to_csv(f, header=new, index=False)
-        click.echo(f"wrote {len(frame)} row(s) to {out_path}")
-    if video_path is not None:
-        try:
-            shot = video_module.record(agents[0], video_path, seed, deterministic)
-        except (video_module.NoGL, video_module.VideoError) as e:
-            fail(f"--video: {e}")
-        click.echo(f"wrote {video_path}: one episode, return {shot['return']:.2f}, {shot['frames']} frames at "
-                   f"{shot['fps']:.1f} fps (MUJOCO_GL={shot['gl']})")
+for command in cli_readers.COMMANDS:
+    main.add_command(command)
 
 
 if __name__ == "__main__":

@@ -66,6 +66,10 @@ EVAL_COLUMNS = [
 ]
 
 
+class NoResults(ValueError):
+    """A directory without results, or a request the results cannot answer (CLI: exit 2)."""
+
+
 class UnsafeFile(OSError):
     """A run file that is a symbolic link or not a regular file: refused, never followed."""
 
@@ -228,6 +232,22 @@ def load_status(run_dir: Path) -> tuple[dict[str, Any] | None, str | None]:
 def read_status(run_dir: Path) -> dict[str, Any] | None:
     """The run's status, or None when it has none or it is unusable (see `load_status`)."""
     return load_status(run_dir)[0]
+
+
+def told_status(run_dir: Path) -> dict[str, Any]:
+    """The run's status as every reader tells it: status.json's fields, its state one of `State`:
+    unknown (no usable status.json, with why), damaged (finished, but eval.csv is not what its
+    checksum says), stopped (says running, but no process holds its lock), else as recorded."""
+    st, problem = load_status(run_dir)
+    st = st or {}
+    if problem:  # one damaged file must not hide the rest of the grid
+        return {"state": State.UNKNOWN, "error": f"status.json unusable: {problem}"}
+    damage = eval_problem(run_dir, st)
+    if damage:
+        return {**st, "state": State.DAMAGED, "error": damage}
+    if st.get("state") == State.RUNNING and not is_locked(run_dir):
+        return {**st, "state": State.STOPPED}
+    return {"state": State.UNKNOWN, **st}
 
 
 def write_status(run_dir: Path, state: str, **fields: Any) -> None:

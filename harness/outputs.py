@@ -1,0 +1,76 @@
+"""The paths a command writes to, checked before anything is written: an output directory that
+exists or can be made and is writable, an output file that is not a directory, a symbolic link
+or something else than a regular file, and never a file inside a run directory (a run's own
+files are written by the run alone)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from harness import results
+
+
+class OutputError(ValueError):
+    """An output path that cannot or must not be written (CLI: one line, exit 2)."""
+
+
+def writable_dir(text: str, option: str) -> Path:
+    """`text` as a directory that exists or can be made, checked before anything is written."""
+    if not text.strip():
+        raise OutputError(f"{option} is empty; give a directory, e.g. {option} results")
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{option} {text}: exists and is not a directory")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"{option} {text}: {parent} is a file, not a directory")
+    # os.access says yes to root and knows nothing of read-only mounts or /proc: try it.
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".harness-probe-", dir=parent))
+    except OSError as e:
+        raise OutputError(f"{option} {text}: cannot write in {parent} ({e.strerror})") from None
+    return path
+
+
+def writable_file(text: str, option: str) -> Path:
+    """`text` as a file path whose directory exists or can be made."""
+    path = Path(text)
+    if not text.strip():
+        raise OutputError(f"{option} is empty; give a file path")
+    if path.is_dir():
+        raise OutputError(f"{option} {text} is a directory; give a file path")
+    if path.parent.exists() and not path.parent.is_dir():
+        raise OutputError(f"{option} {text}: {path.parent} is a file, not a directory")
+    writable_dir(str(path.parent), option)
+    return path
+
+
+def refuse_unsafe(paths: list[Path]) -> None:
+    """Refuse (one line, nothing written) an output file that is a symbolic link or not a regular
+    file, or that lies inside a run directory (a run's own files are never overwritten)."""
+    for path in paths:
+        if os.path.islink(path):
+            raise OutputError(f"{path} is a symbolic link; refusing to write through it (remove it or choose "
+                              "another output)")
+        if os.path.lexists(path) and not path.is_file():
+            raise OutputError(f"{path} exists and is not a regular file; choose another output")
+        run = run_dir_holding(path)
+        if run is not None:
+            raise OutputError(f"{path} is inside the run directory {run}; write reader outputs outside run "
+                              "directories")
+
+
+def run_dir_holding(path: Path) -> Path | None:
+    """The run directory (one holding config.json, status.json or eval.csv) that `path` would be
+    written into, if any."""
+    parent = Path(os.path.abspath(path)).parent
+    for d in [parent, *parent.parents]:
+        if any(os.path.lexists(d / f) for f in (results.CONFIG, results.STATUS)):
+            return d
+    if os.path.lexists(parent / results.EVAL_CSV):
+        return parent
+    return None
