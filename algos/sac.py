@@ -21,8 +21,7 @@ steps):
 This is stable-baselines3's and the SAC authors' pseudo-code order (`update_order =
 "critic-then-actor"`), so that our update is the maths of the SAC that users trust, step for step.
 `update_order = "simultaneous"` is the softlearning code's order: the three losses from the same
-pre-update parameters in one backward pass (our earlier default, with a ReLU policy). It is what
-made that version slower: on halfcheetah at 25k samples (3 seeds) the simultaneous update scores
+pre-update parameters in one backward pass. It learns more slowly here: on halfcheetah at 25k samples (3 seeds) the simultaneous update scores
 137-157 with either policy against 268-297 for critic-then-actor, whose 268 (tanh) is on par with
 stable-baselines3's 374 +- 209 (results/curated/sac_side_by_side/README.md, the ablation).
 
@@ -259,8 +258,8 @@ def td_target(
 # --------------------------------------------------------------------------------------------
 class SAC(Algorithm):
     """SAC behind the harness interface. `learn(n)` consumes exactly n real env steps; the env and
-    its current observation persist between calls. On `load_state_dict` the current episode
-    restarts with a reset (the env's RNG state is restored first, so a restore is reproducible).
+    its current observation persist between calls, and a checkpoint holds the episode in progress
+    (simulator state, time limit, reset RNG), so `load_state_dict` continues it where it was.
 
     Subclasses (sac-v1) replace the critic: `_build_critic` and `_critic_step`; the policy, the
     actor step, acting, the replay buffer and the update loop are shared."""

@@ -93,7 +93,7 @@ class SACv1(SAC):
 
     @classmethod
     def result_version(cls, task: str) -> int:
-        """2 on swimmer: its reward scale became the SAC code's 25 (it was 50, our choice)."""
+        """2 on swimmer, whose reward scale is the SAC code's 25 (version 1 used 50: CHANGELOG.md)."""
         return 2 if task == "swimmer" else 1
 
     def __init__(self, task: Task, settings: SACv1Settings, seed: int, device: str = "cpu") -> None:

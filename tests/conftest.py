@@ -18,6 +18,13 @@ import torch  # noqa: E402
 torch.set_num_threads(1)
 
 
+@pytest.fixture(autouse=True)
+def _own_working_directory(tmp_path_factory, monkeypatch):
+    """Every test runs in an empty working directory of its own: a command's default output
+    (`harness compare` and `collect` write to the current directory) never lands in the checkout."""
+    monkeypatch.chdir(tmp_path_factory.mktemp("cwd"))
+
+
 @pytest.fixture
 def harness_cli():
     """Run the real `harness` command in a subprocess; returns CompletedProcess."""
