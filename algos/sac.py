@@ -21,9 +21,10 @@ steps):
 This is stable-baselines3's and the SAC authors' pseudo-code order (`update_order =
 "critic-then-actor"`), so that our update is the maths of the SAC that users trust, step for step.
 `update_order = "simultaneous"` is the softlearning code's order: the three losses from the same
-pre-update parameters in one backward pass. It learns more slowly here: on halfcheetah at 25k samples (3 seeds) the simultaneous update scores
-137-157 with either policy against 268-297 for critic-then-actor, whose 268 (tanh) is on par with
-stable-baselines3's 374 +- 209 (results/curated/sac_side_by_side/README.md, the ablation).
+pre-update parameters in one backward pass. It learns more slowly here: on halfcheetah at 25k
+samples (3 seeds) the simultaneous update scores 137-157 with either policy against 268-297 for
+critic-then-actor, whose 268 (tanh) is on par with stable-baselines3's 374 +- 209
+(results/curated/sac_side_by_side/README.md, the ablation).
 
 Only true terminals stop the bootstrap: a time-out at the horizon is stored as not terminated.
 
