@@ -7,14 +7,27 @@ Statistics (Agarwal et al. 2021, "Deep RL at the edge of the statistical precipi
 - stratified bootstrap: resample runs with replacement within each task, recompute, take the
   2.5 / 97.5 percentiles for a 95% confidence interval;
 - probability of improvement P(X > Y): per task, the fraction of run pairs (x, y) with x > y
-  (ties count 1/2), averaged over tasks.
+  (ties count 1/2), averaged over tasks; its interval by the same bootstrap, runs resampled
+  within each method and task.
+
+Between two methods on one task, with a few seeds each:
+- the exact permutation test of P(X > Y) (the Mann-Whitney statistic): of every way of splitting
+  the pooled runs into groups of the two sizes, the fraction whose P is at least (at most) the
+  observed one is the one-sided p-value that X is ahead (behind). With n and m runs the smallest
+  p is 1 / C(n + m, n): 0.05 with 3 against 3, so 3 seeds decide at the 5% level only when every
+  seed pair agrees;
+- the seeds per method that would decide it: Noether's (1987) sample size for that test, at the
+  observed P taken as the true one, a one-sided level and 80% power.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import itertools
+import math
 import os
+import statistics
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -275,6 +288,104 @@ def probability_of_improvement(x_by_task: list[np.ndarray], y_by_task: list[np.n
         x, y = np.asarray(x)[:, None], np.asarray(y)[None, :]
         per_task.append(float(((x > y) + 0.5 * (x == y)).mean()))
     return float(np.mean(per_task))
+
+
+def probability_of_improvement_ci(x_by_task: list[np.ndarray], y_by_task: list[np.ndarray], reps: int = 2000,
+                                  seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+    """Percentile CI of P(X > Y) over runs resampled with replacement within each method and task
+    (the stratified bootstrap of the IQM's interval, with the two methods as strata too)."""
+    rng = np.random.default_rng(seed)
+    per_task = []
+    for x, y in zip(x_by_task, y_by_task):
+        x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
+        xs = x[rng.integers(len(x), size=(reps, len(x)))][:, :, None]
+        ys = y[rng.integers(len(y), size=(reps, len(y)))][:, None, :]
+        per_task.append(((xs > ys) + 0.5 * (xs == ys)).mean(axis=(1, 2)))
+    stats = np.mean(per_task, axis=0)
+    alpha = (1 - level) / 2 * 100
+    return float(np.percentile(stats, alpha)), float(np.percentile(stats, 100 - alpha))
+
+
+EXACT_SPLITS = 200_000  # above this many splits of the pooled runs, a random sample of them
+SAMPLED_SPLITS = 20_000
+
+
+def exact_test(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(p that X is ahead, p that X is behind): one-sided p-values of the permutation test of
+    P(X > Y) over every split of the pooled runs into groups of len(x) and len(y) (ties count 1/2,
+    exactly: in halves, as integers). Above EXACT_SPLITS splits, SAMPLED_SPLITS random ones (seed
+    0) and the observed split, so that no p is 0."""
+    x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
+    if not len(x) or not len(y):
+        raise ValueError("exact_test needs at least one run of each method")
+    pooled = np.concatenate([x, y])
+    n, total = len(x), len(pooled)
+    # twice each pair's part of the statistic: 2 where the first is above, 1 on a tie
+    twice = 2 * (pooled[:, None] > pooled[None, :]) + (pooled[:, None] == pooled[None, :])
+    if math.comb(total, n) <= EXACT_SPLITS:
+        members = np.array(list(itertools.combinations(range(total), n)))
+        extra = 0
+    else:
+        rng = np.random.default_rng(0)
+        members = np.argsort(rng.random((SAMPLED_SPLITS, total)), axis=1)[:, :n]
+        extra = 1
+    in_x = np.zeros((len(members), total), dtype=np.int64)
+    np.put_along_axis(in_x, members, 1, axis=1)
+    stat = np.einsum("ki,ij,kj->k", in_x, twice.astype(np.int64), 1 - in_x)
+    observed = int(twice[:n, n:].sum())
+    splits = len(stat) + extra
+    return float(((stat >= observed).sum() + extra) / splits), float(((stat <= observed).sum() + extra) / splits)
+
+
+def fewest_seeds_deciding(level: float) -> int:
+    """The fewest seeds per method with which the exact test can decide at `level` at all
+    (every seed pair one way: p = 1 / C(2n, n))."""
+    n = 1
+    while 1 / math.comb(2 * n, n) > level:
+        n += 1
+    return n
+
+
+def seeds_to_decide(p: float, level: float, power: float = 0.8) -> int | None:
+    """Seeds per method with which the exact test of P(X > Y) would decide at `level`
+    (one-sided) with probability `power`, if `p` were the true P(X > Y): Noether's sample size
+    for the Mann-Whitney test with equal groups, N = (z_level + z_power)^2 / (3 (p - 1/2)^2) runs
+    in all, half of them each; never fewer than the test needs to decide at all. At p = 0 or 1
+    every seed pair agrees, so the fewest that can decide do; None at p = 1/2 (nothing to decide)."""
+    if p == 0.5:
+        return None
+    if p in (0.0, 1.0):
+        return fewest_seeds_deciding(level)
+    z = statistics.NormalDist().inv_cdf
+    total = (z(1 - level) + z(power)) ** 2 / (3 * (p - 0.5) ** 2)
+    return max(math.ceil(total / 2), fewest_seeds_deciding(level))
+
+
+def normalised_scores(at: pd.DataFrame, one: dict[str, float], no_one: str = "no runs for the score's 1"
+                      ) -> tuple[dict[str, list[np.ndarray]], dict[str, str]]:
+    """(per label, per task, (score - random's mean) / (one[task] - random's mean) of every run;
+    {task: why it is left out}). A task without `random` runs, without a finite `one`, or whose
+    `one` is random's, is left out (named), never given another yardstick; the labels kept are
+    those with runs on every task kept."""
+    out: dict[str, list[np.ndarray]] = {}
+    left_out: dict[str, str] = {}
+    tasks = sorted(at["task"].unique())
+    kept = []
+    for task in tasks:
+        t = at[at["task"] == task]
+        lo = t.loc[t["label"] == "random", "value"].mean() if (t["label"] == "random").any() else np.nan
+        hi = one.get(task, np.nan)
+        if not np.isfinite(lo):
+            left_out[task] = "no random runs"
+        elif hi is None or not np.isfinite(hi):
+            left_out[task] = no_one
+        elif np.isclose(hi, lo):
+            left_out[task] = "its 1 is random's score"
+        else:
+            kept.append(task)
+            for lab, g in t.groupby("label"):
+                out.setdefault(lab, []).append((g["value"].to_numpy(dtype=float) - lo) / (hi - lo))
+    return {lab: s for lab, s in out.items() if len(s) == len(kept)}, left_out
 
 
 def returns_at(df: pd.DataFrame, column: str, budget: int) -> pd.DataFrame:
