@@ -7,12 +7,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import pandas as pd
 
 from harness import analysis, claims, compare, figures, identity, plots, results
 
-OUTPUTS = ("{name}.png", "{name}.pdf", "{name}_aggregate.png", "{name}_aggregate.pdf", "claims.md", "runs.csv",
-           *compare.OUTPUT_FILES)
+OUTPUTS = ("{name}.png", "{name}.pdf", "{name}_aggregate.png", "{name}_aggregate.pdf", "{name}_aggregate.csv",
+           "claims.md", "runs.csv", *compare.OUTPUT_FILES)
+# The aggregate's 1 per task: TRPO after the dotted line's budget (the paper's yardstick), or TRPO
+# at the figure's own budget; random is 0 either way.
+NORMALISERS = ("dotted", "same-budget")
 
 
 def finished_runs(dirs: list[Path]) -> dict[str, Path]:
@@ -34,7 +38,7 @@ def finished_runs(dirs: list[Path]) -> dict[str, Path]:
 
 def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, dotted_runs: list,
          names: dict[str, str], steps: int, n_seeds: int, task_names: tuple[str, ...], band: str, mode: str,
-         warn: Callable[[str], None], echo: Callable[[str], None]) -> None:
+         warn: Callable[[str], None], echo: Callable[[str], None], normaliser: str = "dotted") -> None:
     """The figure, its aggregate figure, compare tables, claims and runs.csv in `folder`, from exactly
     the runs it asks for (in `folder` or below `sources`). Raises analysis.NoResults when none is
     there; OSError when an output cannot be written (no partial file is left)."""
@@ -48,7 +52,7 @@ def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, d
     except analysis.NoResults:
         ref = df.iloc[:0]
     column = analysis.MODES[mode]
-    dotted, dotted_label = None, ""
+    dotted, dotted_label, dotted_finals = None, "", {}
     if len(ref):
         final = ref.sort_values("steps").groupby("run_dir").tail(1)
         budget = dotted_runs[0].budget
@@ -59,6 +63,7 @@ def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, d
         final = final[final["steps"] >= budget]
         ref = ref[ref["run_dir"].isin(set(final["run_dir"]))]
         dotted = final.groupby("task")[column].mean().to_dict() or None
+        dotted_finals = {task: g[column].to_numpy(dtype=float) for task, g in final.groupby("task")}
         if dotted:
             n = final.groupby("task").size()
             n_text = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
@@ -67,8 +72,9 @@ def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, d
         warn(f"no finished runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
     folder.mkdir(parents=True, exist_ok=True)
     _write_runs_used(folder / "runs.csv", df, ref if dotted else None, echo)
+    dotted_budget = dotted_runs[0].budget if dotted_runs else None
     _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode, column,
-                  warn, echo)
+                  warn, echo, dotted_finals, dotted_budget, normaliser)
 
 
 def _write_runs_used(path: Path, curves, dotted, echo: Callable[[str], None]) -> None:
@@ -84,8 +90,40 @@ def _write_runs_used(path: Path, curves, dotted, echo: Callable[[str], None]) ->
     echo(f"wrote {path}: the {len(rows)} runs drawn")
 
 
+def aggregate_tables(at: pd.DataFrame, dotted: dict[str, float] | None, dotted_budget: int | None, steps: int
+                     ) -> dict[str, tuple[dict[str, list[np.ndarray]], dict[str, str], str]]:
+    """Per normaliser: (normalised scores per label and task, {task left out: why}, what the 1 is).
+    The dotted normaliser is the dotted line's mean final return where a task has one; a task
+    without it is left out (named), never given the same-budget 1 in its place."""
+    same = at[at["label"] == "trpo"].groupby("task")["value"].mean().to_dict()
+    out = {}
+    for normaliser, one, what in (
+            ("dotted", dotted or {}, f"TRPO after {dotted_budget or 0:,} samples (the dotted line's mean final return)"),
+            ("same-budget", same, f"TRPO at {steps:,} samples")):
+        no_one = (f"no TRPO run reached {dotted_budget:,}" if dotted_budget else "no dotted line") \
+            if normaliser == "dotted" else f"no TRPO runs at {steps:,}"
+        out[normaliser] = (*analysis.normalised_scores(at, one, no_one), what)
+    return out
+
+
+def aggregate_table(normalised: dict[str, tuple[dict[str, list[np.ndarray]], dict[str, str], str]], drawn: str,
+                    legend: dict[str, str]) -> pd.DataFrame:
+    """`{name}_aggregate.csv`: per normaliser and curve, the IQM of normalised scores and its 95%
+    stratified-bootstrap CI (the values the aggregate figure draws for the normaliser `drawn`)."""
+    rows = []
+    for normaliser, (scores, left_out, what) in normalised.items():
+        for lab, by_task in scores.items():
+            low, high = analysis.stratified_bootstrap_ci(by_task)
+            rows.append({"normaliser": normaliser, "drawn": normaliser == drawn, "one": what,
+                         "algorithm": legend.get(lab, lab), "iqm": analysis.iqm(np.concatenate(by_task)),
+                         "ci_low": low, "ci_high": high, "tasks": len(by_task), "runs": sum(len(s) for s in by_task),
+                         "left_out": "; ".join(f"{t}: {why}" for t, why in left_out.items())})
+    columns = ["normaliser", "drawn", "one", "algorithm", "iqm", "ci_low", "ci_high", "tasks", "runs", "left_out"]
+    return pd.DataFrame(rows, columns=columns)
+
+
 def _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode,
-                  column, warn, echo) -> None:
+                  column, warn, echo, dotted_finals, dotted_budget, normaliser) -> None:
     order = plots.paper_order(list(task_names))
     curves = [(figures.curve_label(c), c.algo) for c in spec.curves]
     drawn = df[df["label"].isin(names)]
@@ -98,20 +136,36 @@ def _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, ta
         legend = {c.algo: figures.curve_label(c) for c in spec.curves}
     else:
         legend = names
-    scores = compare.normalised_scores(analysis.returns_at(drawn, column, steps), "trpo")
-    if isinstance(scores, str) or not scores:
-        warn(f"no aggregate figure: {scores or 'no algorithm has runs on every task'}")
+    normalised = aggregate_tables(analysis.returns_at(drawn, column, steps), dotted, dotted_budget, steps)
+    used = normaliser
+    if normaliser == "dotted" and not normalised["dotted"][0]:
+        used = "same-budget"
+        warn(f"the aggregate figure normalises by TRPO at {steps:,} samples: no task has both the dotted line's "
+             f"runs and random runs")
+    scores, left_out, what = normalised[used]
+    if not scores:
+        why = "; ".join(f"{t}: {w}" for t, w in left_out.items()) or "no algorithm has runs on every task"
+        warn(f"no aggregate figure: {why}")
     else:
-        scores = {legend[lab]: s for lab, s in scores.items()}
-        for p in plots.draw_aggregate(scores, curves, f"{title}\nscores normalised per task: random 0, TRPO 1, "
-                                      f"at {steps:,} samples; {mode} evaluation", folder / f"{name}_aggregate"):
+        if left_out:
+            warn("the aggregate figure leaves out " + "; ".join(f"{t} ({w})" for t, w in left_out.items()))
+        note = f"; left out: {', '.join(f'{t} ({w})' for t, w in left_out.items())}" if left_out else ""
+        if used != normaliser:
+            note += "; no dotted-line runs to normalise by"
+        for p in plots.draw_aggregate({legend[lab]: s for lab, s in scores.items()}, curves,
+                                      f"{title}\nscores normalised per task: random 0, {what} 1; scores at "
+                                      f"{steps:,} samples, {mode} evaluation{note}", folder / f"{name}_aggregate"):
             echo(f"wrote {p}")
+        path = folder / f"{name}_aggregate.csv"
+        with results.atomic_file(path, newline="") as f:
+            aggregate_table(normalised, used, legend).to_csv(f, index=False)
+        echo(f"wrote {path}")
     reached = int(drawn["steps"].max())
     tables = compare.tables(drawn, [b for b in (0, steps // 2, steps) if b <= reached], mode, "trpo", None)
     for p in compare.write(tables, folder):
         echo(f"wrote {p}")
     if {"slbo", "slbo-mse", "trpo"} <= set(algos_drawn) and legend is not names:
-        table, overall = claims.judge(drawn, column, steps, dotted, order)
+        table, overall = claims.judge(drawn, column, steps, dotted_finals, order)
         path = folder / "claims.md"
         with results.atomic_file(path) as f:
             f.write(claims.markdown(table, overall, f"From the runs of `{title}` ({mode} evaluation)."))

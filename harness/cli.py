@@ -455,8 +455,12 @@ def _stop_on_disk_full(e: OSError) -> typing.NoReturn:
 @click.option("--band", type=click.Choice(["std", "se", "ci95"]), default="std", show_default=True)
 @click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
 @click.option("--draw-only", is_flag=True, help="Draw from the runs that exist; run nothing.")
+@click.option("--normaliser", type=click.Choice(["dotted", "same-budget"]), default="dotted", show_default=True,
+              help="The aggregate figure's 1 per task: TRPO after the dotted line's budget (the paper's), or TRPO "
+                   "at the figure's budget; random is 0.")
 @grid_options
-def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, mode, draw_only, **opts) -> None:
+def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, mode, draw_only, normaliser,
+               **opts) -> None:
     """Run the missing runs of a paper figure (`harness run` with the figure's grid), then draw it:
     OUT/NAME/NAME.png and .pdf, the aggregate figure, the compare tables and, for figure1, claims.md."""
     from harness import analysis, assemble, figures
@@ -521,7 +525,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
     _refuse_unsafe_outputs([folder / f.format(name=name) for f in assemble.OUTPUTS])
     try:
         assemble.draw(spec, name, folder, sources, curve_runs, dotted_runs, names, steps, n_seeds, task_names, band,
-                      mode, warn, click.echo)
+                      mode, warn, click.echo, normaliser)
     except analysis.NoResults as e:
         fail(str(e))
     except OSError as e:
