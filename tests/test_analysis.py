@@ -153,6 +153,46 @@ def test_probability_of_improvement():
     assert analysis.probability_of_improvement(lo, lo) == 0.5
 
 
+def test_iqm_trims_int_of_a_quarter_on_lopsided_data():
+    """Lopsided, unsorted scores, where cutting int(n / 4), ceil(n / 4) or round(n / 4) from each
+    end differ (on symmetric data such as 0..9 they do not): n = 10 cuts 2 (mean of 2..64: 21; 3
+    would give 15); n = 7 cuts 1 (6.2; 2 would give 4.67); n = 3 cuts none. Planted bugs that fail
+    it: ceil for int; round for int; the scores not sorted first."""
+    assert analysis.iqm([1000, 0, 64, 1, 128, 2, 32, 4, 16, 8]) == pytest.approx(21.0)
+    assert analysis.iqm([100, 16, 8, 4, 2, 1, 0]) == pytest.approx(6.2)
+    assert analysis.iqm([10, 0, 1]) == pytest.approx(11 / 3)
+
+
+def test_probability_of_improvement_counts_ties_half_and_averages_tasks():
+    """Ties count 1/2: {1, 2} against {2, 3} is 0.5 / 4 = 0.125 (0 with ties as losses, 0.25 as
+    wins); tasks of lopsided sizes are averaged, not pooled: 1 of 1 pair on one task and 0 of 6 on
+    the other give 0.5 (pooling the pairs: 1/7). Planted bugs that fail it: ties as 0 or 1; the
+    pairs of all tasks pooled; `>=` for `>`."""
+    assert analysis.probability_of_improvement([[1, 2]], [[2, 3]]) == 0.125
+    assert analysis.probability_of_improvement([[1], [0, 0, 0]], [[0], [1, 1]]) == 0.5
+    assert analysis.probability_of_improvement([[2, 3]], [[1, 2]]) == 0.875
+
+
+def test_stratified_bootstrap_keeps_each_tasks_own_size():
+    """One run on one task (always 4) and four {0, 0, 0, 8} on another: the mean of the five is
+    (4 + 8k) / 5 with k ~ Binomial(4, 1/4) eights, whose 2.5th and 97.5th percentiles are k = 0
+    and k = 3 (P(k <= 2) = 0.949): (0.8, 5.6). Planted bugs that fail it: every task resampled with
+    the first task's size; the runs pooled across tasks before resampling."""
+    assert analysis.stratified_bootstrap_ci([np.array([4.0]), np.array([0.0, 0, 0, 8])], statistic=np.mean) \
+        == (pytest.approx(0.8), pytest.approx(5.6))
+
+
+def test_samples_to_reach_counts_a_return_exactly_at_the_threshold():
+    """A run at exactly the threshold at 10 steps has reached it there (>=), not at 20; a run that
+    never reaches it is NaN. Planted bugs that fail it: `>` for `>=`; the last step reaching it
+    instead of the first."""
+    df = pd.DataFrame({"label": ["a"] * 3 + ["b"] * 3, "seed": [0] * 6, "steps": [0, 10, 20] * 2,
+                       "return_mean": [0, 5, 10, 0, 4, 4.9]})
+    reached = analysis.samples_to_reach(df, "return_mean", 5.0)
+    assert reached[("a", 0)] == 10.0 and np.isnan(reached[("b", 0)])
+    assert analysis.samples_to_reach(df, "return_mean", 4.0)[("b", 0)] == 10.0
+
+
 @pytest.mark.heavy
 def test_compare_merges_two_directories(synthetic, tmp_path):
     other = tmp_path / "b"

@@ -123,7 +123,6 @@ def test_claim_1_verdicts_at_the_level_and_on_lopsided_samples():
     Lopsided: 4 SLBO runs against 2 of a baseline cannot decide (smallest p 1/15 = 0.067), 5 against
     2 can (1/21 = 0.048). Planted bugs that fail it: a verdict from the bootstrap interval (the 8 of
     9 case supported); `<` for `<=` at the level; the seeds as the fewest over the undecided ones."""
-    _, overall, _ = _verdicts(_claims_frame({"slbo": [100, 110, 120], **BEHIND}))
     verdicts, _, table = _verdicts(_claims_frame({"slbo": [100, 110, 120], **BEHIND}))
     assert verdicts[("1 faster", "swimmer")] == "supported"
     one_reversed = {**BEHIND, "mb-trpo": [50, 60, 105]}  # 105 > SLBO's 100: 8 of 9 pairs
@@ -135,6 +134,9 @@ def test_claim_1_verdicts_at_the_level_and_on_lopsided_samples():
     assert verdicts[("1 faster", "swimmer")].startswith("inconclusive")
     verdicts, _, _ = _verdicts(_claims_frame({"slbo": [100, 110, 120, 130, 140], **lopsided}))
     assert verdicts[("1 faster", "swimmer")] == "supported"
+    two = {**BEHIND, "sac-v1": [10, 20, 105], "mb-trpo": [50, 60, 115]}  # 8 of 9 (7 seeds) and 7 of 9 (14)
+    verdicts, _, _ = _verdicts(_claims_frame({"slbo": [100, 110, 120], **two}))
+    assert verdicts[("1 faster", "swimmer")] == "inconclusive (about 14 seeds per method would decide it)"
 
 
 def test_one_baseline_ahead_decides_how_many_seeds_would_contradict():
@@ -162,6 +164,8 @@ def test_a_headline_is_never_stronger_than_its_rows():
     assert overall["1 (faster)"] == ("mixed (2 supported, 1 contradicted, 2 inconclusive); scaled to 100,000 "
                                      "samples (the claim is at 1,000,000)")
     assert claims.headline(["supported"] * 3) == "supported (3 of 3 tasks)"
+    assert claims.headline(["supported", "supported", "inconclusive (about 7 seeds per method would decide it)"]) \
+        == "mixed (2 supported, 1 inconclusive)"
     assert claims.headline(["not testable", "not testable"]) == "not testable"
     assert claims.headline(["supported", "not testable"]) == "mixed (1 supported, 1 not testable)"
     full = pd.concat([_claims_frame({"slbo": [100, 110, 120], **BEHIND}, t, steps=1_000_000) for t in shapes])
