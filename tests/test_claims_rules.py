@@ -177,10 +177,10 @@ def test_slbo_at_1m_against_nine_tenths_of_trpo_at_8m():
     """SLBO at exactly 0.9 times TRPO's returns: ties (P = 1/2), not behind: inconclusive, no
     number of seeds decides it; 3 SLBO runs above 0.9 x 3 TRPO runs: supported; below:
     contradicted; against one TRPO run (3 against 1: smallest p 1/4) inconclusive. Planted bugs
-    that fail it: 0.9 * TRPO in floating point (0.9 * 100 = 90.00000000000001: all behind,
+    that fail it: 0.9 * TRPO in floating point (0.9 * 13 = 11.700000000000001 > 11.7: all behind,
     contradicted); the ratio of means against 0.9 without the test (the 1-run case supported)."""
-    df = _claims_frame({"slbo": [90, 90, 90]}, steps=1_000_000)
-    verdicts, _, _ = _verdicts(df, 1_000_000, {"swimmer": np.array([100.0, 100, 100])})
+    df = _claims_frame({"slbo": [11.7, 11.7, 11.7]}, steps=1_000_000)
+    verdicts, _, _ = _verdicts(df, 1_000_000, {"swimmer": np.array([13.0, 13, 13])})
     assert verdicts[("1 trpo", "swimmer")] == ("inconclusive (P(SLBO>0.9 TRPO) at P = 0.50: no number of seeds "
                                                "decides it)")
     df = _claims_frame({"slbo": [95, 96, 97]}, steps=1_000_000)
