@@ -292,3 +292,24 @@ def test_the_figure_names_its_normaliser_and_what_it_leaves_out(tmp_path, dotted
     used = pd.read_csv(tmp_path / "b/figure1/runs.csv")
     assert (used["role"] == "dotted line").sum() == len(dotted_tasks)
     assert json.loads((tmp_path / "r/swimmer/slbo/seed0/status.json").read_text())["state"] == "finished"
+
+
+def test_the_numbers_beside_a_verdict_and_an_untested_task():
+    """Curves rising linearly to 100, 110, 120 over evaluations at 0, 50k and 100k: their mean
+    to 100k is 55, the budget's own evaluation included (27.5 without it); a baseline ahead
+    shows the p of its side (0.05), not the other's (1.00); all-tied runs give the interval
+    (0.5, 0.5); claim 2 with 3 tasks worse, 1 better and 1 without SLBO-MSE runs could still hold. Planted
+    bugs that fail it (found surviving the fast tier before this test): the curve mean cut at
+    `<` the budget; the ahead side's p shown for P < 1/2; ties counting 1 in the interval; an
+    untested task not counted as possibly worse."""
+    _, _, table = _verdicts(_claims_frame({"slbo": [100, 110, 120], **BEHIND, "mb-trpo": [200, 210, 220]}))
+    numbers = table["numbers"].iat[0]
+    assert numbers.startswith("curve mean to 100,000: SLBO 55 (n=3); ")
+    assert "P(SLBO>mb-trpo)=0.00 (95% CI 0.00-0.00; exact p=0.05)" in numbers
+    assert analysis.probability_of_improvement_ci([np.array([1.0, 1])], [np.array([1.0, 1, 1])]) == (0.5, 0.5)
+    tasks = ["swimmer", "halfcheetah", "ant", "walker2d", "humanoid"]
+    mse = {"swimmer": [10, 20, 30], "halfcheetah": [10, 20, 30], "ant": [10, 20, 30], "walker2d": [200, 210, 220]}
+    df = pd.concat([_claims_frame({"slbo": [100, 110, 120], "slbo-mse": v}, t) for t, v in mse.items()]
+                   + [_claims_frame({"slbo": [100, 110, 120]}, "humanoid")])  # humanoid: no SLBO-MSE runs
+    _, overall, _ = _verdicts(df, tasks=tasks)
+    assert overall["2"].startswith("inconclusive (worse on 3 of 4 tasks, better on 1, undecided on 0")
