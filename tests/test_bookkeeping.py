@@ -16,7 +16,7 @@ import torch
 from test_analysis import write_run
 from test_faults_data import GRID, RUN, _cli, _interrupted_run, _rows
 
-from harness import assemble, results, runner
+from harness import plan, results, runner
 from harness.grid import build_grid
 
 TB = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator", reason="the tensorboard extra")
@@ -106,10 +106,10 @@ def _set_status(run_dir, **fields) -> None:
 @pytest.mark.parametrize("damage", ["none", "no checksum", "eval.csv changed", "status damaged", "interrupted",
                                     "status of another hash", "config of an older hash format", "replaced"])
 def test_a_figure_reuses_only_finished_intact_runs_of_today_s_hash(tmp_path, damage):
-    """`assemble.finished_runs` on every branch: an intact finished run is reused (by its hash);
-    none of the others is. Planted bugs that fail it: the checksum not checked (a run without
-    one, or whose eval.csv changed, reused); the status's hash not compared with config.json's; a
-    run replaced with --force (`seed0.replaced-...`) reused."""
+    """`plan.Reusable.below` (what `harness figure --from` reuses) on every branch: an intact
+    finished run is reused (by its hash); none of the others is. Planted bugs that fail it: the
+    checksum not checked (a run without one, or whose eval.csv changed, reused); the status's hash
+    not compared with config.json's; a run replaced with --force (`seed0.replaced-...`) reused."""
     keep = _finished(tmp_path / "keep", seed=1)  # an intact run beside the one damaged
     run_dir = _finished(tmp_path / "runs")
     if damage == "no checksum":
@@ -128,7 +128,7 @@ def test_a_figure_reuses_only_finished_intact_runs_of_today_s_hash(tmp_path, dam
         _set_status(run_dir, hash="1" * 16)
     elif damage == "replaced":
         run_dir = run_dir.rename(run_dir.with_name("seed0.replaced-20250101-000000"))
-    found = assemble.finished_runs([tmp_path / "runs", tmp_path / "keep"])
+    found = plan.Reusable.below([tmp_path / "runs", tmp_path / "keep"]).by_hash
     config_hash = json.loads((run_dir / results.CONFIG).read_text())["hash"]
     assert found.get(json.loads((keep / results.CONFIG).read_text())["hash"]) == keep
     assert (found.get(config_hash) == run_dir) == (damage == "none"), found
