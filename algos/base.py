@@ -73,6 +73,15 @@ class Algorithm(ABC):
     deterministic_act: ClassVar[bool] = True
 
     @classmethod
+    def learns_regardless_of_budget(cls, settings: "Settings") -> bool:
+        """Whether its first N samples learn the same whatever the budget beyond N, so that a
+        finished run with its checkpoint kept can be extended to a larger budget and give what a
+        run straight to that budget gives (`harness check` tests it). False unless an algorithm
+        says so: an entropy bonus switched off at a fraction of the budget, or a learning-rate
+        schedule over it, make the budget part of the learning."""
+        return False
+
+    @classmethod
     def result_version(cls, task: str) -> int:
         """The version of what this algorithm's code computes on `task`. Raise it (for the tasks it
         affects) when a code change, not a setting, changes the results that runs made before it

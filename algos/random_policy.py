@@ -20,6 +20,10 @@ class RandomPolicy(Algorithm):
     Settings = RandomSettings
     deterministic_act = False  # uniform actions in both modes
 
+    @classmethod
+    def learns_regardless_of_budget(cls, settings) -> bool:
+        return True
+
     def __init__(self, task, settings, seed, device="cpu"):
         super().__init__(task, settings, seed, device)
         self.rng = np.random.default_rng(seed)

@@ -268,6 +268,11 @@ class SAC(Algorithm):
     name = "sac"
     Settings = SACSettings
 
+    @classmethod
+    def learns_regardless_of_budget(cls, settings) -> bool:
+        """Nothing of SAC's (or sac-v1's) follows the budget: one gradient step per env step."""
+        return True
+
     def __init__(self, task: Task, settings: SACSettings, seed: int, device: str = "cpu") -> None:
         super().__init__(task, settings, seed, device)
         s = settings

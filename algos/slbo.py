@@ -149,6 +149,12 @@ class SLBO(ActsWithGaussianPolicy, Algorithm):
             if len(stage["obs"]) == self.settings.samples_per_stage:
                 self._run_stage()
 
+    @classmethod
+    def learns_regardless_of_budget(cls, settings) -> bool:
+        """Unless the entropy bonus switches off at a fraction of the budget (the reference's
+        switch is at a stage: `entropy_off = "stage"`)."""
+        return settings.entropy_coef == 0 or settings.entropy_off == "stage"
+
     def entropy_coef(self) -> float:
         """The bonus of the stage about to learn (called at the stage's end of collection)."""
         s = self.settings

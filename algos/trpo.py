@@ -201,6 +201,11 @@ class TRPO(ActsWithGaussianPolicy, Algorithm):
             self._stage_obs = []
             self._stage_updates_left = s.stage_updates
 
+    @classmethod
+    def learns_regardless_of_budget(cls, settings) -> bool:
+        """Unless its entropy bonus (0 by default) switches off at a fraction of the budget."""
+        return settings.entropy_coef == 0
+
     def entropy_coef(self) -> float:
         """The entropy bonus, switched off after `entropy_off_fraction` of the budget."""
         s = self.settings

@@ -91,8 +91,9 @@ def list_cmd() -> None:
 @click.option("--budget", default=None, help="Samples per check (default: two updates under the tiny preset).")
 def check_cmd(algo, task, budget) -> None:
     """Check that ALGO (e.g. a plugin's, via HARNESS_PLUGINS) meets the harness's interface:
-    learn(n) takes exactly n samples, act works both ways, resume equals an uninterrupted run."""
-    from algos import conformance
+    learn(n) takes exactly n samples, act works both ways, resume equals an uninterrupted run, and
+    a finished run extended to a larger budget equals a run straight to it (where ALGO says so)."""
+    from harness import checks
 
     if algo not in algos.names():
         fail(f"unknown algorithm {algo!r}; valid: {', '.join(algos.names())} "
@@ -105,7 +106,7 @@ def check_cmd(algo, task, budget) -> None:
         fail(str(e))
     if n is not None and n <= 0:
         fail(f"--budget must be positive, got {n}")
-    outcome = conformance.run_checks(algo, tasks.get_task(task), n)
+    outcome = checks.run_checks(algo, task, n)
     for label, problem in outcome:
         click.echo(f"{'ok  ' if problem is None else 'FAIL'} {label}" + (f": {problem}" if problem else ""))
     failed = sum(problem is not None for _, problem in outcome)
@@ -141,7 +142,8 @@ def grid_options(f):
                      help="Also write each run's evaluations and diagnostics as TensorBoard scalars in its "
                           "directory, live (tensorboard --logdir OUT); the CSVs stay the record."),
         click.option("--keep-checkpoint", is_flag=True,
-                     help="Keep each finished run's whole final checkpoint (to train it further); its agent "
+                     help="Keep each finished run's whole final checkpoint, so that the same grid with a larger "
+                          "--steps extends it (where its algorithm learns regardless of the budget); its agent "
                           "(agent.pt) is always kept."),
     ]
     for option in reversed(options):

@@ -157,6 +157,35 @@ def _safe(text: str) -> str:
 
 
 
+def extends(spec: RunSpec, run_dir: Path) -> dict[str, Any] | None:
+    """The finished run in `run_dir` that `spec` would continue, as {"budget", "hash"}, or None.
+
+    A finished run is extended to a larger budget, rather than being a run of other settings,
+    when it is today's run of the same settings but a smaller budget, its whole final checkpoint
+    was kept (`--keep-checkpoint`), and its algorithm learns the same whatever the budget
+    (`Algorithm.learns_regardless_of_budget`): then its first samples are those of a run straight
+    to the larger budget, and the extension computes what that run would."""
+    try:
+        status = results.read_status(run_dir)
+        if not status or status.get("state") != results.State.FINISHED or not (run_dir / results.CHECKPOINT).exists():
+            return None
+        config = json.loads(results.read_bytes(run_dir / results.CONFIG).decode("utf-8"))
+        old = RunSpec.from_dict(config["spec"])
+        if old.algo not in algos.names() or old.task not in tasks.names() or old.run_name != spec.run_name:
+            return None
+        recorded = old.result_hash()
+        if config.get("hash") != recorded or status.get("hash") != recorded or status.get("steps") != old.budget:
+            return None
+        if not old.budget < spec.budget or dataclasses.replace(old, budget=spec.budget) != spec:
+            return None
+        cls, settings = spec.settings()
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    if not cls.learns_regardless_of_budget(settings):
+        return None
+    return {"budget": old.budget, "hash": recorded}
+
+
 def superseded(run_dir: Path) -> str | None:
     """Why a run's result no longer stands for what today's code computes, or None.
 

@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterable
 import algos
 from harness import results, tasks
 from harness.grid import MAX_SEED, GridError, build_grid, parse_count, parse_overrides
-from harness.identity import RunSpec
+from harness.identity import RunSpec, extends
 
 DEFAULT_BUDGET = 1_000_000
 DEFAULT_EVAL_EVERY = 10_000
@@ -162,6 +162,7 @@ class Action(enum.Enum):
     RUN = "run"
     RESUME = "resume"
     SET_ASIDE = "run (unfinished one, other settings: kept aside)"
+    EXTEND = "extend"  # a finished run of a smaller budget, from its kept checkpoint
     SKIP = "skip (finished)"
     REUSE = "reuse"
     CONFLICT = "CONFLICT (finished with other settings)"
@@ -191,6 +192,8 @@ class Entry:
         """The dry run's line for this run."""
         if self.action is Action.RESUME:
             mark = f"resume ({self.done:,} of {self.spec.budget:,} done)"
+        elif self.action is Action.EXTEND:
+            mark = f"extend (finished at {self.done:,}, to {self.spec.budget:,})"
         else:
             mark = self.action.value
         return f"{mark:<48} {self.source if self.action is Action.REUSE else self.run_dir}"
@@ -247,6 +250,9 @@ def _decide(spec: RunSpec, out: Path, reuse: dict[str, Path]) -> Entry:
     if status and status.get("state") == results.State.FINISHED:
         if status.get("hash") == mine:
             return Entry(spec, out, Action.SKIP, problem=results.eval_problem(run_dir, status))
+        extended = extends(spec, run_dir)
+        if extended:
+            return Entry(spec, out, Action.EXTEND, done=extended["budget"], recorded=extended["hash"])
         return Entry(spec, out, Action.CONFLICT, recorded=str(status.get("hash", "?")))
     if status and status.get("hash") not in (None, mine):
         return Entry(spec, out, Action.SET_ASIDE)
@@ -275,8 +281,9 @@ class Plan:
         return [e for e in self.entries if e.action in actions]
 
     def to_run(self, force: bool = False) -> list[Entry]:
-        """The runs a worker executes: new, resumed, set aside, and (with force) conflicting."""
-        return self.having(Action.RUN, Action.RESUME, Action.SET_ASIDE, *((Action.CONFLICT,) if force else ()))
+        """The runs a worker executes: new, resumed, set aside, extended, and (with force) conflicting."""
+        return self.having(Action.RUN, Action.RESUME, Action.SET_ASIDE, Action.EXTEND,
+                           *((Action.CONFLICT,) if force else ()))
 
     @property
     def finished(self) -> list[Entry]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import json
 import os
 import platform
 import shutil
@@ -28,6 +29,7 @@ from algos.common.errors import one_line
 from harness import results
 from harness.evaluation import evaluate
 from harness.identity import RunSpec
+from harness.identity import extends as extended_run
 
 
 class RunFailed(RuntimeError):
@@ -210,9 +212,15 @@ def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True, ten
             # Another `harness run` finished it between our plan and our lock.
             return {"run": spec.run_name, "state": "finished", "last_return": status.get("last_return", float("nan")),
                     "wall_time": status.get("wall_time", 0.0), "steps": status.get("steps"), "already": True}
+        extended = None
         if status and status.get("hash") not in (None, spec.result_hash()):
-            notes.say(*_set_aside_other_settings(run_dir, status))
-        return _execute_locked(spec, run_dir, in_worker, notes, tensorboard, keep_checkpoint)
+            extended = extended_run(spec, run_dir)
+            if extended:
+                notes.say(f"extending the finished run of {extended['budget']:,} samples (result hash "
+                          f"{extended['hash']}) from its kept checkpoint to {spec.budget:,}")
+            else:
+                notes.say(*_set_aside_other_settings(run_dir, status))
+        return _execute_locked(spec, run_dir, in_worker, notes, tensorboard, keep_checkpoint, extended)
     except results.UnsafeFile as e:
         reason = f"{e.filename} {e.strerror}"
         with contextlib.suppress(OSError):  # status.json is written without following links
@@ -257,7 +265,7 @@ def _set_aside_other_settings(run_dir: Path, status: dict[str, Any]) -> list[str
 
 
 def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[str], tensorboard: bool = False,
-                    keep_checkpoint: bool = False) -> dict[str, Any]:
+                    keep_checkpoint: bool = False, extended: dict[str, Any] | None = None) -> dict[str, Any]:
     start = time.time()
     results.write_status(run_dir, "running", pid=os.getpid(), host=platform.node(), steps=0,
                          started=start, hash=spec.result_hash(), error=None, traceback=None, notes=list(notes))
@@ -265,7 +273,7 @@ def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[s
         notes.run_dir = run_dir  # from here on each note is also kept in status.json as it comes
     with _output_to(run_dir / results.LOG, capture_fds=in_worker) as log:
         try:
-            summary = _train_and_evaluate(spec, run_dir, log, notes, tensorboard, keep_checkpoint)
+            summary = _train_and_evaluate(spec, run_dir, log, notes, tensorboard, keep_checkpoint, extended)
         except BaseException as e:  # noqa: BLE001 - every failure is recorded, then re-raised if fatal
             state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
             reason = (str(e) if isinstance(e, RunFailed) else _disk_full_reason(e) if disk_full(e)
@@ -322,9 +330,10 @@ CHECKPOINT_KEYS = {"hash": str, "algo": dict, "eval_rows": int, "diagnostics_row
                    "eval_csv": dict, "diagnostics_csv": dict}
 
 
-def load_checkpoint(run_dir: Path, result_hash: str) -> tuple[dict[str, Any] | None, str | None]:
-    """(the run's checkpoint if it is one of this very run, a note); loaded without executing pickled
-    code. One that cannot be loaded safely is set aside (never deleted) and the note says so."""
+def load_checkpoint(run_dir: Path, result_hash: str, extends: str | None = None) -> tuple[dict[str, Any] | None, str | None]:
+    """(the run's checkpoint if it is one of this very run, or of the finished run of hash
+    `extends` that it extends; a note); loaded without executing pickled code. One that cannot be
+    loaded safely is set aside (never deleted) and the note says so."""
     import torch
 
     path = run_dir / results.CHECKPOINT
@@ -341,7 +350,7 @@ def load_checkpoint(run_dir: Path, result_hash: str) -> tuple[dict[str, Any] | N
     if not isinstance(ckpt, dict):
         aside = results.set_aside(path)
         return None, f"checkpoint.pt holds a {type(ckpt).__name__}, not a checkpoint; kept as {aside.name}; the run starts over"
-    if ckpt.get("hash") != result_hash:  # another run's (copied here): kept, never overwritten
+    if ckpt.get("hash") not in (result_hash, extends):  # another run's (copied here): kept, never overwritten
         aside = results.set_aside(path, "hash-" + "".join(c for c in str(ckpt.get("hash")) if c.isalnum())[:40])
         return None, (f"checkpoint.pt is of another run (result hash {ckpt.get('hash')!r:.40}, this run's is "
                       f"{result_hash}); kept as {aside.name}; the run starts over")
@@ -358,20 +367,25 @@ def _check_checkpoint(ckpt: dict[str, Any]) -> None:
 
 
 def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], tensorboard: bool = False,
-                        keep_checkpoint: bool = False) -> dict[str, Any]:
-    """One run: its config, its algorithm built or resumed, its budget learnt with evaluations, finished."""
+                        keep_checkpoint: bool = False, extended: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One run: its config, its algorithm built or resumed (or a finished run's `extended`), its
+    budget learnt with evaluations, finished."""
     from harness.tasks import get_task
 
     limit_threads(spec.threads)
     _seed_globals(spec.seed)
     task = get_task(spec.task)
     cls, settings = spec.settings()
-    _write_config(run_dir, spec, settings)
     identity = {"algo": spec.algo, "task": spec.task, "seed": spec.seed, "variant": spec.short_variant}
     evals = results.CsvAppender(run_dir / results.EVAL_CSV, results.EVAL_COLUMNS)
     diagnostics = results.CsvAppender(run_dir / results.DIAGNOSTICS_CSV, [*identity, "samples"])
+    history = _extended_from(run_dir, extended)
     algo, ckpt = _build_or_resume(spec, run_dir, notes, lambda: cls(task, settings, seed=spec.seed, device=spec.device),
-                                  evals, diagnostics)
+                                  evals, diagnostics, extended["hash"] if extended else None)
+    if extended and not ckpt:  # the kept checkpoint could not be used: the finished run is kept whole
+        _say(notes, *_set_aside_other_settings(run_dir, {"hash": extended["hash"], "steps": extended["budget"]}))
+        history = []
+    _write_config(run_dir, spec, settings, history)
     start = _begin(spec, run_dir, log, notes, algo, ckpt, evals, diagnostics)
     run = _Training(spec, run_dir, log, task, algo, identity, evals, diagnostics, start)
     if tensorboard:  # beside the CSVs (which stay the record); a resume hides the steps it redoes
@@ -391,23 +405,39 @@ def _seed_globals(seed: int) -> None:
     np.random.seed(seed)
 
 
-def _write_config(run_dir: Path, spec: RunSpec, settings) -> None:
-    """config.json: the run's spec, settings and result hash, and the code and libraries it ran on."""
+def _extended_from(run_dir: Path, extended: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """What the run was extended from, oldest first: the finished runs (budget, result hash, the
+    code that made them) it continues, as its config.json records them."""
+    try:
+        config = json.loads(results.read_bytes(run_dir / results.CONFIG).decode("utf-8"))
+    except (OSError, ValueError):
+        config = {}
+    history = list(config.get("extended_from") or []) if isinstance(config, dict) else []
+    if extended:
+        history.append({**extended, "code_revision": config.get("code_revision")})
+    return history
+
+
+def _write_config(run_dir: Path, spec: RunSpec, settings, extended_from: list[dict[str, Any]] | None = None) -> None:
+    """config.json: the run's spec, settings and result hash, the code and libraries it ran on,
+    and, for a run extended to a larger budget, the finished runs it continues."""
     import harness
 
     results.write_json_atomic(run_dir / results.CONFIG, {
         "spec": spec.to_dict(), "variant": spec.variant, "hash": spec.result_hash(),
         "settings": dataclasses.asdict(settings), "versions": versions(), "code_revision": code_revision(),
-        "harness_version": harness.__version__,
+        "harness_version": harness.__version__, **({"extended_from": extended_from} if extended_from else {}),
     })
 
 
 def _build_or_resume(spec: RunSpec, run_dir: Path, notes: list[str], build: Callable[[], Any],
-                     evals: results.CsvAppender, diagnostics: results.CsvAppender) -> tuple[Any, dict[str, Any] | None]:
-    """(the algorithm, its checkpoint): restored from the run's checkpoint with its CSVs as they were
-    then, or (checkpoint None) built from its seed when there is no checkpoint it can use."""
+                     evals: results.CsvAppender, diagnostics: results.CsvAppender,
+                     extends: str | None = None) -> tuple[Any, dict[str, Any] | None]:
+    """(the algorithm, its checkpoint): restored from the run's checkpoint (or that of the finished
+    run of hash `extends`) with its CSVs as they were then, or (checkpoint None) built from its
+    seed when there is no checkpoint it can use."""
     algo = build()
-    ckpt, note = load_checkpoint(run_dir, spec.result_hash())
+    ckpt, note = load_checkpoint(run_dir, spec.result_hash(), extends)
     if note:
         _say(notes, note)
     if not ckpt:
