@@ -4,9 +4,11 @@ directories; they never change a run."""
 
 from __future__ import annotations
 
+import math
+
 import click
 
-from harness import outputs, results
+from harness import outputs, results, tasks
 from harness.cli_common import csv_list, fail, output_failed, warn
 from harness.grid import MAX_SEED, GridError, parse_count
 
@@ -40,6 +42,10 @@ def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None
                     reach[task] = float(value)
                 except ValueError:
                     fail(f"--reach {item!r} must be TASK=RETURN, e.g. halfcheetah=1000")
+                if not math.isfinite(reach[task]):
+                    fail(f"--reach {item!r}: the return must be a finite number, e.g. halfcheetah=1000")
+                if task not in tasks.names():
+                    fail(f"--reach {item!r}: unknown task {task!r}; valid: {', '.join(tasks.names())}")
         out_dir = outputs.writable_dir(out, "--out")
         outputs.refuse_unsafe([out_dir / f for f in compare.OUTPUT_FILES])
         tables = compare.compare(list(directories), budgets, mode, reference, reach, warn, identity.judge)

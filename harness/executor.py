@@ -148,7 +148,12 @@ class _PoolRun:
         """Run `batch` on a fresh pool; the runs to run again (lost to a worker's hard death)."""
         from harness.runner import execute_run
 
-        self.pool_started = time.time()
+        # Which runs began on this pool: a start writes a new `started` into the run's status. Judged
+        # by that change, and stalls timed on this process's monotonic clock, so that a jump of the
+        # wall clock neither kills healthy runs nor hides a hung one.
+        self.started_before = {s.run_name: (results.read_status(self.out / s.run_name) or {}).get("started")
+                               for s in batch}
+        self.moved: dict[str, tuple[float, float]] = {}  # run -> (its last progress mark, when it changed)
         self.stopped_by_us = False  # a stalled run's worker, killed here: not a crash of the others'
         self.pool = pool = self.new_pool()
         futures = {pool.submit(execute_run, s.to_dict(), str(self.out), True, **self.options): s for s in batch}
@@ -165,7 +170,7 @@ class _PoolRun:
     def watch(self, futures: dict, lost: list[RunSpec]) -> None:
         """Collect results as they come, say notes, report stalled runs, tick the progress."""
         not_done = set(futures)
-        last_check = self.pool_started
+        last_check = time.monotonic()
         while not_done:
             done, not_done = cf.wait(not_done, timeout=1.0, return_when=cf.FIRST_COMPLETED)
             for f in done:
@@ -174,8 +179,8 @@ class _PoolRun:
                     self.collect(f, spec, lost)
             in_flight = [futures[f] for f in not_done if f in futures]
             self.progress.poll_notes(in_flight)
-            if time.time() - last_check >= min(5.0, self.timeout / 4):
-                last_check = time.time()
+            if time.monotonic() - last_check >= min(5.0, self.timeout / 4):
+                last_check = time.monotonic()
                 self.stop_stalled(in_flight, futures, not_done)
             # A pool queues one call ahead, so futures "running" can exceed its workers.
             self.progress.tick(min(sum(1 for f in not_done if f.running()), self.workers))
@@ -197,7 +202,7 @@ class _PoolRun:
 
     def stop_stalled(self, in_flight: list[RunSpec], futures: dict, not_done: set) -> None:
         cluster = self.make_executor is not None
-        for spec in _stalled(in_flight, self.out, self.pool, self.pool_started, self.timeout, cluster):
+        for spec in self.stalled_runs(in_flight, cluster):
             self.stalled.add(spec.run_name)
             self.stopped_by_us = self.stopped_by_us or not cluster
             for f in [f for f, s in futures.items() if s is spec]:
@@ -211,6 +216,39 @@ class _PoolRun:
             with contextlib.suppress(OSError):
                 results.write_status(self.out / spec.run_name, results.State.STALLED, error=error)
             self.progress.record({"run": spec.run_name, "state": results.State.STALLED, "error": error})
+
+    def began_here(self, spec: RunSpec, status: dict[str, Any]) -> bool:
+        return status.get("started") != self.started_before.get(spec.run_name)
+
+    def stalled_runs(self, in_flight: list[RunSpec], cluster: bool) -> list[RunSpec]:
+        """The runs in flight that have made no progress for `timeout` seconds of this process's
+        monotonic clock; on the process pool their workers are killed (SIGKILL also ends a stopped
+        one), which breaks the pool: the other runs in flight are resubmitted (they resume from
+        their checkpoints)."""
+        found = []
+        processes = getattr(self.pool, "_processes", None) or {}
+        now = time.monotonic()
+        for spec in in_flight:
+            run_dir = self.out / spec.run_name
+            status = results.read_status(run_dir)
+            if not status or status.get("state") != results.State.RUNNING or not self.began_here(spec, status):
+                continue  # not begun on this pool (queued ahead), or already done
+            mark = results.last_progress(run_dir, status)  # compared for change only, never with a clock
+            seen = self.moved.get(spec.run_name)
+            if seen is None or seen[0] != mark:
+                self.moved[spec.run_name] = (mark, now)
+                continue
+            if now - seen[1] < self.timeout:
+                continue
+            pid = status.get("pid")
+            if not cluster:
+                if pid not in processes:
+                    continue  # not one of our workers: never signalled
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signal.SIGKILL)
+                    processes[pid].join(5)
+            found.append(spec)
+        return found
 
     def interrupted(self, futures: dict, e: BaseException) -> None:
         """Ctrl-C, SIGTERM or a full disk: stop the workers, mark their runs interrupted."""
@@ -236,7 +274,7 @@ class _PoolRun:
         for spec in (s for s in lost if s.run_name not in self.stalled):
             status = results.read_status(self.out / spec.run_name)
             if self.stopped_by_us or not status or status.get("state") != results.State.RUNNING \
-                    or status.get("started", 0) < self.pool_started:
+                    or not self.began_here(spec, status):
                 retry.append(spec)
                 continue
             self.crashes[spec.run_name] = self.crashes.get(spec.run_name, 0) + 1
@@ -251,39 +289,14 @@ class _PoolRun:
         return retry
 
 
-def _stalled(in_flight: list[RunSpec], out: Path, pool: cf.Executor, pool_started: float, timeout: float,
-             cluster: bool) -> list[RunSpec]:
-    """The runs in flight that have made no progress for `timeout` seconds; on the process pool
-    their workers are killed (SIGKILL also ends a stopped one), which breaks the pool: the other
-    runs in flight are resubmitted (they resume from their checkpoints)."""
-    found = []
-    processes = getattr(pool, "_processes", None) or {}
-    for spec in in_flight:
-        run_dir = out / spec.run_name
-        status = results.read_status(run_dir)
-        if not status or status.get("state") != "running" or status.get("started", 0) < pool_started:
-            continue  # not begun on this pool (queued ahead), or already done
-        if time.time() - results.last_progress(run_dir, status) < timeout:
-            continue
-        pid = status.get("pid")
-        if not cluster:
-            if pid not in processes:
-                continue  # not one of our workers: never signalled
-            with contextlib.suppress(OSError):
-                os.kill(pid, signal.SIGKILL)
-                processes[pid].join(5)
-        found.append(spec)
-    return found
-
-
 def _stop(pool: cf.Executor) -> None:
     processes = list((getattr(pool, "_processes", None) or {}).values())  # the pool has no public kill
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in processes:
         proc.terminate()
-    deadline = time.time() + 5
+    deadline = time.monotonic() + 5
     for proc in processes:  # none may outlive the driver, which is about to exit
-        proc.join(max(deadline - time.time(), 0.1))
+        proc.join(max(deadline - time.monotonic(), 0.1))
         if proc.is_alive():
             proc.kill()
             proc.join(1)

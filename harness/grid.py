@@ -5,6 +5,7 @@ run specifications (`harness.identity.RunSpec`), every one checked before anythi
 from __future__ import annotations
 
 import dataclasses
+import decimal
 import itertools
 import math
 import re
@@ -25,21 +26,28 @@ MAX_SEED = 2**32 - 1
 
 
 _SUFFIXES = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
+MAX_COUNT = 10**15  # samples: a billion times the paper's budget
 
 
 def parse_count(text: str, what: str = "value") -> int:
-    """'1M' -> 1_000_000, '200k' -> 200_000, '1e5' -> 100_000, '4000' -> 4000."""
+    """'1M' -> 1_000_000, '200k' -> 200_000, '1e5' -> 100_000, '4000' -> 4000, exactly: the digits
+    are read as a decimal number, never through a float (which rounds above 2**53)."""
     s = str(text).strip().lower().replace("_", "")
+    scale = 1
+    if s and s[-1] in _SUFFIXES:
+        s, scale = s[:-1], _SUFFIXES[s[-1]]
     try:
-        if s and s[-1] in _SUFFIXES:
-            value = float(s[:-1]) * _SUFFIXES[s[-1]]
-        else:
-            value = float(s)
-    except ValueError:
+        number = decimal.Decimal(s)
+    except (decimal.InvalidOperation, ValueError):
         raise GridError(f"{what} {text!r} is not a number (accepted: 4000, 200k, 1M, 1e5)") from None
-    if not math.isfinite(value):
+    if not number.is_finite():
         raise GridError(f"{what} {text!r} is not a finite number (accepted: 4000, 200k, 1M, 1e5)")
-    if value != int(value):
+    if number.adjusted() > 18:  # before any arithmetic: 1e999999999 is a number too
+        raise GridError(f"{what} {text!r} is too large (at most {MAX_COUNT:.0e})")
+    value = decimal.Context(prec=len(s) + 25).multiply(number, scale)  # exact: enough digits for any input
+    if abs(value) > MAX_COUNT:
+        raise GridError(f"{what} {text!r} is too large (at most {MAX_COUNT:.0e})")
+    if value != value.to_integral_value():
         raise GridError(f"{what} {text!r} is not a whole number")
     return int(value)
 

@@ -24,12 +24,15 @@ class Progress:
         self.live = sys.stderr.isatty() if live is None else live
         self.every = every if every is not None else (1.0 if self.live else 60.0)
         self.total = sum(s.budget for s in specs)
-        self.start = time.time()
+        self.start = time.monotonic()  # rates and the ETA on this process's monotonic clock
         self.last = self.start
         self.finished: dict[str, dict[str, Any]] = {}
         self.said: dict[str, int] = {}  # notes said per run, as they happened
         # samples of resumed runs at the start: not counted in samples/s
-        self.at_start = {s.run_name: self._status_steps(s) for s in specs}
+        statuses = {s.run_name: results.read_status(out / s.run_name) or {} for s in specs}
+        self.at_start = {name: st.get("steps", 0) or 0 for name, st in statuses.items()}
+        # a run begun by this grid writes a new `started`: its notes are this grid's (no clock compared)
+        self.started_before = {name: st.get("started") for name, st in statuses.items()}
         self.initial = sum(self.at_start.values())
         self.bar = None
         if self.live and specs:
@@ -54,7 +57,8 @@ class Progress:
         """Say the new notes that running runs of this grid keep in their status.json."""
         for spec in specs:
             status = results.read_status(self.out / spec.run_name)
-            if not status or status.get("state") != results.State.RUNNING or status.get("started", 0) < self.start:
+            if not status or status.get("state") != results.State.RUNNING \
+                    or status.get("started") == self.started_before.get(spec.run_name):
                 continue  # not begun by this grid: its notes are an older run's
             for text in (status.get("notes") or [])[self.said.get(spec.run_name, 0):]:
                 self.note(spec.run_name, str(text))
@@ -96,7 +100,7 @@ class Progress:
         return steps
 
     def tick(self, running: int, force: bool = False) -> None:
-        now = time.time()
+        now = time.monotonic()
         if not force and now - self.last < self.every:
             return
         self.last = now

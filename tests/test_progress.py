@@ -22,7 +22,7 @@ def _specs(n: int) -> list[RunSpec]:
 def clock(monkeypatch):
     """now[0] is the time the progress report reads."""
     now = [1000.0]
-    monkeypatch.setattr(progress, "time", types.SimpleNamespace(time=lambda: now[0]))
+    monkeypatch.setattr(progress, "time", types.SimpleNamespace(time=lambda: now[0], monotonic=lambda: now[0]))
     return now
 
 
