@@ -128,6 +128,30 @@ def _run_value(agent_path: Path, steps: int, deterministic: bool) -> tuple[float
         return float("nan"), float("nan")
 
 
+def check_agent_of_its_run(loaded: Agent) -> None:
+    """Raise AgentError where the agent file lies in a run directory whose run it is not (another
+    algorithm, task, seed or result hash, e.g. copied there): its returns must not be compared
+    with that run's eval.csv."""
+    import json
+
+    config_path = loaded.path.parent / results_layout.CONFIG
+    if not config_path.is_file():
+        return  # an agent file on its own: nothing to compare it with
+    try:
+        config = json.loads(results_layout.read_bytes(config_path).decode("utf-8"))
+        spec, recorded = config["spec"], config["hash"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise AgentError(f"{loaded.path}: its run's {results_layout.CONFIG} is unusable; refusing to compare the "
+                         "agent with that run") from None
+    info = loaded.info
+    mine = (info["algo"], info["task"], info["seed"], info["result_hash"])
+    theirs = (spec.get("algo"), spec.get("task"), spec.get("seed"), recorded)
+    if mine != theirs:
+        raise AgentError(f"{loaded.path} is the agent of {mine[0]} on {mine[1]}, seed {mine[2]} (result hash "
+                         f"{mine[3]}), but lies in the run of {theirs[0]} on {theirs[1]}, seed {theirs[2]} "
+                         f"(result hash {theirs[3]}); refusing to compare it with that run's eval.csv")
+
+
 def evaluation_row(loaded: Agent, returns: np.ndarray, episodes: int, seed: int, deterministic: bool) -> dict[str, Any]:
     info = loaded.info
     run_return, run_episodes = _run_value(loaded.path, loaded.steps, deterministic)
@@ -153,6 +177,7 @@ def evaluate(*paths: str | Path, episodes: int | None = None, seed: int | None =
     rows = []
     for path in agent_paths(paths, on_skip):
         loaded = agent_file.load(path)
+        check_agent_of_its_run(loaded)
         n = loaded.info["eval_episodes"] if episodes is None else episodes
         s = loaded.info["seed"] if seed is None else seed
         row = evaluation_row(loaded, loaded.evaluate(n, s, deterministic), n, s, deterministic)

@@ -155,8 +155,10 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
     if seed is not None and not 0 <= seed <= MAX_SEED:
         fail(f"--seed {seed} is out of range; seeds are 0..{MAX_SEED}")
     out_path = outputs.writable_file(out_csv, "--out") if out_csv is not None else None
+    if out_path is not None:
+        outputs.refuse_unsafe([out_path])  # a link, a FIFO, a file of a run directory, a file linked elsewhere
     if out_path is not None and out_path.exists():
-        with open(out_path, newline="") as f:
+        with results.open_regular(out_path, newline="") as f:
             header = next(csv.reader(f), None)
         if header != api.EVALUATE_COLUMNS:
             fail(f"--out {out_csv} exists with other columns; give a new file (rows are only appended "
@@ -191,9 +193,14 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
     except api.AgentError as e:
         fail(str(e))
     if out_path is not None:
-        new = not out_path.exists()
-        with results.open_nofollow(out_path, "a", newline="") as f:
-            frame.to_csv(f, header=new, index=False)
+        # the old rows and the new into a temp file, renamed over the old: a full disk leaves the old
+        # file as it was (or none), never a partial or an empty one
+        old = results.read_bytes(out_path) if out_path.exists() else b""
+        try:
+            with results.atomic_file(out_path, "wb") as f:
+                f.write(old + frame.to_csv(header=not old, index=False).encode())
+        except OSError as e:
+            output_failed(e)
         click.echo(f"wrote {len(frame)} row(s) to {out_path}")
     if video_path is not None:
         try:

@@ -50,14 +50,18 @@ def writable_file(text: str, option: str) -> Path:
 
 
 def refuse_unsafe(paths: list[Path]) -> None:
-    """Refuse (one line, nothing written) an output file that is a symbolic link or not a regular
-    file, or that lies inside a run directory (a run's own files are never overwritten)."""
+    """Refuse (one line, nothing written) an output file that is a symbolic link, not a regular
+    file, a file with other hard links, or that lies inside a run directory (a run's own files are
+    never overwritten)."""
     for path in paths:
         if os.path.islink(path):
             raise OutputError(f"{path} is a symbolic link; refusing to write through it (remove it or choose "
                               "another output)")
         if os.path.lexists(path) and not path.is_file():
             raise OutputError(f"{path} exists and is not a regular file; choose another output")
+        if os.path.lexists(path) and os.lstat(path).st_nlink > 1:
+            raise OutputError(f"{path} has other hard links (writing it would change a file elsewhere); choose "
+                              "another output")
         run = run_dir_holding(path)
         if run is not None:
             raise OutputError(f"{path} is inside the run directory {run}; write reader outputs outside run "
