@@ -16,6 +16,7 @@ import click
 import algos
 from harness import results, tasks
 from harness.grid import MAX_SEED, GridError, build_grid, parse_count, parse_overrides
+from harness.threads import command_threads, configure_process
 
 
 def fail(message: str) -> typing.NoReturn:
@@ -103,6 +104,7 @@ class OneLineErrors(click.Group):
                       message="%(prog)s %(version)s")
 def main() -> None:
     """Model-based and model-free RL side by side on the SLBO paper's tasks."""
+    configure_process(command_threads())  # this process's threads, inherited by the workers it spawns
 
 
 @main.command("list")

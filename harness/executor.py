@@ -31,6 +31,7 @@ from typing import Any, Callable
 from harness import results
 from harness.grid import RunSpec, spec_seconds
 from harness.runner import disk_full
+from harness.threads import configure_process, thread_variables
 
 
 class Terminated(KeyboardInterrupt):
@@ -68,8 +69,7 @@ def _die_with_parent(parent: int) -> None:
 
 def _worker_init(threads: int, parent: int | None = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(threads)
+    configure_process(threads)
     if parent is not None:
         _die_with_parent(parent)
 
@@ -434,7 +434,7 @@ def dask_executor(workers: int, threads: int, address: str | None,
         client = _client(address)
         close = client.close
     else:
-        env = {v: str(threads) for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+        env = thread_variables(threads)
         if dashboard:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address=dashboard, env=env)

@@ -26,6 +26,7 @@ import numpy as np
 
 from harness import results
 from harness.grid import RunSpec
+from harness.threads import configure_process
 
 # Evaluation episodes start from the same states at every evaluation of every algorithm with
 # this seed, so curves differ by the policy, not by the luck of the start states.
@@ -34,16 +35,6 @@ EVAL_SEED_OFFSET = 1_000_003
 
 class RunFailed(RuntimeError):
     """A run stopped for a reason of its own (e.g. NaN losses), recorded as its failure."""
-
-
-def limit_threads(threads: int) -> None:
-    import torch
-
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(threads)
-    torch.set_num_threads(threads)
-    with contextlib.suppress(RuntimeError):  # only settable once per process
-        torch.set_num_interop_threads(1)
 
 
 def evaluate(algo, task, seed: int, episodes: int, deterministic: bool) -> np.ndarray:
@@ -389,7 +380,7 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], ten
     """One run: its config, its algorithm built or resumed, its budget learnt with evaluations, finished."""
     from harness.tasks import get_task
 
-    limit_threads(spec.threads)
+    configure_process(spec.threads)
     _seed_globals(spec.seed)
     task = get_task(spec.task)
     cls, settings = spec.settings()

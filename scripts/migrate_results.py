@@ -70,10 +70,11 @@ def first_evaluation(spec: RunSpec) -> float:
     import numpy as np
     import torch
 
-    from harness.runner import evaluate, limit_threads
+    from harness.runner import evaluate
     from harness.tasks import get_task
+    from harness.threads import configure_process
 
-    limit_threads(spec.threads)
+    configure_process(spec.threads)
     torch.manual_seed(spec.seed)
     np.random.seed(spec.seed)
     task = get_task(spec.task)
