@@ -4,10 +4,10 @@ The episode is episode 0 of the harness's evaluation (`runner.evaluate`, one epi
 state of the given seed), filmed with MuJoCo's offscreen renderer from a camera that follows the
 body, at about 30 frames a second of simulated time, and written by imageio's ffmpeg writer.
 
-MuJoCo picks its OpenGL platform when it is first imported, and the harness imports it with
-MUJOCO_GL=disable (dm_control's tasks need no GL): so the filming runs in a child process, with
-the MUJOCO_GL the user set, else EGL (no display needed), else OSMesa (software). A machine where
-none works gets `NoGL`, one sentence saying what was tried.
+MuJoCo picks its OpenGL platform once, when it is first imported (from MUJOCO_GL; unset, GLFW,
+which needs a display), and the harness has imported it by then: so the filming runs in a child
+process, with the MUJOCO_GL the user set, else EGL (no display needed), else OSMesa (software).
+A machine where none works gets `NoGL`, one sentence saying what was tried.
 """
 
 from __future__ import annotations

@@ -6,19 +6,20 @@ the registry marks them and model-based algorithms refuse them.
 
 from __future__ import annotations
 
-import os
+import warnings
 
 import gymnasium as gym
 import numpy as np
 
-# dm_control picks an OpenGL backend at import; this machine has no screen and we never render.
-os.environ.setdefault("MUJOCO_GL", "disable")
-
 
 def make_dmc(domain_task: str, render_mode: str | None = None) -> gym.Env:
-    import shimmy  # noqa: F401  (registers dm_control/<domain>-<task>-v0)
+    with warnings.catch_warnings():
+        # dm_control, when first imported, probes the OpenGL platforms from GLFW on (MUJOCO_GL picks
+        # one instead); without a display GLFW warns, though a task that is not rendered needs none.
+        warnings.filterwarnings("ignore", module="glfw")
+        import shimmy  # noqa: F401  (registers dm_control/<domain>-<task>-v0, imports dm_control)
 
-    env = gym.make(f"dm_control/{domain_task}-v0", render_mode=render_mode).unwrapped
+        env = gym.make(f"dm_control/{domain_task}-v0", render_mode=render_mode).unwrapped
     env = gym.wrappers.FlattenObservation(env)
     env = gym.wrappers.TransformObservation(
         env, lambda o: o.astype(np.float64), gym.spaces.Box(-np.inf, np.inf, env.observation_space.shape, np.float64)
