@@ -7,20 +7,20 @@ every run interpolated onto a common step grid first; one fixed colour per algor
 
 from __future__ import annotations
 
+import functools
 import re
 import warnings
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+import pandas as pd
+import seaborn as sns
+from matplotlib import cycler
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import seaborn as sns  # noqa: E402
-from matplotlib.ticker import FuncFormatter  # noqa: E402
-
-from harness import analysis, results  # noqa: E402
+from harness import analysis, results
 
 # One colour per algorithm across every figure; variants of an algorithm are shades and line
 # styles of its colour.
@@ -87,6 +87,21 @@ def _grid_shape(n: int) -> tuple[int, int]:
     return -(-n // cols), cols
 
 
+def _themed(draw_figure):
+    """Seaborn's whitegrid theme at paper scale for the figures drawn inside, and for nothing else:
+    figures are matplotlib `Figure`s outside pyplot, so neither the caller's style nor its backend
+    (a notebook's, say) changes."""
+
+    @functools.wraps(draw_figure)
+    def themed(*args, **kwargs):
+        theme = {**sns.axes_style("whitegrid"), **sns.plotting_context("paper"), "font.family": ["sans-serif"],
+                 "axes.prop_cycle": cycler(color=sns.color_palette("deep"))}
+        with matplotlib.rc_context(theme):
+            return draw_figure(*args, **kwargs)
+
+    return themed
+
+
 def _panels(fig, n: int, rows: int, cols: int) -> list:
     """`n` panels, `cols` to a row; a last row with fewer panels is centred beneath the others."""
     grid = fig.add_gridspec(rows, 2 * cols)
@@ -133,6 +148,7 @@ def describe(seeds: dict[str, int | tuple[int, int]], band_kind: str, mode: str,
     return f"{seeds_text}; {band_text}; evaluation: {policy}, {eps} episodes"
 
 
+@_themed
 def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], title: str, out_stem: Path,
          band_kind: str = "std", mode: str = "stochastic", dotted: dict[str, float] | None = None,
          dotted_label: str = "") -> list[Path]:
@@ -141,10 +157,9 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
     the samples). Returns the PNG and PDF paths."""
     column = analysis.MODES[mode]
     styles = styles_for(curves)
-    sns.set_theme(style="whitegrid", context="paper")
     rows, cols = _grid_shape(len(tasks))
     width = 3.6 * cols
-    fig = plt.figure(figsize=(width, 3.0 * rows + 0.6))
+    fig = Figure(figsize=(width, 3.0 * rows + 0.6))
     flat = _panels(fig, len(tasks), rows, cols)
     rng = np.random.default_rng(0)
     seeds: dict[str, tuple[int, int]] = {}  # per curve: (fewest, most) seeds on a panel
@@ -194,12 +209,9 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
 def _save(fig, out_stem: Path) -> list[Path]:
     out_stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [out_stem.with_suffix(".png"), out_stem.with_suffix(".pdf")]
-    try:
-        for p in paths:  # through a temp file renamed over it: a full disk leaves no partial figure
-            with results.atomic_file(p, "wb") as f:
-                fig.savefig(f, format=p.suffix[1:], dpi=130, bbox_inches="tight")
-    finally:
-        plt.close(fig)
+    for p in paths:  # through a temp file renamed over it: a full disk leaves no partial figure
+        with results.atomic_file(p, "wb") as f:
+            fig.savefig(f, format=p.suffix[1:], dpi=130, bbox_inches="tight")
     return paths
 
 
@@ -209,6 +221,7 @@ def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
     return (scores[None, :] > np.asarray(taus, dtype=float)[:, None]).mean(axis=1)
 
 
+@_themed
 def draw_aggregate(scores: dict[str, list[np.ndarray]], curves: list[tuple[str, str]], title: str,
                    out_stem: Path) -> list[Path]:
     """Across tasks, as the statistics literature draws it: the IQM of normalised scores with a
@@ -216,9 +229,8 @@ def draw_aggregate(scores: dict[str, list[np.ndarray]], curves: list[tuple[str, 
     array of run scores per task."""
     styles = styles_for([(lab, algo) for lab, algo in curves if lab in scores])
     labels = [lab for lab, _ in curves if lab in scores]
-    sns.set_theme(style="whitegrid", context="paper")
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 0.45 * len(labels) + 2.4),
-                                      gridspec_kw={"width_ratios": [1, 1.3]})
+    fig = Figure(figsize=(10, 0.45 * len(labels) + 2.4))
+    left, right = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
     for i, lab in enumerate(labels):
         by_task = scores[lab]
         point = analysis.iqm(np.concatenate(by_task))
