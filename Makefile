@@ -3,14 +3,20 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+# The exact versions CI tests, torch's pin among them; pyproject.toml has the ranges.
+CONSTRAINTS := requirements/constraints.txt
+EXTRAS := test,bench,dask,tensorboard
+# A wheel index to take the pinned torch from first, e.g. PyTorch's CPU-only builds:
+# make setup TORCH_INDEX=https://download.pytorch.org/whl/cpu
+TORCH_INDEX ?=
 
-.PHONY: setup test test-fast test-slow demo bench figure1 clean
+.PHONY: setup test test-fast test-slow demo bench figure1 lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# torch is pinned in pyproject (2.13.0, the CPU build); an unpinned torch pulls CUDA.
-	$(BIN)/pip install --quiet -e ".[test]"
+	$(if $(TORCH_INDEX),$(BIN)/pip install --quiet "$$(grep -m1 '^torch==' $(CONSTRAINTS))" --index-url $(TORCH_INDEX))
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e ".[test]"
 	touch $(STAMP)
 
 setup: $(STAMP)  ## virtual environment with the package and test extras
@@ -35,5 +41,15 @@ figure1: $(STAMP)  ## the paper's Figure 1 (350 runs: a cluster job; see docs/cl
 bench: $(STAMP)  ## benchmark scripts (not tests): env steps/s
 	$(BIN)/python benchmarks/bench_envs.py
 
+lock:  ## $(CONSTRAINTS) anew: the newest releases pyproject's ranges admit (every extra), torch kept at its pin
+	rm -rf .venv-lock
+	$(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/pip install --quiet --upgrade pip
+	.venv-lock/bin/pip install --quiet "$$(grep -m1 '^torch==' $(CONSTRAINTS))" -e ".[$(EXTRAS)]"
+	{ sed -n '/^#/p' $(CONSTRAINTS); .venv-lock/bin/pip freeze --exclude-editable | sed -E 's/^(torch==[^+]*)[+].*/\1/'; } \
+		> $(CONSTRAINTS).new
+	mv $(CONSTRAINTS).new $(CONSTRAINTS)
+	rm -rf .venv-lock
+
 clean:  ## remove the virtual environment and build leftovers
-	rm -rf $(VENV) *.egg-info .pytest_cache
+	rm -rf $(VENV) .venv-lock *.egg-info .pytest_cache
