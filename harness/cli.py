@@ -16,6 +16,7 @@ import algos
 from harness import cli_readers, outputs, plan, plugins, results, tasks
 from harness.cli_common import csv_list, fail, output_failed, warn
 from harness.grid import GridError, parse_count
+from harness.threads import command_threads, configure_process
 
 
 class OneLineErrors(click.Group):
@@ -51,6 +52,7 @@ class OneLineErrors(click.Group):
                       message="%(prog)s %(version)s")
 def main() -> None:
     """Model-based and model-free RL side by side on the SLBO paper's tasks."""
+    configure_process(command_threads())  # this process's threads, inherited by the workers it spawns
 
 
 @main.command("list")

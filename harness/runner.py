@@ -30,20 +30,13 @@ from harness import results
 from harness.evaluation import evaluate
 from harness.identity import RunSpec
 from harness.identity import extends as extended_run
+from harness.threads import configure_process
 
 
 class RunFailed(RuntimeError):
     """A run stopped for a reason of its own (e.g. NaN losses), recorded as its failure."""
 
 
-def limit_threads(threads: int) -> None:
-    import torch
-
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(threads)
-    torch.set_num_threads(threads)
-    with contextlib.suppress(RuntimeError):  # only settable once per process
-        torch.set_num_interop_threads(1)
 
 
 def code_revision() -> str:
@@ -372,7 +365,7 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], ten
     budget learnt with evaluations, finished."""
     from harness.tasks import get_task
 
-    limit_threads(spec.threads)
+    configure_process(spec.threads)
     _seed_globals(spec.seed)
     task = get_task(spec.task)
     cls, settings = spec.settings()
