@@ -343,6 +343,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
             fail(f"--from {d}: not a directory (give a folder of runs, e.g. results/curated/figure1-100k/runs)")
         sources.append(Path(d))
     folder = outputs.writable_dir(out, "--out") / name
+    outputs.refuse_linked_dirs([folder, folder / figures.DOTTED_DIR])
     reusable = plan.Reusable.below(sources)
     plans = [plan.Plan.of(curve_runs, folder, reusable.by_hash),
              plan.Plan.of(dotted_runs, folder / figures.DOTTED_DIR, reusable.by_hash)]

@@ -49,6 +49,18 @@ def writable_file(text: str, option: str) -> Path:
     return path
 
 
+def refuse_linked_dirs(paths: list[Path]) -> None:
+    """Refuse a folder the command makes below the user's output directory (a figure's folder, its
+    dotted line's) that is a symbolic link or not a directory: writing there would send the
+    figure and its runs wherever the link points."""
+    for path in paths:
+        if os.path.islink(path):
+            raise OutputError(f"{path} is a symbolic link; refusing to write through it (remove it or choose "
+                              "another --out)")
+        if os.path.lexists(path) and not path.is_dir():
+            raise OutputError(f"{path} exists and is not a directory; choose another --out")
+
+
 def refuse_unsafe(paths: list[Path]) -> None:
     """Refuse (one line, nothing written) an output file that is a symbolic link, not a regular
     file, a file with other hard links, or that lies inside a run directory (a run's own files are

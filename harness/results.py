@@ -86,12 +86,13 @@ _FILE_MODE = 0o666 & ~_read_umask()
 
 
 def open_nofollow(path: Path, mode: str = "a", **kwargs: Any):
-    """open() that refuses a symbolic link at `path` (ELOOP) instead of writing to its target, and
-    anything but a regular file (a FIFO planted as run.log would block the run): `open_regular`."""
-    return open_regular(path, mode, **kwargs)
+    """open() for writing a run file: refuses a symbolic link at `path` (ELOOP) instead of writing
+    to its target, anything but a regular file (a FIFO planted as run.log would block the run),
+    and a file with other hard links (appending to it would write into a file elsewhere)."""
+    return open_regular(path, mode, single_link=True, **kwargs)
 
 
-def open_regular(path: Path, mode: str = "r", **kwargs: Any):
+def open_regular(path: Path, mode: str = "r", single_link: bool = False, **kwargs: Any):
     """open() for a run file that may hold anything a user planted: only a regular file, never
     through a symbolic link at its name (ELOOP), and never blocking on a FIFO or device planted
     there (opened O_NONBLOCK, then fstat). FileNotFoundError when there is none, UnsafeFile for
@@ -106,9 +107,14 @@ def open_regular(path: Path, mode: str = "r", **kwargs: Any):
             if e.errno in (errno.ENXIO, errno.EWOULDBLOCK):  # a FIFO opened for writing, a socket
                 raise UnsafeFile(errno.EPERM, "is not a regular file; refusing to open it", p) from None
             raise
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
             os.close(fd)
             raise UnsafeFile(errno.EPERM, "is not a regular file (a FIFO, device or directory); refusing to open it", p)
+        if single_link and info.st_nlink > 1:
+            os.close(fd)
+            raise UnsafeFile(errno.EMLINK, "has other hard links (writing it would change a file elsewhere); "
+                             "refusing to write it", p)
         os.set_blocking(fd, True)
         return fd
 

@@ -15,6 +15,7 @@ import json
 import os
 import platform
 import shutil
+import stat
 import subprocess
 import sys
 import threading
@@ -35,6 +36,21 @@ from harness.threads import configure_process
 
 class RunFailed(RuntimeError):
     """A run stopped for a reason of its own (e.g. NaN losses), recorded as its failure."""
+
+
+class DirectoryReplaced(RunFailed):
+    """The run's directory is no longer the one it opened (swapped for a link or another
+    directory while it ran): it stops, and writes nothing more through that path."""
+
+
+def _directory_identity(run_dir: Path) -> tuple[int, int] | None:
+    """(device, inode) of the directory at `run_dir` reached without following a link at its
+    name; None if it is a link or not a directory."""
+    try:
+        info = os.lstat(run_dir)
+    except OSError:
+        return None
+    return (info.st_dev, info.st_ino) if stat.S_ISDIR(info.st_mode) else None
 
 
 
@@ -273,8 +289,9 @@ def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[s
                       else f"{type(e).__name__}: {e}")
             with contextlib.suppress(OSError):  # the log may be on the disk that is full
                 traceback.print_exc(file=log)
-            results.write_status(run_dir, state, error=reason, traceback=traceback.format_exc(),
-                                 wall_time=time.time() - start)
+            if not isinstance(e, DirectoryReplaced):  # else the status would land where the path now leads
+                results.write_status(run_dir, state, error=reason, traceback=traceback.format_exc(),
+                                     wall_time=time.time() - start)
             if isinstance(e, (KeyboardInterrupt, SystemExit)):
                 raise
             return {"run": spec.run_name, "state": state, "error": reason, "wall_time": time.time() - start,
@@ -380,7 +397,8 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], ten
         history = []
     _write_config(run_dir, spec, settings, history)
     start = _begin(spec, run_dir, log, notes, algo, ckpt, evals, diagnostics)
-    run = _Training(spec, run_dir, log, task, algo, identity, evals, diagnostics, start)
+    run = _Training(spec, run_dir, log, task, algo, identity, evals, diagnostics, start,
+                    opened=_directory_identity(run_dir))
     if tensorboard:  # beside the CSVs (which stay the record); a resume hides the steps it redoes
         from harness.tensorboard import ScalarLog
 
@@ -485,6 +503,14 @@ class _Training:
     start: float
     scalars: Any = None
     final_agent: dict[str, Any] | None = None  # the agent as the final evaluation finds it
+    opened: tuple[int, int] | None = None  # the run directory's identity when the run began
+
+    def still_here(self) -> None:
+        """Raise DirectoryReplaced when the run directory is no longer the one the run opened: a
+        directory swapped for a link (or another) mid-run would take its files elsewhere."""
+        if self.opened is None or _directory_identity(self.run_dir) != self.opened:
+            raise DirectoryReplaced(f"{self.run_dir} is no longer the directory the run opened (replaced or "
+                                    "swapped for a link while it ran); it stopped and wrote nothing more there")
 
     def train(self, resumed: bool) -> float:
         """Learn the budget in chunks up to each evaluation; after each, its diagnostics, an evaluation, a checkpoint."""
@@ -499,6 +525,7 @@ class _Training:
                 raise RunFailed(f"{spec.algo}.learn({chunk}) consumed {algo.samples - before} samples")
             rows = algo.pop_diagnostics()
             _check_finite(rows, algo)
+            self.still_here()
             self.diagnostics.append({**self.identity, **row} for row in rows)
             if self.scalars:
                 self.scalars.diagnostics(rows)
@@ -516,6 +543,7 @@ class _Training:
         deterministic = evaluate(algo, self.task, spec.seed, spec.eval_episodes, deterministic=True)
         if not (np.isfinite(stochastic).all() and np.isfinite(deterministic).all()):
             raise RunFailed(f"evaluation return is not finite at {algo.samples} samples")
+        self.still_here()
         self.evals.append([{
             **self.identity, "steps": algo.samples, "wall_time": round(time.time() - start, 3),
             "return_mean": stochastic.mean(), "return_std": stochastic.std(),
@@ -535,6 +563,7 @@ class _Training:
         from algos.conformance import weights_only_problem
 
         spec, algo = self.spec, self.algo
+        self.still_here()
         state = algo.state_dict()
         bad = _non_finite(state)
         if bad:
@@ -554,6 +583,7 @@ class _Training:
         from harness import agent as agent_file
 
         spec, algo, run_dir = self.spec, self.algo, self.run_dir
+        self.still_here()
         # A finished run keeps its agent (the acting part: small); the whole checkpoint (SAC's is GBs)
         # only when asked, for continuing training later.
         agent_file.save(run_dir, spec, settings, self.final_agent if self.final_agent is not None

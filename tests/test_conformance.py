@@ -46,7 +46,7 @@ def test_a_broken_algorithm_is_reported(monkeypatch):
 def test_harness_check_passes_the_example_plugin_and_fails_a_broken_one(harness_cli):
     # conftest's HARNESS_PLUGINS has examples/reinforce.py (passes) and `failing` (raises after 500 samples)
     r = harness_cli("check", "reinforce")
-    assert r.returncode == 0 and "reinforce on point: 3 of 3 checks passed" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "reinforce on point: 4 of 4 checks passed" in r.stdout, r.stdout + r.stderr
     r = harness_cli("check", "failing", "--budget", "1000")
     assert r.returncode == 1 and "FAIL learn takes exactly n samples: raised RuntimeError: injected failure" in r.stdout
     r = harness_cli("check", "nope")

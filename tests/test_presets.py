@@ -53,6 +53,6 @@ def test_run_names_show_the_preset_and_what_the_user_set(tmp_path, harness_cli):
 def test_figure_labels_match_the_run_labels():
     """Planted bug: a curve labelled by every override while its runs are named by the preset."""
     slbo = next(c for c in figures.FIGURES["demo"].curves if c.algo == "slbo")
-    assert figures.data_label(slbo) == "slbo demo"
+    assert figures.data_label(slbo) == "slbo@demo"
     trpo = next(c for c in figures.FIGURES["demo"].curves if c.algo == "trpo")
     assert figures.data_label(trpo) == "trpo"
