@@ -1,0 +1,137 @@
+"""A hostile file system: nothing is written through a link or into a file with other hard links,
+anywhere under a results directory or at an output path, and a run notices when its directory is
+no longer the one it opened. Each hostile input has its own test."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+from click.testing import CliRunner
+
+import algos
+from harness import executor, results, runner
+from harness.cli import main
+from harness.grid import build_grid
+
+
+def _tiny(budget=1000, every=250, seeds=(0,)):
+    overrides = {"trpo": {k: [v] for k, v in algos.preset("trpo", "tiny").items()}}
+    return build_grid(["trpo"], ["point"], list(seeds), budget, overrides, every, 2, preset="tiny")
+
+
+def test_a_run_whose_directory_is_swapped_for_a_link_stops_and_writes_nothing_there(tmp_path, monkeypatch):
+    """Planted bug that fails it: the run going on through the path (its rows, checkpoint and
+    finished status land in the link's target, and it reports finished)."""
+    (spec,) = _tiny()
+    out, outside = tmp_path / "out", tmp_path / "outside"
+    outside.mkdir()
+    run_dir = out / spec.run_name
+    calls = {"n": 0}
+    real = runner.evaluate
+
+    def evaluate(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:  # the second evaluation: swap the directory for a link to elsewhere
+            run_dir.rename(run_dir.with_name("seed0.moved"))
+            os.symlink(outside, run_dir)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "evaluate", evaluate)
+    outcome = executor.run_grid([spec], out, backend="serial", echo=lambda _: None)
+    assert outcome.failed == [spec.run_name]
+    assert "no longer the directory the run opened" in outcome.summaries[spec.run_name]["error"]
+    assert sorted(os.listdir(outside)) == []  # nothing written through the link
+
+
+@pytest.mark.parametrize("name", ["eval.csv", "diagnostics.csv", "run.log"])
+def test_a_run_file_with_another_hard_link_is_never_appended_to(tmp_path, name):
+    """Planted bug that fails it: the resume appending to eval.csv (or diagnostics.csv, run.log)
+    linked to a file elsewhere, which grows with the run's rows."""
+    (spec,) = _tiny()
+    out = tmp_path / "out"
+    run_dir = out / spec.run_name
+    executor.run_grid([spec], out, backend="serial", echo=lambda _: None)
+    status = json.loads((run_dir / "status.json").read_text())
+    (run_dir / "status.json").write_text(json.dumps({**status, "state": "interrupted"}))  # to be run again
+    elsewhere = tmp_path / "someone-elses.txt"
+    elsewhere.write_text("theirs\n")
+    (run_dir / name).unlink()
+    os.link(elsewhere, run_dir / name)
+    outcome = executor.run_grid([spec], out, backend="serial", echo=lambda _: None)
+    assert elsewhere.read_text() == "theirs\n"  # refused (the run fails), or the link replaced by a file of its own
+    assert outcome.failed == [spec.run_name] or os.stat(run_dir / name).st_nlink == 1, outcome
+
+
+def test_a_figure_folder_that_is_a_link_is_refused(tmp_path):
+    """Planted bug that fails it: `harness figure` writing its runs and figure through OUT/NAME,
+    a link planted to elsewhere."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "out").mkdir()
+    os.symlink(elsewhere, tmp_path / "out" / "demo")
+    r = CliRunner().invoke(main, ["figure", "demo", "--envs", "point", "--out", str(tmp_path / "out"), "--dry-run"])
+    assert r.exit_code == 2 and "is a symbolic link" in r.output and r.output.count("\n") == 1, r.output
+    assert os.listdir(elsewhere) == []
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    out = tmp_path_factory.mktemp("evaluate")
+    specs = _tiny(budget=500, seeds=(0, 1))
+    assert executor.run_grid(specs, out, backend="serial", echo=lambda _: None).failed == []
+    return out, [out / s.run_name for s in specs]
+
+
+@pytest.mark.parametrize("kind", ["symlink", "fifo", "run file", "hard link"])
+def test_evaluate_out_refuses_what_it_must_not_write(finished, tmp_path, kind):
+    """Planted bugs that fail it: `evaluate --out` appending through a link, blocking on a FIFO,
+    writing into a run directory's eval.csv, or into a file with another hard link."""
+    out, (run_a, _) = finished
+    target = tmp_path / "rows.csv"
+    victim = tmp_path / "victim.csv"
+    victim.write_text("theirs\n")
+    if kind == "symlink":
+        os.symlink(victim, target)
+    elif kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "hard link":
+        os.link(victim, target)
+    else:
+        target = run_a / "eval.csv"
+    before = (run_a / "eval.csv").read_bytes()
+    r = CliRunner().invoke(main, ["evaluate", str(run_a), "--out", str(target)])
+    assert r.exit_code == 2 and r.output.count("\n") == 1, r.output
+    assert victim.read_text() == "theirs\n" and (run_a / "eval.csv").read_bytes() == before
+
+
+def test_evaluate_out_on_a_full_disk_leaves_no_partial_file(finished, tmp_path, monkeypatch):
+    """Planted bug that fails it: the rows appended in place (a full disk leaves an empty or cut file)."""
+    import errno
+
+    out, (run_a, _) = finished
+    target = tmp_path / "rows.csv"
+    real = results.atomic_file
+
+    def full(path, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(results, "atomic_file", full)
+    r = CliRunner().invoke(main, ["evaluate", str(run_a), "--out", str(target)])
+    monkeypatch.setattr(results, "atomic_file", real)
+    assert r.exit_code == 1 and "No space left on device" in r.output.splitlines()[-1], r.output
+    assert not target.exists()
+
+
+def test_an_agent_not_of_its_run_is_refused(finished):
+    """Planted bug that fails it: seed 1's agent copied into seed 0's run, evaluated and compared
+    against seed 0's eval.csv as if it were its agent."""
+    out, (run_a, run_b) = finished
+    saved = (run_a / "agent.pt").read_bytes()
+    (run_a / "agent.pt").write_bytes((run_b / "agent.pt").read_bytes())
+    try:
+        r = CliRunner().invoke(main, ["evaluate", str(run_a)])
+    finally:
+        (run_a / "agent.pt").write_bytes(saved)
+    assert r.exit_code == 2 and "refusing to compare it with that run's eval.csv" in r.output, r.output
