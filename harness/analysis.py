@@ -83,7 +83,7 @@ def read_eval(path: Path) -> tuple[pd.DataFrame | None, str | None]:
         return None, f"{results.EVAL_CSV} column {c!r} holds something that is not a number"
     if df.empty and status and status.get("state") == "finished":
         return None, f"{results.EVAL_CSV} of a finished run has no rows"
-    return df.assign(run_dir=str(run_dir)), None
+    return df.assign(run_dir=results.shown(run_dir)), None
 
 
 SUPERSEDED = " (superseded)"
@@ -125,7 +125,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
             ident = judge(run_dir) if judge else None
             kind = getattr(ident, "kind", "current")
             if kind == "refused":
-                refused.setdefault(ident.why, []).append(str(run_dir))
+                refused.setdefault(ident.why, []).append(results.shown(run_dir))
                 continue
             if want is not None and getattr(ident, "hash", None) not in want:
                 if getattr(ident, "hash", None) not in (elsewhere or ()):  # `elsewhere`: asked for by another read
@@ -186,7 +186,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
                 row = pd.read_csv(io.BytesIO(results.read_bytes(run_dir / results.EVAL_CSV)), nrows=1,
                                   dtype={"variant": str}, keep_default_na=False)
                 if (row["task"].iat[0], label(row["algo"].iat[0], row["variant"].iat[0])) in wanted:
-                    clash.append(str(run_dir))
+                    clash.append(results.shown(run_dir))
             except (OSError, ValueError, KeyError, IndexError, pd.errors.ParserError):
                 pass
         if clash:

@@ -161,7 +161,7 @@ def evaluation_row(loaded: Agent, returns: np.ndarray, episodes: int, seed: int,
         "episodes": episodes, "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
         "run_return_mean": run_return, "run_episodes": run_episodes,
         "same_protocol": episodes == info["eval_episodes"] and seed == info["seed"],
-        "run_dir": str(loaded.path.parent),
+        "run_dir": results_layout.shown(loaded.path.parent),
     }
 
 

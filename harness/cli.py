@@ -35,6 +35,12 @@ class OneLineErrors(click.Group):
             sys.exit(2)
         except (GridError, outputs.OutputError) as e:
             fail(str(e))
+        except OSError as e:
+            if e.errno != errno.ENAMETOOLONG:
+                raise
+            # a path longer than the system takes, wherever it is met: one line, the path cut short
+            where = results.shown(e.filename or "")
+            fail(f"a path is too long for this system ({e.strerror}): {where[:60]}{'...' if len(where) > 60 else ''}")
         except click.UsageError as e:
             hint = f" (see: {e.ctx.command_path} --help)" if e.ctx else ""
             fail(" ".join(e.format_message().split()) + hint)

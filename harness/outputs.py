@@ -16,8 +16,27 @@ class OutputError(ValueError):
     """An output path that cannot or must not be written (CLI: one line, exit 2)."""
 
 
+def _cut(text: str) -> str:
+    text = results.shown(text)
+    return text if len(text) <= 80 else text[:60] + "..." + text[-17:]
+
+
+def _fits(text: str, option: str) -> None:
+    """Refuse a path longer than the system takes, or a name in it that is (one line, nothing made)."""
+    limit = os.pathconf("/", "PC_PATH_MAX") if hasattr(os, "pathconf") else 4096
+    name_limit = os.pathconf("/", "PC_NAME_MAX") if hasattr(os, "pathconf") else 255
+    if len(os.fsencode(os.path.abspath(text))) >= limit:
+        raise OutputError(f"{option} {_cut(text)}: the path is longer than this system takes ({limit} bytes)")
+    long = [p for p in Path(text).parts if len(os.fsencode(p)) > name_limit]
+    if long:
+        raise OutputError(f"{option} {_cut(text)}: the name {_cut(long[0])} is longer than this system takes "
+                          f"({name_limit} bytes)")
+
+
 def writable_dir(text: str, option: str) -> Path:
     """`text` as a directory that exists or can be made, checked before anything is written."""
+    if text.strip():
+        _fits(text, option)
     if not text.strip():
         raise OutputError(f"{option} is empty; give a directory, e.g. {option} results")
     path = Path(text)
@@ -41,6 +60,7 @@ def writable_file(text: str, option: str) -> Path:
     path = Path(text)
     if not text.strip():
         raise OutputError(f"{option} is empty; give a file path")
+    _fits(text, option)
     if path.is_dir():
         raise OutputError(f"{option} {text} is a directory; give a file path")
     if path.parent.exists() and not path.parent.is_dir():

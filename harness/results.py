@@ -121,6 +121,13 @@ def open_regular(path: Path, mode: str = "r", single_link: bool = False, **kwarg
     return open(path, mode, opener=opener, **kwargs)
 
 
+def shown(path: Path | str) -> str:
+    """A path as text that can be printed and written as UTF-8: bytes that are not UTF-8 (a
+    directory named on another system) as backslash escapes, `bad\\xff`, instead of the lone
+    surrogates Python keeps them as, which no UTF-8 file or terminal takes."""
+    return os.fsencode(path).decode("utf-8", "backslashreplace")
+
+
 def read_bytes(path: Path) -> bytes:
     """A run file's bytes, through `open_regular`."""
     with open_regular(path, "rb") as f:

@@ -135,3 +135,43 @@ def test_an_agent_not_of_its_run_is_refused(finished):
     finally:
         (run_a / "agent.pt").write_bytes(saved)
     assert r.exit_code == 2 and "refusing to compare it with that run's eval.csv" in r.output, r.output
+
+
+LONG_NAME = "n" * 300
+LONG_PATH = "/".join(["p" * 200] * 25)
+
+
+@pytest.mark.parametrize("path", [LONG_NAME, LONG_PATH], ids=["name too long", "path too long"])
+@pytest.mark.parametrize("command", [
+    ["run", "--algos", "random", "--envs", "point", "--steps", "500", "--eval-every", "250", "--out", "{p}"],
+    ["figure", "demo", "--envs", "point", "--dry-run", "--out", "{p}"],
+    ["compare", "{root}", "--out", "{p}"], ["collect", "{root}", "--output", "{p}"], ["plot", "{root}", "--out", "{p}"],
+    ["evaluate", "{run}", "--out", "{p}"], ["status", "{p}"], ["compare", "{p}"],
+])
+def test_a_path_longer_than_the_system_takes_is_one_line(finished, tmp_path, monkeypatch, path, command):
+    """Planted bug that fails it: the OSError of a too-long path left to Python (a 30-40-line
+    traceback), or a partial directory made before it."""
+    out, (run_a, _) = finished
+    monkeypatch.chdir(tmp_path)
+    args = [a.format(p=path, root=out, run=run_a) for a in command]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 2 and r.output.count("\n") == 1 and "long" in r.output, r.output
+    assert len(r.output) < 400
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_directory_not_named_in_utf8_inside_a_results_tree_is_read(finished, tmp_path):
+    """Planted bug that fails it: the run's directory written into collect's and evaluate's CSVs
+    as Python's lone surrogates (UnicodeEncodeError: a traceback, no file)."""
+    import shutil
+
+    out, (run_a, _) = finished
+    tree = tmp_path / "tree"
+    bad = os.fsdecode(b"bad\xff")
+    shutil.copytree(run_a, tree / bad / "trpo@tiny" / "seed0")
+    r = CliRunner().invoke(main, ["collect", str(tree), "--output", str(tmp_path / "e.csv")])
+    assert r.exit_code == 0, r.output
+    assert "bad\\xff" in (tmp_path / "e.csv").read_text(encoding="utf-8")
+    r = CliRunner().invoke(main, ["evaluate", str(tree), "--out", str(tmp_path / "ev.csv")])
+    assert r.exit_code == 0, r.output
+    assert "bad\\xff" in (tmp_path / "ev.csv").read_text(encoding="utf-8")
