@@ -32,7 +32,7 @@ test-slow: $(STAMP)  ## the long learning checks too
 	$(BIN)/python -m pytest -q
 
 demo: $(STAMP)  ## the demo grid on both cores (about 6 minutes): results/demo/demo.png and the comparison
-	$(BIN)/harness figure demo --workers 2 --eval-every 2k --eval-episodes 5 --yes
+	$(BIN)/harness figure demo --yes
 	$(BIN)/harness compare results/demo --out results/demo
 
 figure1: $(STAMP)  ## the paper's Figure 1 (350 runs: a cluster job; see docs/cluster.md); options: ARGS="..."
