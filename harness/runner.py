@@ -90,27 +90,34 @@ def _check_finite(rows: list[dict[str, Any]], algo) -> None:
 
 @contextlib.contextmanager
 def _output_to(log_path: Path, capture_fds: bool):
-    """Send this run's output to its log: Python-level always; OS-level (MuJoCo's C code) in workers."""
+    """Send this run's output to its log: Python-level always; OS-level (MuJoCo's C code) in workers.
+    A process whose stdout or stderr was closed (`harness run >&-`) gets them back closed."""
     log = results.open_nofollow(log_path, "a", buffering=1)
     try:
-        saved = None
+        saved: dict[int, int | None] = {}
         if capture_fds:
-            sys.stdout.flush()
-            sys.stderr.flush()
-            saved = os.dup(1), os.dup(2)
-            os.dup2(log.fileno(), 1)
-            os.dup2(log.fileno(), 2)
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(AttributeError, OSError, ValueError):
+                    stream.flush()
+            for fd in (1, 2):
+                try:
+                    saved[fd] = os.dup(fd)
+                except OSError:  # closed: nothing to give back
+                    saved[fd] = None
+                os.dup2(log.fileno(), fd)
         try:
             with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
                 yield log
         finally:
-            if saved:
-                sys.stdout.flush()
-                sys.stderr.flush()
-                os.dup2(saved[0], 1)
-                os.dup2(saved[1], 2)
-                os.close(saved[0])
-                os.close(saved[1])
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(AttributeError, OSError, ValueError):
+                    stream.flush()
+            for fd, old in saved.items():
+                if old is None:
+                    os.close(fd)
+                else:
+                    os.dup2(old, fd)
+                    os.close(old)
     finally:
         with contextlib.suppress(OSError):  # a full disk fails the last flush; the run's failure says why
             log.close()

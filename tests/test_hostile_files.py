@@ -175,3 +175,27 @@ def test_a_directory_not_named_in_utf8_inside_a_results_tree_is_read(finished, t
     r = CliRunner().invoke(main, ["evaluate", str(tree), "--out", str(tmp_path / "ev.csv")])
     assert r.exit_code == 0, r.output
     assert "bad\\xff" in (tmp_path / "ev.csv").read_text(encoding="utf-8")
+
+
+@pytest.mark.heavy
+def test_run_force_with_its_output_closed_does_its_work(tmp_path):
+    """Planted bugs that fail it: the worker dying on `sys.stdout.flush()` of a closed stream (its
+    run failed with AttributeError), GLFW's loader failing on a closed stderr (the command died at
+    import, after --force had set the old run aside)."""
+    import subprocess
+    import sys
+
+    args = ["run", "--algos", "random", "--envs", "point", "--eval-every", "250", "--out", str(tmp_path),
+            "--workers", "1"]
+    assert CliRunner().invoke(main, [*args, "--steps", "500"]).exit_code == 0
+
+    def close_output():
+        os.close(1)
+        os.close(2)
+
+    r = subprocess.run([sys.executable, "-c", "from harness.entry import main; main()", *args, "--steps", "1000",
+                        "--force"], preexec_fn=close_output, timeout=300, check=False)
+    assert r.returncode == 0
+    status = json.loads((tmp_path / "point/random/seed0/status.json").read_text())
+    assert status["state"] == "finished" and status["steps"] == 1000
+    assert [p.name for p in (tmp_path / "point/random").iterdir() if ".replaced-" in p.name]
