@@ -157,16 +157,17 @@ def _safe(text: str) -> str:
 
 
 
-def extends(spec: RunSpec, run_dir: Path) -> dict[str, Any] | None:
+def extends(spec: RunSpec, run_dir: Path, status: dict[str, Any] | None = None) -> dict[str, Any] | None:
     """The finished run in `run_dir` that `spec` would continue, as {"budget", "hash"}, or None.
 
     A finished run is extended to a larger budget, rather than being a run of other settings,
     when it is today's run of the same settings but a smaller budget, its whole final checkpoint
     was kept (`--keep-checkpoint`), and its algorithm learns the same whatever the budget
     (`Algorithm.learns_regardless_of_budget`): then its first samples are those of a run straight
-    to the larger budget, and the extension computes what that run would."""
+    to the larger budget, and the extension computes what that run would. `status`: the run's
+    status.json as the caller read it (else it is read here)."""
     try:
-        status = results.read_status(run_dir)
+        status = results.read_status(run_dir) if status is None else status
         if not status or status.get("state") != results.State.FINISHED or not (run_dir / results.CHECKPOINT).exists():
             return None
         config = json.loads(results.read_bytes(run_dir / results.CONFIG).decode("utf-8"))

@@ -250,7 +250,7 @@ def _decide(spec: RunSpec, out: Path, reuse: dict[str, Path]) -> Entry:
     if status and status.get("state") == results.State.FINISHED:
         if status.get("hash") == mine:
             return Entry(spec, out, Action.SKIP, problem=results.eval_problem(run_dir, status))
-        extended = extends(spec, run_dir)
+        extended = extends(spec, run_dir, status)
         if extended:
             return Entry(spec, out, Action.EXTEND, done=extended["budget"], recorded=extended["hash"])
         return Entry(spec, out, Action.CONFLICT, recorded=str(status.get("hash", "?")))
