@@ -83,6 +83,11 @@ def read_eval(path: Path) -> tuple[pd.DataFrame | None, str | None]:
         return None, f"{results.EVAL_CSV} column {c!r} holds something that is not a number"
     if df.empty and status and status.get("state") == "finished":
         return None, f"{results.EVAL_CSV} of a finished run has no rows"
+    back = df.index[df["steps"].diff() <= 0]
+    if len(back):  # a run's evaluations only move forward: such a file is not one run's record
+        i = df.index.get_loc(back[0])
+        return None, (f"{results.EVAL_CSV} goes back in steps at row {i + 2} ({int(df['steps'].iat[i]):,} after "
+                      f"{int(df['steps'].iat[i - 1]):,}): not one run's record, left out rather than interpolated")
     return df.assign(run_dir=results.shown(run_dir)), None
 
 
@@ -120,43 +125,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     for d in map(Path, dirs):
         if not d.is_dir():
             raise NoResults(f"{d} is not a directory")
-        found = []
-        for run_dir in _run_dirs(d):
-            ident = judge(run_dir) if judge else None
-            kind = getattr(ident, "kind", "current")
-            if kind == "refused":
-                refused.setdefault(ident.why, []).append(results.shown(run_dir))
-                continue
-            if want is not None and getattr(ident, "hash", None) not in want:
-                if getattr(ident, "hash", None) not in (elsewhere or ()):  # `elsewhere`: asked for by another read
-                    other_hash.append(run_dir)
-                continue
-            if not os.path.lexists(run_dir / results.EVAL_CSV):
-                status, _ = results.load_status(run_dir)
-                state = (status or {}).get("state", "unknown")
-                _say(on_skip, f"left out {run_dir}: its {results.EVAL_CSV} is missing (state {state})")
-                continue
-            df, problem = read_eval(run_dir / results.EVAL_CSV)
-            if problem:
-                _say(on_skip, f"left out {run_dir}: {problem}")
-                continue
-            if df.empty:
-                _say(on_skip, f"left out {run_dir}: no evaluation rows yet")
-                continue
-            status, _ = results.load_status(run_dir)
-            state = (status or {}).get("state", "unknown")
-            if state == "running" and not results.is_locked(run_dir):
-                state = "stopped"
-            if kind == "unjudged":
-                _say(on_skip, f"{run_dir}: {ident.why}")
-            found.append(df.assign(superseded=kind == "superseded", state=state,
-                                   hash=getattr(ident, "hash", ""), cell=getattr(ident, "cell", ""),
-                                   _key=[getattr(ident, "key", ())] * len(df), _why=getattr(ident, "why", "")))
-        old = [f for f in found if f["superseded"].iat[0]]
-        if old:
-            _say(on_skip, f"{len(old)} run(s) below {d} are labelled{SUPERSEDED}: {old[0]['_why'].iat[0]} "
-                          f"(e.g. {old[0]['run_dir'].iat[0]})")
-        frames += found
+        frames += _read_runs_below(d, on_skip, judge, want, elsewhere, other_hash, refused)
     for why, names in refused.items():
         _say(on_skip, f"left out {names[0]}: {why}" if len(names) == 1 else
              f"left out {len(names)} runs: {why}: {_names(names)}")
@@ -167,40 +136,90 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     df["variant"] = df["variant"].fillna("").astype(str)
     df["label"] = [label(a, v) + (SUPERSEDED if old else "")
                    for a, v, old in zip(df["algo"], df["variant"], df["superseded"])]
-    # One copy of each run (its hash; without `judge`, its coordinates): the one that reached the
-    # most steps, the first directory given on a tie.
-    keys = ["hash"] if judge else RUN_KEYS + ["superseded"]
-    order = {d: i for i, d in enumerate(dict.fromkeys(df["run_dir"]))}
-    last = df.groupby(keys + ["run_dir"], sort=False)["steps"].max().reset_index()
-    last["order"] = last["run_dir"].map(order)
-    keep = last.sort_values(["steps", "order"], ascending=[False, True]).groupby(keys).head(1)["run_dir"]
-    df = df[df["run_dir"].isin(set(keep))]
+    df = _one_copy_of_each_run(df, judge)
     if judge:
         df = _label_cells_apart(df, on_skip)
     if other_hash and want is not None:
-        # Named where a run of another hash would have joined a curve (same task and label).
-        wanted = set(zip(df["task"], df["label"]))
-        clash = []
-        for run_dir in other_hash:
-            try:
-                row = pd.read_csv(io.BytesIO(results.read_bytes(run_dir / results.EVAL_CSV)), nrows=1,
-                                  dtype={"variant": str}, keep_default_na=False)
-                if (row["task"].iat[0], label(row["algo"].iat[0], row["variant"].iat[0])) in wanted:
-                    clash.append(results.shown(run_dir))
-            except (OSError, ValueError, KeyError, IndexError, pd.errors.ParserError):
-                pass
-        if clash:
-            _say(on_skip, f"left out {len(clash)} run(s) of another result hash than the one asked for "
-                          f"(other settings, budget or evaluation protocol; never pooled): {_names(clash)}")
-        rest = len(other_hash) - len(clash)
-        if rest:
-            _say(on_skip, f"left out {rest} other run(s) below {', '.join(map(str, dirs))} that are not asked for")
+        _name_other_hashes(df, other_hash, dirs, on_skip)
     runs = df.groupby("run_dir", sort=False).agg(state=("state", "first"), steps=("steps", "max"))
     unfinished = [f"{d} ({r.state} at {int(r.steps):,})" for d, r in runs.iterrows() if r.state != "finished"]
     if unfinished:  # counted once each, after duplicates are dropped
         _say(on_skip, f"{len(unfinished)} run(s) have not finished and count up to where they stopped: "
                       f"{_names(unfinished)}")
     return df.drop(columns=["_key", "_why"]).sort_values(RUN_KEYS + ["steps"]).reset_index(drop=True)
+
+
+def _read_runs_below(d: Path, on_skip, judge, want, elsewhere, other_hash: list, refused: dict) -> list[pd.DataFrame]:
+    """The usable runs below `d` as frames; those of other hashes into `other_hash`, those without a
+    record of what they were into `refused` (by why); every other run left out is named."""
+    found = []
+    for run_dir in _run_dirs(d):
+        ident = judge(run_dir) if judge else None
+        kind = getattr(ident, "kind", "current")
+        if kind == "refused":
+            refused.setdefault(ident.why, []).append(results.shown(run_dir))
+            continue
+        if want is not None and getattr(ident, "hash", None) not in want:
+            if getattr(ident, "hash", None) not in (elsewhere or ()):  # `elsewhere`: asked for by another read
+                other_hash.append(run_dir)
+            continue
+        if not os.path.lexists(run_dir / results.EVAL_CSV):
+            status, _ = results.load_status(run_dir)
+            state = (status or {}).get("state", "unknown")
+            _say(on_skip, f"left out {results.shown(run_dir)}: its {results.EVAL_CSV} is missing (state {state})")
+            continue
+        df, problem = read_eval(run_dir / results.EVAL_CSV)
+        if problem:
+            _say(on_skip, f"left out {results.shown(run_dir)}: {problem}")
+            continue
+        if df.empty:
+            _say(on_skip, f"left out {results.shown(run_dir)}: no evaluation rows yet")
+            continue
+        status, _ = results.load_status(run_dir)
+        state = (status or {}).get("state", "unknown")
+        if state == "running" and not results.is_locked(run_dir):
+            state = "stopped"
+        if kind == "unjudged":
+            _say(on_skip, f"{results.shown(run_dir)}: {ident.why}")
+        found.append(df.assign(superseded=kind == "superseded", state=state,
+                               hash=getattr(ident, "hash", ""), cell=getattr(ident, "cell", ""),
+                               _key=[getattr(ident, "key", ())] * len(df), _why=getattr(ident, "why", "")))
+    old = [f for f in found if f["superseded"].iat[0]]
+    if old:
+        _say(on_skip, f"{len(old)} run(s) below {d} are labelled{SUPERSEDED}: {old[0]['_why'].iat[0]} "
+                      f"(e.g. {old[0]['run_dir'].iat[0]})")
+    return found
+
+
+def _one_copy_of_each_run(df: pd.DataFrame, judge) -> pd.DataFrame:
+    """One copy of each run (its hash; without `judge`, its coordinates): the one that reached the
+    most steps, the first directory given on a tie."""
+    keys = ["hash"] if judge else RUN_KEYS + ["superseded"]
+    order = {d: i for i, d in enumerate(dict.fromkeys(df["run_dir"]))}
+    last = df.groupby(keys + ["run_dir"], sort=False)["steps"].max().reset_index()
+    last["order"] = last["run_dir"].map(order)
+    keep = last.sort_values(["steps", "order"], ascending=[False, True]).groupby(keys).head(1)["run_dir"]
+    return df[df["run_dir"].isin(set(keep))]
+
+
+def _name_other_hashes(df: pd.DataFrame, other_hash: list, dirs, on_skip) -> None:
+    """Name the runs of other hashes where one would have joined a curve (same task and label)."""
+    wanted = set(zip(df["task"], df["label"]))
+    clash = []
+    for run_dir in other_hash:
+        try:
+            row = pd.read_csv(io.BytesIO(results.read_bytes(run_dir / results.EVAL_CSV)), nrows=1,
+                              dtype={"variant": str}, keep_default_na=False)
+            if (row["task"].iat[0], label(row["algo"].iat[0], row["variant"].iat[0])) in wanted:
+                clash.append(results.shown(run_dir))
+        except (OSError, ValueError, KeyError, IndexError, pd.errors.ParserError):
+            pass
+    if clash:
+        _say(on_skip, f"left out {len(clash)} run(s) of another result hash than the one asked for "
+                      f"(other settings, budget or evaluation protocol; never pooled): {_names(clash)}")
+    rest = len(other_hash) - len(clash)
+    if rest:
+        _say(on_skip, f"left out {rest} other run(s) below {', '.join(map(str, dirs))} that are not asked for")
 
 
 def _say(on_skip: Callable[[str], None] | None, message: str) -> None:
