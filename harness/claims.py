@@ -147,11 +147,19 @@ def judge(df: pd.DataFrame, column: str, budget: int, dotted: dict[str, np.ndarr
     means = curve_means(df, column, budget)
     at = analysis.returns_at(df, column, budget)
     final = {k: g["value"].to_numpy() for k, g in at.groupby(["task", "label"])}
-    rows, overall = [], {}
+    rows: list[dict[str, str]] = []
+    overall = {"1 (faster)": _claim1_faster(means, budget, tasks, rows),
+               "1 (SLBO at 1M ≈ TRPO at 8M)": _claim1_about_trpo8x(final, dotted, budget, tasks, rows),
+               "2": _claim2_mse_worse(means, budget, tasks, rows)}
+    return pd.DataFrame(rows), overall
 
-    def fmt(values: np.ndarray | None) -> str:
-        return "-" if values is None or not len(values) else f"{values.mean():.0f} (n={len(values)})"
 
+def _fmt(values: np.ndarray | None) -> str:
+    return "-" if values is None or not len(values) else f"{values.mean():.0f} (n={len(values)})"
+
+
+def _claim1_faster(means: dict, budget: int, tasks: list[str], rows: list) -> str:
+    """Claim 1, first half, per task (rows) and its headline: SLBO's curve above every baseline's."""
     verdicts = []
     for task in tasks:
         slbo = means.get((task, "slbo"))
@@ -162,7 +170,7 @@ def judge(df: pd.DataFrame, column: str, budget: int, dotted: dict[str, np.ndarr
             verdict = "not testable"
         else:
             comparisons = {b: compare(slbo, other) for b, other in found.items()}
-            parts = [f"{b} {fmt(found[b])}, {c.text('SLBO', b)}" for b, c in comparisons.items()]
+            parts = [f"{b} {_fmt(found[b])}, {c.text('SLBO', b)}" for b, c in comparisons.items()]
             sides = [c.side for c in comparisons.values()]
             if "behind" in sides:
                 verdict = "contradicted"
@@ -173,38 +181,44 @@ def judge(df: pd.DataFrame, column: str, budget: int, dotted: dict[str, np.ndarr
                 verdict = f"inconclusive ({_to_decide(undecided)})"
         verdicts.append(verdict)
         rows.append({"claim": "1: SLBO learns faster than SAC, TRPO, MB-TRPO", "task": task,
-                     "numbers": f"curve mean to {budget:,}: SLBO {fmt(slbo)}; " + "; ".join(parts),
+                     "numbers": f"curve mean to {budget:,}: SLBO {_fmt(slbo)}; " + "; ".join(parts),
                      "verdict": verdict})
-    overall["1 (faster)"] = headline(verdicts) + scaled(budget)
+    return headline(verdicts) + scaled(budget)
 
+
+def _claim1_about_trpo8x(final: dict, dotted: dict | None, budget: int, tasks: list[str], rows: list) -> str:
+    """Claim 1, second half: SLBO at the budget reaches about TRPO after 8x the budget."""
     verdicts = []
     for task in tasks:
         slbo, ref = final.get((task, "slbo")), (dotted or {}).get(task)
         ref = None if ref is None else np.asarray(ref, dtype=float).ravel()
         if slbo is None or ref is None or not len(ref):
-            numbers, verdict = f"SLBO at {budget:,} {fmt(slbo)}; TRPO at {8 * budget:,}: no runs", "not testable"
+            numbers, verdict = f"SLBO at {budget:,} {_fmt(slbo)}; TRPO at {8 * budget:,}: no runs", "not testable"
         elif ref.mean() <= 0:
-            numbers = f"SLBO at {budget:,} {fmt(slbo)}; TRPO at {8 * budget:,} {fmt(ref)}"
+            numbers = f"SLBO at {budget:,} {_fmt(slbo)}; TRPO at {8 * budget:,} {_fmt(ref)}"
             verdict = "not testable (TRPO's mean return is not positive: no fraction of it to reach)"
         else:
             # SLBO x against ABOUT y as x * 10 against y * 9: 0.9 * 100 is not 90 in floating point
             c = compare(slbo * ABOUT.denominator, ref * ABOUT.numerator)
             about = f"{float(ABOUT):g} TRPO"
-            numbers = (f"SLBO at {budget:,} {fmt(slbo)}; TRPO at {8 * budget:,} {fmt(ref)}; ratio of means "
+            numbers = (f"SLBO at {budget:,} {_fmt(slbo)}; TRPO at {8 * budget:,} {_fmt(ref)}; ratio of means "
                        f"{slbo.mean() / ref.mean():.2f}; {c.text('SLBO', about)}")
             verdict = {"ahead": "supported", "behind": "contradicted"}.get(c.side) or \
                 f"inconclusive ({_to_decide([(f'P(SLBO>{about})', c)])})"
         verdicts.append(verdict)
         rows.append({"claim": "1: SLBO at 1M reaches about TRPO at 8M", "task": task, "numbers": numbers,
                      "verdict": verdict})
-    overall["1 (SLBO at 1M ≈ TRPO at 8M)"] = headline(verdicts) + scaled(budget, f" against TRPO at {8 * budget:,}")
+    return headline(verdicts) + scaled(budget, f" against TRPO at {8 * budget:,}")
 
+
+def _claim2_mse_worse(means: dict, budget: int, tasks: list[str], rows: list) -> str:
+    """Claim 2: SLBO-MSE clearly worse than SLBO (on CLAIM2_TASKS of the tasks)."""
     worse = better = undecided = testable = 0
     for task in tasks:
         slbo, mse = means.get((task, "slbo")), means.get((task, "slbo-mse"))
         if slbo is None or mse is None:
             rows.append({"claim": "2: SLBO-MSE clearly worse than SLBO", "task": task,
-                         "numbers": f"SLBO {fmt(slbo)}; SLBO-MSE {fmt(mse)}", "verdict": "not testable"})
+                         "numbers": f"SLBO {_fmt(slbo)}; SLBO-MSE {_fmt(mse)}", "verdict": "not testable"})
             continue
         testable += 1
         c = compare(slbo, mse)
@@ -214,15 +228,13 @@ def judge(df: pd.DataFrame, column: str, budget: int, dotted: dict[str, np.ndarr
         verdict = {"ahead": "SLBO-MSE worse", "behind": "SLBO-MSE better"}.get(c.side) or \
             f"undecided ({_to_decide([('P(SLBO>SLBO-MSE)', c)])})"
         rows.append({"claim": "2: SLBO-MSE clearly worse than SLBO", "task": task,
-                     "numbers": f"curve mean to {budget:,}: SLBO {fmt(slbo)}; SLBO-MSE {fmt(mse)}; "
+                     "numbers": f"curve mean to {budget:,}: SLBO {_fmt(slbo)}; SLBO-MSE {_fmt(mse)}; "
                                 f"{c.text('SLBO', 'SLBO-MSE')}", "verdict": verdict})
     counts = (f"worse on {worse} of {testable} tasks, better on {better}, undecided on {undecided}; "
               f"the claim needs {CLAIM2_TASKS}")
     if testable < CLAIM2_TASKS:
-        overall["2"] = f"not testable ({counts})"
-    else:
-        overall["2"] = f"{claim2(worse, undecided, len(tasks) - testable)} ({counts})" + scaled(budget)
-    return pd.DataFrame(rows), overall
+        return f"not testable ({counts})"
+    return f"{claim2(worse, undecided, len(tasks) - testable)} ({counts})" + scaled(budget)
 
 
 def claim2(worse: int, undecided: int, untested: int) -> str:

@@ -142,18 +142,13 @@ def collect_cmd(directory, output) -> None:
 @click.option("--video", default=None, metavar="FILE.mp4",
               help="Also film one episode of the (one) run as an MP4 (MuJoCo's offscreen renderer; MUJOCO_GL=egl "
                    "needs no display).")
-def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> None:
-    """Evaluate the saved agents of finished runs (RUN_DIR: a run, a grid's directory, or an agent.pt)
-    through the harness's evaluation, printing each return beside the run's eval.csv value."""
+def _evaluate_outputs(out_csv: str | None, video: str | None):
+    """`evaluate`'s --out CSV (new, or one of its own rows to append to) and --video MP4 (new),
+    checked before anything is evaluated."""
     import csv
 
     from harness import api
-    from harness import video as video_module
 
-    if episodes is not None and episodes <= 0:
-        fail(f"--episodes must be positive, got {episodes}")
-    if seed is not None and not 0 <= seed <= MAX_SEED:
-        fail(f"--seed {seed} is out of range; seeds are 0..{MAX_SEED}")
     out_path = outputs.writable_file(out_csv, "--out") if out_csv is not None else None
     if out_path is not None:
         outputs.refuse_unsafe([out_path])  # a link, a FIFO, a file of a run directory, a file linked elsewhere
@@ -170,6 +165,21 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
             fail(f"--video {video}: give a file name ending in .mp4")
         if video_path.exists() or video_path.is_symlink():
             fail(f"--video {video} exists; give a new file name")
+    return out_path, video_path
+
+
+def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> None:
+    """Evaluate the saved agents of finished runs (RUN_DIR: a run, a grid's directory, or an agent.pt)
+    through the harness's evaluation, printing each return beside the run's eval.csv value."""
+
+    from harness import api
+    from harness import video as video_module
+
+    if episodes is not None and episodes <= 0:
+        fail(f"--episodes must be positive, got {episodes}")
+    if seed is not None and not 0 <= seed <= MAX_SEED:
+        fail(f"--seed {seed} is out of range; seeds are 0..{MAX_SEED}")
+    out_path, video_path = _evaluate_outputs(out_csv, video)
     try:
         agents = api.agent_paths(run_dirs, warn)
     except api.AgentError as e:
