@@ -131,17 +131,6 @@ def collect_cmd(directory, output) -> None:
     click.echo(f"wrote {path}: {len(df)} rows from {df['run_dir'].nunique()} runs")
 
 
-@click.command("evaluate")
-@click.argument("run_dirs", nargs=-1, required=True)
-@click.option("--episodes", type=int, default=None,
-              help="Episodes per run (default: the run's own --eval-episodes; the paper's: 20).")
-@click.option("--seed", type=int, default=None, help="Seed of the episodes' start states (default: the run's).")
-@click.option("--deterministic", is_flag=True, help="Act with the mean action instead of sampled actions.")
-@click.option("--out", "out_csv", default=None, metavar="CSV",
-              help="Append one tidy row per run to this CSV (created if missing).")
-@click.option("--video", default=None, metavar="FILE.mp4",
-              help="Also film one episode of the (one) run as an MP4 (MuJoCo's offscreen renderer; MUJOCO_GL=egl "
-                   "needs no display).")
 def _evaluate_outputs(out_csv: str | None, video: str | None):
     """`evaluate`'s --out CSV (new, or one of its own rows to append to) and --video MP4 (new),
     checked before anything is evaluated."""
@@ -168,6 +157,17 @@ def _evaluate_outputs(out_csv: str | None, video: str | None):
     return out_path, video_path
 
 
+@click.command("evaluate")
+@click.argument("run_dirs", nargs=-1, required=True)
+@click.option("--episodes", type=int, default=None,
+              help="Episodes per run (default: the run's own --eval-episodes; the paper's: 20).")
+@click.option("--seed", type=int, default=None, help="Seed of the episodes' start states (default: the run's).")
+@click.option("--deterministic", is_flag=True, help="Act with the mean action instead of sampled actions.")
+@click.option("--out", "out_csv", default=None, metavar="CSV",
+              help="Append one tidy row per run to this CSV (created if missing).")
+@click.option("--video", default=None, metavar="FILE.mp4",
+              help="Also film one episode of the (one) run as an MP4 (MuJoCo's offscreen renderer; MUJOCO_GL=egl "
+                   "needs no display).")
 def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> None:
     """Evaluate the saved agents of finished runs (RUN_DIR: a run, a grid's directory, or an agent.pt)
     through the harness's evaluation, printing each return beside the run's eval.csv value."""
