@@ -412,7 +412,8 @@ def status_cmd(directory: str) -> None:
         wall = st.get("wall_time")
         rows.append((str(run.relative_to(directory)), st.get("state", "unknown"), str(st.get("steps", 0)),
                      f"{ret:.1f}" if ret is not None else "-", f"{wall:.0f}s" if wall else "-",
-                     (st.get("error") or "")[:100]))
+                     (st.get("error") or "") if st.get("state") == results.State.DAMAGED
+                     else (st.get("error") or "")[:100]))
     widths = [max(len(r[i]) for r in rows + [("run", "state", "steps", "return", "wall", "error")]) for i in range(6)]
     for r in [("run", "state", "steps", "return", "wall", "error")] + rows:
         click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())

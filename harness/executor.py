@@ -447,8 +447,7 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
                                "written (remove the link, or use another --out)")
     for entry in grid.finished:
         if entry.problem:
-            echo(f"warning: finished run {entry.name}: {entry.problem}; left as it is (compare, plot and collect "
-                 "skip it; delete the run directory to redo it)")
+            echo(f"warning: finished run {entry.name}: {entry.problem}")
     if grid.conflicts and not how.force:
         raise Conflict(grid.conflict_message())
     outs = {e.out for e in todo}

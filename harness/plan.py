@@ -249,7 +249,9 @@ def _decide(spec: RunSpec, out: Path, reuse: dict[str, Path]) -> Entry:
     mine = spec.result_hash()
     if status and status.get("state") == results.State.FINISHED:
         if status.get("hash") == mine:
-            return Entry(spec, out, Action.SKIP, problem=results.eval_problem(run_dir, status))
+            return Entry(spec, out, Action.SKIP, problem=results.finished_damage(run_dir, status))
+        if not status.get("hash"):
+            return Entry(spec, out, Action.CONFLICT, problem=results.finished_damage(run_dir, status))
         extended = extends(spec, run_dir, status)
         if extended:
             return Entry(spec, out, Action.EXTEND, done=extended["budget"], recorded=extended["hash"])
@@ -329,6 +331,8 @@ class Plan:
         if not self.conflicts:
             return None
         first = self.conflicts[0]
+        if first.problem:  # a damaged finished run: said as `harness status` says it
+            return f"finished run {first.name}: {first.problem}"
         return (f"{len(self.conflicts)} finished run(s) in {first.out} were made with other settings or an older "
                 f"settings schema (e.g. {first.name}); use another --out"
                 + (", or --force to replace them (the old runs are kept aside)" if force_offered else ""))

@@ -255,7 +255,7 @@ def told_status(run_dir: Path) -> dict[str, Any]:
     st = st or {}
     if problem:  # one damaged file must not hide the rest of the grid
         return {"state": State.UNKNOWN, "error": f"status.json unusable: {problem}"}
-    damage = eval_problem(run_dir, st)
+    damage = finished_damage(run_dir, st)
     if damage:
         return {**st, "state": State.DAMAGED, "error": damage}
     if st.get("state") == State.RUNNING and not is_locked(run_dir):
@@ -302,6 +302,22 @@ def eval_problem(run_dir: Path, status: dict[str, Any] | None) -> str | None:
         return (f"{EVAL_CSV} changed since the run finished (checksum differs; {status.get('eval_rows', '?')} "
                 f"rows then, {rows} now)")
     return None
+
+
+# What fixes a damaged finished run, said the same way by `status`, `run` and the readers.
+DAMAGED_FIX = "left as it is: compare, plot and collect leave it out; delete the run directory to run it again"
+NO_HASH_FIX = "nothing says which settings made it: `harness run` with the same grid and --force sets it aside and runs it again"
+
+
+def finished_damage(run_dir: Path, status: dict[str, Any] | None) -> str | None:
+    """Why a finished run is damaged, with the one command that fixes it, or None: a status that
+    records no result hash, or an eval.csv its checksum does not vouch for."""
+    if not status or status.get("state") != State.FINISHED:
+        return None
+    if not status.get("hash"):
+        return f"finished, but its {STATUS} records no result hash; {NO_HASH_FIX}"
+    problem = eval_problem(run_dir, status)
+    return f"{problem}; {DAMAGED_FIX}" if problem else None
 
 
 class CsvAppender:
