@@ -195,12 +195,30 @@ def grid_options(f):
                      help="Torch threads per worker (other than 1: part of the result hash, since the returns change)."),
         click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present."),
         click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode)."),
-        click.option("--executor", "backend", type=click.Choice(["process", "serial", "dask"]), default="process",
+        click.option("--executor", "backend", type=click.Choice(["process", "serial", "dask", "slurm"]), default="process",
                      show_default=True, help="process: spawned process pool; serial: in this process (debugging); "
-                     "dask: a Dask cluster (local on 127.0.0.1, or --address)."),
-        click.option("--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT."),
+                     "dask: a Dask cluster (local on 127.0.0.1, or --address); slurm: Dask workers in Slurm jobs."),
+        click.option("--address", default=None,
+                     help="With --executor dask: an existing scheduler, tcp://HOST:PORT or tls://HOST:PORT."),
         click.option("--dashboard", default=None, metavar="HOST:PORT",
                      help="With --executor dask (local cluster): serve Dask's dashboard there; default: none."),
+        click.option("--max-attempts", "attempts", type=int, default=3, show_default=True,
+                     help="Dask/Slurm: starts a run gets when its worker dies under it (preemption, kill, segfault, "
+                          "out of memory); each resumes from its checkpoint; then the run is failed."),
+        click.option("--tls-ca-file", default=None, metavar="PEM",
+                     help="With --address tls://: the CA certificate (else Dask's distributed.comm.tls.ca-file)."),
+        click.option("--tls-cert", default=None, metavar="PEM",
+                     help="With --address tls://: this client's certificate (else distributed.comm.tls.client.cert)."),
+        click.option("--tls-key", default=None, metavar="PEM",
+                     help="With --address tls://: its private key (else distributed.comm.tls.client.key)."),
+        click.option("--slurm-partition", default=None, help="--executor slurm: partition (else jobqueue.slurm.queue)."),
+        click.option("--slurm-account", default=None, help="--executor slurm: account (else jobqueue.slurm.account)."),
+        click.option("--slurm-walltime", default=None, metavar="HH:MM:SS",
+                     help="--executor slurm: each job's time limit (else jobqueue.slurm.walltime)."),
+        click.option("--slurm-cores", type=int, default=None,
+                     help="--executor slurm: cores per job, one single-threaded worker each (else jobqueue.slurm.cores)."),
+        click.option("--slurm-jobs", type=int, default=None,
+                     help="--executor slurm: at most this many jobs at once (default: as many as the runs fill)."),
         click.option("--dry-run", is_flag=True, help="Print the plan and its cost; run and write nothing."),
         click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour."),
         click.option("--preset", default=None, metavar="NAME",
@@ -235,8 +253,8 @@ def parse_duration(text: str, option: str) -> float:
 
 
 def _check_grid_options(workers, threads, device, eval_episodes, backend, address, dashboard, preset,
-                        stall_timeout, tensorboard) -> None:
-    from harness import executor
+                        stall_timeout, tensorboard, **cluster) -> None:
+    from harness import dask_cluster, executor
 
     parse_duration(stall_timeout, "--stall-timeout")
     if tensorboard:
@@ -256,11 +274,13 @@ def _check_grid_options(workers, threads, device, eval_episodes, backend, addres
         fail("--dashboard needs --executor dask without --address (a scheduler you start serves its own)")
     if address and executor.check_address(address):
         fail(executor.check_address(address))
-    if backend == "dask":
+    if backend in dask_cluster.BACKENDS:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            fail("--executor dask needs the optional Dask extra: pip install -e '.[dask]'")
+            fail(f"--executor {backend} needs the optional Dask extra: pip install -e '.[dask]'")
+    if dask_cluster.check_options(backend, address, dask_cluster.ClusterOptions(**cluster)):
+        fail(dask_cluster.check_options(backend, address, dask_cluster.ClusterOptions(**cluster)))
     if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
         fail(f"--device {device!r} is not valid; accepted: cpu, cuda, cuda:N")
     if device.startswith("cuda"):
@@ -330,7 +350,7 @@ def _plan_marks(specs: list, out_path: Path) -> tuple[list, list, list, dict[str
 def _run_groups(groups: list[tuple[list, Path]], opts: dict, force: bool = False) -> list[str]:
     """Run each (specs, output directory) group through the executor; the failed runs' names.
     SIGTERM (kill, a scheduler's stop) is handled as Ctrl-C: runs marked interrupted, workers stopped."""
-    from harness import executor
+    from harness import dask_cluster, executor
 
     signal.signal(signal.SIGTERM, _terminate)
     failed, busy = [], []
@@ -342,7 +362,8 @@ def _run_groups(groups: list[tuple[list, Path]], opts: dict, force: bool = False
                                         backend=opts["backend"], force=force, echo=click.echo,
                                         address=opts["address"], dashboard=opts["dashboard"],
                                         tensorboard=opts["tensorboard"], keep_checkpoint=opts["keep_checkpoint"],
-                                        stall_timeout=parse_duration(opts["stall_timeout"], "--stall-timeout"))
+                                        stall_timeout=parse_duration(opts["stall_timeout"], "--stall-timeout"),
+                                        cluster=dask_cluster.ClusterOptions(**{k: opts[k] for k in _CLUSTER}))
             failed += outcome["failed"]
             busy += outcome["busy"]
     except KeyboardInterrupt as e:
@@ -351,6 +372,10 @@ def _run_groups(groups: list[tuple[list, Path]], opts: dict, force: bool = False
         sys.exit(143 if terminated else 130)
     except (executor.DaskUnavailable, executor.UnsafeRunDir) as e:
         fail(str(e))
+    except dask_cluster.SchedulerLost as e:
+        click.echo(f"harness: error: {e}; the runs in flight were interrupted; rerun the same command "
+                   "against a running scheduler to resume them", err=True)
+        sys.exit(1)
     except OSError as e:
         _stop_on_disk_full(e)
     if busy:
@@ -419,8 +444,10 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
         sys.exit(1)
 
 
+_CLUSTER = ("attempts", "tls_ca_file", "tls_cert", "tls_key", "slurm_partition", "slurm_account", "slurm_walltime",
+            "slurm_cores", "slurm_jobs")
 _GRID_CHECKED = ("workers", "threads", "device", "eval_episodes", "backend", "address", "dashboard", "preset",
-                 "stall_timeout", "tensorboard")
+                 "stall_timeout", "tensorboard") + _CLUSTER
 
 
 def _terminate(signum, frame) -> None:

@@ -19,16 +19,15 @@ import concurrent.futures as cf
 import contextlib
 import multiprocessing
 import os
-import re
 import signal
-import socket
 import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
 
-from harness import results
+from harness import dask_cluster, results
+from harness.dask_cluster import DaskUnavailable, check_address  # noqa: F401 - the CLI's names for them
 from harness.grid import RunSpec, spec_seconds
 from harness.runner import disk_full
 
@@ -39,10 +38,6 @@ class Terminated(KeyboardInterrupt):
 
 class DiskFull(OSError):
     """A run failed with ENOSPC: the driver stops the grid instead of failing run after run."""
-
-
-class DaskUnavailable(ValueError):
-    """The Dask scheduler named by --address cannot be reached (CLI: one line, exit 2)."""
 
 
 def _die_with_parent(parent: int) -> None:
@@ -392,75 +387,10 @@ def _stop(pool: cf.Executor) -> None:
             proc.join(1)
 
 
-ADDRESS = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
-
-
-def check_address(address: str) -> str | None:
-    """Why `address` is not a scheduler address, or None."""
-    m = ADDRESS.fullmatch(address)
-    if not m or not 0 < int(m.group(3)) < 65536:
-        return f"--address {address!r} is not a Dask scheduler address; accepted: tcp://HOST:PORT or tls://HOST:PORT"
-    return None
-
-
-def _client(address: str):
-    from distributed import Client
-
-    m = ADDRESS.fullmatch(address)
-    host, port = m.group(2).strip("[]"), int(m.group(3))
-    # A plain connect first: Dask retries a refused connection for 30 s and then prints pages.
-    try:
-        socket.create_connection((host, port), timeout=5).close()
-    except OSError as e:
-        raise DaskUnavailable(f"cannot reach the Dask scheduler at {address}: {e.strerror or e}") from None
-    try:
-        return Client(address, timeout=15)
-    except (OSError, TimeoutError) as e:
-        raise DaskUnavailable(f"cannot connect to the Dask scheduler at {address}: {str(e).splitlines()[0]}") from None
-
-
-def dask_executor(workers: int, threads: int, address: str | None,
-                  dashboard: str | None = None) -> tuple[cf.Executor, Callable[[], None]]:
-    """A concurrent.futures executor on a Dask cluster: an existing scheduler at `address`, or a
-    local cluster of `workers` single-threaded worker processes bound to 127.0.0.1, with Dask's
-    dashboard only when `dashboard` (HOST:PORT) asks for one."""
-    import dask
-    from distributed import Client, LocalCluster
-
-    # A run whose worker dies (segfault, os._exit, OOM) is failed at once and its rerun resumes
-    # from the checkpoint, rather than killing three more workers first (Dask's default).
-    dask.config.set({"distributed.scheduler.allowed-failures": 0})
-    if address:
-        client = _client(address)
-        close = client.close
-    else:
-        env = {v: str(threads) for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
-        if dashboard:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=dashboard, env=env)
-        else:
-            # Dask's scheduler starts an HTTP server (on 8787) even without a dashboard: give it no
-            # routes and a throw-away loopback port, then close it, so that nothing listens for HTTP.
-            with dask.config.set({"distributed.scheduler.http.routes": []}):
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, env=env,
-                                       scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
-            http = getattr(cluster.scheduler, "http_server", None)
-            if http is not None:
-                http.stop()
-        client = Client(cluster)
-
-        def close() -> None:
-            client.close()
-            cluster.close()
-    # pure=False: Dask merges identical calls by default; every run must execute.
-    return client.get_executor(pure=False), close
-
-
 def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1, backend: str = "process",
              force: bool = False, echo: Callable[[str], None] = print, address: str | None = None,
              dashboard: str | None = None, tensorboard: bool = False, keep_checkpoint: bool = False,
-             stall_timeout: float | None = None) -> dict[str, Any]:
+             stall_timeout: float | None = None, cluster: dask_cluster.ClusterOptions | None = None) -> dict[str, Any]:
     """`tensorboard`: each run also writes TensorBoard scalars in its directory; `keep_checkpoint`:
     each finished run keeps its whole final checkpoint (its agent.pt is kept always).
     `stall_timeout`: seconds without progress after which a run is reported stalled and the grid
@@ -487,8 +417,10 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
         raise FileExistsError(conflicts)
     # Connect to Dask before anything is renamed or written: a wrong --address changes nothing.
     # A local cluster starts no more worker processes than there are runs to run.
-    pool, close = dask_executor(min(workers, len(todo) + len(conflicts)), threads, address, dashboard) \
-        if backend == "dask" and (todo or conflicts) else (None, lambda: None)
+    runs = len(todo) + len(conflicts)
+    pool = dask_cluster.connect(backend, min(workers, runs), threads, address, dashboard, cluster, runs) \
+        if backend in dask_cluster.BACKENDS and runs else None
+    close = pool.close if pool else lambda: None
     progress = None
     try:
         for spec, _ in conflicts:
@@ -503,9 +435,8 @@ def run_grid(specs: list[RunSpec], out: Path, workers: int = 1, threads: int = 1
         if todo:
             if backend == "serial":
                 run_serial(todo, out, progress, options)
-            elif backend == "dask":
-                run_pool(todo, out, workers, threads, progress, make_executor=lambda: pool, options=options,
-                         stall_timeout=stall_timeout)
+            elif pool:
+                dask_cluster.run(pool, todo, out, progress, options, stall_timeout)
             else:
                 run_pool(todo, out, workers, threads, progress, options=options, stall_timeout=stall_timeout)
             progress.tick(0, force=True)

@@ -79,16 +79,16 @@ def test_workers_die_with_the_driver(tmp_path, how):
 
 def test_local_dask_cluster_serves_no_dashboard_unless_asked():
     pytest.importorskip("distributed")
-    from harness import executor
+    from harness import dask_cluster
 
-    pool, close = executor.dask_executor(0, 1, None)  # a scheduler without workers suffices
+    cluster = dask_cluster.local_cluster(0, 1)  # a scheduler without workers suffices
     try:
-        scheduler = pool._client.cluster.scheduler
+        scheduler = cluster.client.cluster.scheduler
         sockets = getattr(scheduler.http_server, "_sockets", {}).values()
         listening = [s.getsockname() for s in sockets if s.fileno() != -1]  # a stopped server's are closed
         assert listening == [], f"Dask's HTTP server listens on {listening}"
     finally:
-        close()
+        cluster.close()
 
 
 def test_unreachable_dask_scheduler_is_one_line_fast(tmp_path):

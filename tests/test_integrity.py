@@ -22,7 +22,7 @@ from click.testing import CliRunner
 import algos
 from algos import conformance
 from algos.random_policy import RandomPolicy
-from harness import executor, results, runner, tasks
+from harness import dask_cluster, executor, results, runner, tasks
 from harness.cli import main
 from harness.grid import RunSpec, build_grid
 
@@ -324,7 +324,7 @@ def test_the_local_dask_cluster_starts_no_more_workers_than_runs(tmp_path, monke
         asked.append(workers)
         raise executor.DaskUnavailable("stop here")
 
-    monkeypatch.setattr(executor, "dask_executor", fake)
+    monkeypatch.setattr(dask_cluster, "local_cluster", fake)
     with pytest.raises(executor.DaskUnavailable):
         executor.run_grid([_spec()], tmp_path, workers=8, backend="dask", echo=_quiet)
     assert asked == [1]
