@@ -45,9 +45,9 @@ BACKENDS = ("dask", "slurm")
 # Starts a run gets before the deaths of its workers fail it: enough for a node preempted twice in a
 # run; a run that kills every worker it is given (a segfault) is failed after as many.
 DEFAULT_ATTEMPTS = 3
-# Seconds without the scheduler before the driver gives up: Dask's client retries a lost connection
-# for 20 s (distributed.comm.timeouts.connect, at its default); a blip shorter than this is ridden out.
-SCHEDULER_GRACE = 25.0
+# Seconds without the scheduler before the driver gives up. Its workers close when they lose it (Dask
+# has no reconnecting worker), so waiting longer saves nothing; a blip shorter than this is ridden out.
+SCHEDULER_GRACE = 5.0
 # Seconds a stopping driver waits for the runs it gave out to be interrupted by their workers.
 HAND_BACK_WAIT = 20.0
 # Seconds a run started again waits for its previous start (on a worker that is leaving) to let go.
@@ -319,14 +319,18 @@ def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) 
     deadline = time.time() + LOCK_WAIT
     while results.is_locked(run_dir) and time.time() < deadline:
         time.sleep(0.25)
-    worker.log_event(TOPIC, {"key": key, "event": "start", "pid": os.getpid(), "worker": worker.address})
+    # what the last start left: "interrupted" by a hand-back, or still "running" after a death
+    before = (results.read_status(run_dir) or {})
+    handed_back = before.get("state") == "interrupted" and str(before.get("error")).startswith(HandedBack.__name__)
+    worker.log_event(TOPIC, {"key": key, "event": "start", "pid": os.getpid(), "worker": worker.address,
+                             "after_hand_back": handed_back})
     thread, guard, stop, done = threading.get_ident(), threading.Lock(), threading.Event(), [False]
 
     def watch() -> None:
         while not stop.wait(0.5):
             ts = worker.state.tasks.get(key)
             status = getattr(worker.status, "name", str(worker.status))
-            why = ("its Dask task was released (the driver stopped or lost the scheduler)"
+            why = ("its Dask task was cancelled (its driver stopped, or lost the scheduler)"
                    if ts is None or ts.state in ("cancelled", "released", "forgotten")
                    else f"its worker is leaving the cluster ({status}); it resumes elsewhere" if status in LEAVING
                    else None)
@@ -352,6 +356,8 @@ def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) 
     finally:
         stop.set()
         _reasons.pop(thread, None)
+        with contextlib.suppress(Exception):
+            worker.log_event(TOPIC, {"key": key, "event": "end"})
     return summary
 
 
@@ -384,7 +390,12 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
     attempts = cluster.attempts
     timeout = STALL_TIMEOUT if stall_timeout is None else stall_timeout
     events: queue.Queue = queue.Queue()
-    client.subscribe_topic(TOPIC, lambda event: events.put(event[1]))
+    ended: set[str] = set()  # keys whose worker is done with them
+
+    def on_event(event) -> None:
+        ended.add(event[1].get("key")) if event[1].get("event") == "end" else events.put(event[1])
+
+    client.subscribe_topic(TOPIC, on_event)
     runs = {s.run_name: _Run(s) for s in specs}
     by_key: dict[str, _Run] = {}
 
@@ -397,11 +408,21 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
     def checkpoint_at(r: _Run) -> int:
         return (results.read_status(out / r.spec.run_name) or {}).get("checkpoint_steps") or 0
 
+    def settle(r: _Run) -> None:
+        """Cancel `r`'s task and wait until no worker runs it: its worker said it let go, or its lock
+        has been free for a while (a start can be a moment from taking it, and dies or lets go then)."""
+        r.future.cancel()
+        deadline, free_since = time.time() + HAND_BACK_WAIT, None
+        while time.time() < deadline and r.key not in ended:
+            free_since = None if results.is_locked(out / r.spec.run_name) else free_since or time.time()
+            if free_since and time.time() - free_since >= 2.0:
+                break
+            time.sleep(0.1)
+
     def fail(r: _Run, error: str) -> None:
         del runs[r.spec.run_name]
         if r.future is not None and not r.future.done():
-            r.future.cancel()
-            _wait_let_go([out / r.spec.run_name], HAND_BACK_WAIT)
+            settle(r)
         with contextlib.suppress(OSError):
             results.write_status(out / r.spec.run_name, "failed", error=error)
         progress.record({"run": r.spec.run_name, "state": "failed", "error": error})
@@ -439,6 +460,8 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
                 if msg.get("event") == "handback":
                     r.handed_back = True
                     continue
+                # a leaving worker's own event can be lost with it: the start also says what it found
+                r.handed_back = r.handed_back or bool(msg.get("after_hand_back"))
                 if r.starts and not r.handed_back:  # the scheduler restarted it after its worker died
                     if not died(r, "the scheduler started it again itself"):
                         continue

@@ -59,3 +59,22 @@ class NeedsRewardFn(RandomPolicy):
 
 
 algos.register("needs-reward-fn", __name__, "NeedsRewardFn")
+
+
+@dataclasses.dataclass
+class PacedSettings(RandomSettings):
+    pause: float = field(0.3, "seconds each learn call sleeps: a run long enough to be killed mid-way")
+
+
+class PacedPolicy(RandomPolicy):
+    """Random actions that take their time: the run resumed after a kill must write the same eval.csv."""
+
+    name = "paced"
+    Settings = PacedSettings
+
+    def learn(self, n_samples: int) -> None:
+        time.sleep(self.settings.pause)
+        super().learn(n_samples)
+
+
+algos.register("paced", __name__, "PacedPolicy")
