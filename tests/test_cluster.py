@@ -280,3 +280,46 @@ def test_scheduler_killed_mid_grid_is_one_line_and_a_new_one_resumes(cluster, se
     assert "resumed from its checkpoint at " in (out / PACED_RUN / "run.log").read_text()
     assert rows((out / PACED_RUN / "eval.csv").read_bytes(), ("wall_time", "variant")) == \
         rows(serial_paced, ("wall_time", "variant"))
+
+
+def test_slurm_job_script_runs_single_threaded_workers_on_our_python(monkeypatch):
+    """Kills nothing (no Slurm needed): the job script SLURMCluster submits for --executor slurm asks
+    for the partition, account, walltime and cores given, starts one single-threaded worker per
+    core on this Python, and sets the BLAS/OpenMP threads and the plugins the driver has.
+
+    Planted bugs that fail it: workers with `cores` threads each (one run's threads fight another's);
+    the worker command on the system's python (no harness there)."""
+    import dask
+    import dask_jobqueue  # noqa: F401 - its configuration's defaults, before ours is set
+
+    from harness import dask_cluster
+
+    opts = dask_cluster.ClusterOptions(slurm_partition="short", slurm_account="rl-lab", slurm_walltime="04:00:00",
+                                       slurm_cores=4)
+    with dask.config.set({"jobqueue.slurm.scheduler-options": {"host": "127.0.0.1"}}):
+        cluster = dask_cluster.slurm_cluster(1, opts)
+    try:
+        script = cluster.job_script()
+    finally:
+        cluster.close()
+    for line in ("#SBATCH -p short", "#SBATCH -A rl-lab", "#SBATCH -t 04:00:00", "#SBATCH --cpus-per-task=4",
+                 "export OMP_NUM_THREADS=1", "export MKL_NUM_THREADS=1", "export OPENBLAS_NUM_THREADS=1",
+                 f"export HARNESS_PLUGINS={os.environ['HARNESS_PLUGINS']!r}"):
+        assert line in script.splitlines(), script
+    worker = next(line for line in script.splitlines() if "dask_worker" in line)
+    assert worker.startswith(f"{sys.executable} -m distributed.cli.dask_worker tcp://127.0.0.1:")
+    assert "--nthreads 1" in worker and "--nworkers 4" in worker, worker
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--executor", "slurm", "--slurm-cores", "0"], "--slurm-cores must be at least 1, got 0"),
+    (["--slurm-partition", "short"], "--slurm-* options need --executor slurm"),
+    (["--executor", "dask", "--max-attempts", "0"], "--max-attempts must be at least 1, got 0"),
+    (["--executor", "dask", "--tls-cert", "c.pem"], "need --executor dask --address tls://HOST:PORT"),
+    (["--executor", "dask", "--address", "tls://127.0.0.1:1", "--tls-ca-file", "/nonexistent", "--tls-cert", "/x"],
+     "--tls-ca-file /nonexistent: not a readable file"),
+])
+def test_cluster_options_that_cannot_work_are_one_line(tmp_path, args, says):
+    r = CliRunner().invoke(main, ["run", "--algos", "random", *TOY, "--out", str(tmp_path / "out"), *args])
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and says in r.output, r.output
+    assert not (tmp_path / "out").exists()
