@@ -235,6 +235,14 @@ def test_grid_over_mutual_tls_and_a_client_without_certificates_is_refused(tmp_p
                                       "--tls-cert", certs["cert"], "--tls-key", certs["key"]])
         assert r.exit_code == 0, r.output
         assert status(tmp_path / "out", "point/random/seed0")["state"] == "finished"
+        import dask
+
+        tls_config = {"distributed.comm.tls.ca-file": certs["ca"], "distributed.comm.tls.client.cert": certs["cert"],
+                      "distributed.comm.tls.client.key": certs["key"], "distributed.comm.require-encryption": True}
+        with dask.config.set(tls_config):  # the certificates from Dask's configuration instead
+            r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "out-config"), "--seed-list", "1"])
+        assert r.exit_code == 0, r.output
+        assert status(tmp_path / "out-config", "point/random/seed1")["state"] == "finished"
         for name, extra, says in [
             ("none", [], "--address tls:// needs certificates: --tls-ca-file, --tls-cert, --tls-key, or Dask's"),
             ("rogue", ["--tls-ca-file", rogue["ca"], "--tls-cert", rogue["cert"], "--tls-key", rogue["key"]],
