@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup test test-fast test-slow demo bench figure1 clean
+.PHONY: setup test test-fast test-slow test-slurm demo bench figure1 clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,10 @@ test-fast: $(STAMP)  ## the quick tests for the edit-run loop (under a minute; `
 
 test-slow: $(STAMP)  ## the long learning checks too
 	$(BIN)/python -m pytest -q
+
+test-slurm: $(STAMP)  ## a single-node Slurm here (root: installs slurm-wlm, munge) and a toy grid on it with a cancelled job
+	$(BIN)/pip install --quiet -e ".[dask]"
+	bash scripts/test_slurm.sh
 
 demo: $(STAMP)  ## the demo grid on both cores (about 6 minutes): results/demo/demo.png and the comparison
 	$(BIN)/harness figure demo --workers 2 --eval-every 2k --eval-episodes 5 --yes

@@ -161,9 +161,10 @@ def _probe(address: str, sec) -> None:
 
 
 def _quiet_dask() -> None:
-    """The driver says what happened in its own lines; Dask's client logs the same as pages."""
+    """The driver says what happened in its own lines; Dask's client (and the scheduler of a cluster
+    started here) log the same as pages."""
     for name in ("distributed.client", "distributed.comm", "distributed.core", "distributed.batched",
-                 "distributed.deploy", "tornado"):
+                 "distributed.deploy", "distributed.scheduler", "tornado"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
