@@ -406,6 +406,12 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
         by_key[r.key] = r
         r.future = client.submit(run_on_worker, r.spec.to_dict(), str(out), options or {}, key=r.key, pure=False)
 
+    def workers() -> set[str]:
+        try:
+            return set(client.scheduler_info(n_workers=-1)["workers"])
+        except Exception:  # noqa: BLE001 - the scheduler is gone: every worker with it
+            return set()
+
     def checkpoint_at(r: _Run) -> int:
         return (results.read_status(out / r.spec.run_name) or {}).get("checkpoint_steps") or 0
 
@@ -463,12 +469,15 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
                     continue
                 # a leaving worker's own event can be lost with it: the start also says what it found
                 r.handed_back = r.handed_back or bool(msg.get("after_hand_back"))
-                if r.starts and not r.handed_back:  # the scheduler restarted it after its worker died
-                    if not died(r, "the scheduler started it again itself"):
-                        continue
-                elif r.starts:
+                if r.starts and r.handed_back:
                     progress.say(f"{r.spec.run_name}: handed back by {r.worker}, which is leaving the cluster; it "
                                  f"resumes on {msg.get('worker')} from its checkpoint at {checkpoint_at(r):,} samples")
+                elif r.starts and r.worker not in workers():  # the scheduler started it again: its worker died
+                    if not died(r, "the scheduler started it again itself"):
+                        continue
+                elif r.starts:  # moved by Dask from a worker that is still there: no death
+                    progress.say(f"{r.spec.run_name}: started again on {msg.get('worker')} by Dask ({r.worker} is still "
+                                 f"there); it resumes from its checkpoint at {checkpoint_at(r):,} samples")
                 r.starts, r.handed_back, r.worker = r.starts + 1, False, msg.get("worker", "?")
             if client.status != "running":
                 lost_since = lost_since or time.time()

@@ -1,4 +1,4 @@
-"""Algorithms that fail on purpose, registered through $HARNESS_PLUGINS for the harness tests."""
+"""Test-only algorithms, registered through $HARNESS_PLUGINS: ones that fail on purpose, one that takes its time."""
 
 from __future__ import annotations
 

@@ -199,7 +199,7 @@ def test_a_late_worker_gets_work_and_a_retired_one_hands_its_run_back(cluster, t
         cluster.start_workers(1)
         late = set(cluster.wait_for_workers(len(before) + 1)) - before
         retire = next(run for run in names if status(out, run).get("state") == "running")
-        retired_pid = status(out, retire)["pid"]
+        retired_pid = kill_when_past_checkpoint(out, retire, 500, sig=0)
         with cluster.client() as client:
             address = next(a for a, pid in client.run(os.getpid).items() if pid == retired_pid)
             client.retire_workers([address])
