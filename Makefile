@@ -26,7 +26,7 @@ test-slow: $(STAMP)  ## the long learning checks too
 	$(BIN)/python -m pytest -q
 
 test-slurm: $(STAMP)  ## a single-node Slurm here (root: installs slurm-wlm, munge) and a toy grid on it with a cancelled job
-	$(BIN)/pip install --quiet -e ".[dask]"
+	$(BIN)/python -c "import dask_jobqueue" 2>/dev/null || $(BIN)/pip install --quiet -e ".[dask]"
 	bash scripts/test_slurm.sh
 
 demo: $(STAMP)  ## the demo grid on both cores (about 6 minutes): results/demo/demo.png and the comparison

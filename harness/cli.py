@@ -279,8 +279,8 @@ def _check_grid_options(workers, threads, device, eval_episodes, backend, addres
             import distributed  # noqa: F401
         except ImportError:
             fail(f"--executor {backend} needs the optional Dask extra: pip install -e '.[dask]'")
-    if dask_cluster.check_options(backend, address, dask_cluster.ClusterOptions(**cluster)):
-        fail(dask_cluster.check_options(backend, address, dask_cluster.ClusterOptions(**cluster)))
+    if problem := dask_cluster.check_options(backend, address, dask_cluster.ClusterOptions(**cluster)):
+        fail(problem)
     if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
         fail(f"--device {device!r} is not valid; accepted: cpu, cuda, cuda:N")
     if device.startswith("cuda"):

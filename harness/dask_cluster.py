@@ -324,7 +324,7 @@ def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) 
     before = (results.read_status(run_dir) or {})
     handed_back = before.get("state") == "interrupted" and str(before.get("error")).startswith(HandedBack.__name__)
     worker.log_event(TOPIC, {"key": key, "event": "start", "pid": os.getpid(), "worker": worker.address,
-                             "after_hand_back": handed_back})
+                             "after_hand_back": handed_back, "checkpoint": before.get("checkpoint_steps") or 0})
     thread, guard, stop, done = threading.get_ident(), threading.Lock(), threading.Event(), [False]
 
     def watch() -> None:
@@ -434,7 +434,7 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
             results.write_status(out / r.spec.run_name, "failed", error=error)
         progress.record({"run": r.spec.run_name, "state": "failed", "error": error})
 
-    def died(r: _Run, how: str) -> bool:
+    def died(r: _Run, how: str, resumes_at: int | None = None) -> bool:
         """A start of `r` was lost with its worker; whether it has attempts left."""
         r.deaths += 1
         name = r.spec.run_name
@@ -443,7 +443,7 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
                     f"a segfault or out of memory; --max-attempts {attempts} spent; rerun the same command to try again")
             return False
         progress.say(f"{name}: its worker {r.worker} died ({how}); starting it again, attempt {r.deaths + 1} of "
-                     f"{attempts}, from its checkpoint at {checkpoint_at(r):,} samples")
+                     f"{attempts}, from its checkpoint at {checkpoint_at(r) if resumes_at is None else resumes_at:,} samples")
         return True
 
     for r in runs.values():
@@ -471,13 +471,13 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
                 r.handed_back = r.handed_back or bool(msg.get("after_hand_back"))
                 if r.starts and r.handed_back:
                     progress.say(f"{r.spec.run_name}: handed back by {r.worker}, which is leaving the cluster; it "
-                                 f"resumes on {msg.get('worker')} from its checkpoint at {checkpoint_at(r):,} samples")
+                                 f"resumes on {msg.get('worker')} from its checkpoint at {msg.get('checkpoint', 0):,} samples")
                 elif r.starts and r.worker not in workers():  # the scheduler started it again: its worker died
-                    if not died(r, "the scheduler started it again itself"):
+                    if not died(r, "the scheduler started it again itself", msg.get("checkpoint", 0)):
                         continue
                 elif r.starts:  # moved by Dask from a worker that is still there: no death
                     progress.say(f"{r.spec.run_name}: started again on {msg.get('worker')} by Dask ({r.worker} is still "
-                                 f"there); it resumes from its checkpoint at {checkpoint_at(r):,} samples")
+                                 f"there); it resumes from its checkpoint at {msg.get('checkpoint', 0):,} samples")
                 r.starts, r.handed_back, r.worker = r.starts + 1, False, msg.get("worker", "?")
             if client.status != "running":
                 lost_since = lost_since or time.time()

@@ -23,7 +23,8 @@ pytest.importorskip("distributed")
 
 from cluster_fixtures import make_certificates, start_cluster  # noqa: E402
 
-pytestmark = pytest.mark.heavy
+# `heavy` (make test-fast skips them): the tests with a cluster of processes; the option checks and the job script are fast.
+heavy = pytest.mark.heavy
 
 TOY = ["--envs", "point", "--eval-episodes", "2"]
 # random and TRPO on the toy task: seconds a run; the grid the cluster's eval.csv must equal the serial one's
@@ -82,8 +83,11 @@ def kill_when_past_checkpoint(out: Path, run: str, samples: int, sig: int = sign
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """Two single-threaded workers whose working directory is not the driver's."""
-    c = start_cluster(tmp_path_factory.mktemp("cluster") / "worker-cwd")
+    """Two single-threaded workers whose working directory is not the driver's, and a scheduler with
+    a configuration of its own the driver cannot change: it restarts a task after one worker death
+    itself, and answers the second with KilledWorker (allowed-failures 1; Dask's default is 3)."""
+    c = start_cluster(tmp_path_factory.mktemp("cluster") / "worker-cwd",
+                      env={"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"})
     yield c
     c.stop()
 
@@ -98,6 +102,7 @@ def serial_paced(tmp_path_factory) -> bytes:
     return (driver / "out/point/paced@pause=0.0/seed0/eval.csv").read_bytes()
 
 
+@heavy
 def test_cluster_grid_writes_what_the_serial_grid_writes(cluster, tmp_path):
     """Every run's eval.csv on a cluster of processes over TCP equals the serial executor's, and lands
     in the driver's relative --out although the workers' working directory is another.
@@ -115,17 +120,19 @@ def test_cluster_grid_writes_what_the_serial_grid_writes(cluster, tmp_path):
     assert {status(tmp_path / "dask/out", run)["pid"] for run in dask} <= cluster.worker_pids  # the workers ran them
 
 
+@heavy
 def test_preempted_run_resumes_and_a_run_that_kills_its_workers_fails(cluster, serial_paced, tmp_path):
     """Kills: the worker process of a paced run (kill -9, between two checkpoints), and, in the same
     grid, every worker a `failing` run (os._exit) is given. The paced run starts again by itself (the
     terminal says so), resumes from its checkpoint, and its eval.csv equals an uninterrupted run's, no
-    row lost or repeated; the failing run is failed after --max-attempts starts, with its reason.
+    row lost or repeated; the failing run is failed after --max-attempts (3) starts, with its reason,
+    counted alike whether the scheduler restarted it itself or gave up on it (KilledWorker, resubmitted).
 
     Planted bugs that fail it: a worker death failing the run at once; a restart that starts over (its
     rows come twice, no "resumed" in run.log); attempts not counted on a scheduler that restarts the
     task itself (the failing run kills workers until Dask's allowed-failures, then is resubmitted
     forever); --out passed as given to workers in another directory."""
-    driver = start_harness(*PACED, "--algos", "paced,failing", "--set", "failing.failure=exit", "--max-attempts", "2",
+    driver = start_harness(*PACED, "--algos", "paced,failing", "--set", "failing.failure=exit",
                            "--out", "out", "--executor", "dask", "--address", cluster.address, cwd=tmp_path)
     try:
         killed = kill_when_past_checkpoint(tmp_path / "out", PACED_RUN, 500)
@@ -135,7 +142,12 @@ def test_preempted_run_resumes_and_a_run_that_kills_its_workers_fails(cluster, s
     print(output)
     assert driver.returncode == 1, output  # the failing run failed
     paced = [line for line in output.splitlines() if line.startswith(PACED_RUN + ": its worker")]
-    assert len(paced) == 1 and "died" in paced[0] and "attempt 2 of 2, from its checkpoint at " in paced[0], output
+    assert len(paced) == 1 and "died" in paced[0] and "attempt 2 of 3, from its checkpoint at " in paced[0], output
+    # the failing run's deaths, each said: the scheduler restarts its task once, then gives up (KilledWorker) and
+    # the harness submits it again under a new key; which death comes by which way depends on timing
+    failing = [line for line in output.splitlines() if line.startswith("point/failing@failure=exit/seed0: its worker")]
+    assert len(failing) == 2 and "attempt 2 of 3" in failing[0] and "attempt 3 of 3" in failing[1], output
+    assert "(Dask reported its worker killed" in output
     assert f"finished {PACED_RUN}" in output
     log = (tmp_path / "out" / PACED_RUN / "run.log").read_text()
     assert "resumed from its checkpoint at " in log
@@ -144,11 +156,12 @@ def test_preempted_run_resumes_and_a_run_that_kills_its_workers_fails(cluster, s
     assert resumed == rows(serial_paced, drop=("wall_time", "variant"))
     assert [r["steps"] for r in resumed] == PACED_STEPS
     failing = status(tmp_path / "out", "point/failing@failure=exit/seed0")
-    assert failing["state"] == "failed" and "its worker died under it 2 time(s)" in failing["error"], failing
-    assert "--max-attempts 2 spent" in failing["error"]
+    assert failing["state"] == "failed" and "its worker died under it 3 time(s)" in failing["error"], failing
+    assert "--max-attempts 3 spent" in failing["error"]
     assert len(cluster.wait_for_workers(2)) >= 2  # the nannies restarted the killed workers
 
 
+@heavy
 def test_a_killed_driver_leaves_no_run_marked_running(cluster, serial_paced, tmp_path):
     """Kills the driver with kill -9, then its rerun with SIGTERM, each while the run is between
     checkpoints on a worker: each time the worker lets go of the run within seconds and `harness
@@ -180,6 +193,7 @@ def test_a_killed_driver_leaves_no_run_marked_running(cluster, serial_paced, tmp
         rows(serial_paced, ("wall_time", "variant"))
 
 
+@heavy
 def test_a_late_worker_gets_work_and_a_retired_one_hands_its_run_back(cluster, tmp_path):
     """Kills nothing; a worker joins mid-grid and another is retired (client.retire_workers) while
     running a run: the late worker runs one of the grid's runs, and the retired worker's run is
@@ -219,6 +233,7 @@ def test_a_late_worker_gets_work_and_a_retired_one_hands_its_run_back(cluster, t
         assert [r["steps"] for r in rows((out / run / "eval.csv").read_bytes())] == PACED_STEPS
 
 
+@heavy
 def test_grid_over_mutual_tls_and_a_client_without_certificates_is_refused(tmp_path):
     """Kills nothing: a scheduler and worker that require encryption and client certificates (made
     here with openssl). The grid runs over tls://; a client without certificates, and one with a
@@ -255,6 +270,7 @@ def test_grid_over_mutual_tls_and_a_client_without_certificates_is_refused(tmp_p
             assert not (tmp_path / f"out-{name}").exists()
 
 
+@heavy
 def test_scheduler_killed_mid_grid_is_one_line_and_a_new_one_resumes(cluster, serial_paced, tmp_path):
     """Kills the scheduler (kill -9) mid-grid: the driver says so in one line and exits 1 within
     seconds, leaving no run marked running; the same command against a new scheduler on the same
