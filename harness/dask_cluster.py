@@ -315,7 +315,8 @@ def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) 
 
     worker = get_worker()
     key = worker.get_current_task()
-    run_dir = Path(out) / RunSpec.from_dict(spec_dict).run_name
+    name = RunSpec.from_dict(spec_dict).run_name
+    run_dir = Path(out) / name
     # A start after a worker left: that worker's thread interrupts its run within a second or two.
     deadline = time.time() + LOCK_WAIT
     while results.is_locked(run_dir) and time.time() < deadline:
@@ -353,7 +354,7 @@ def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) 
             with guard:
                 done[0] = True
     except HandedBack:
-        summary = {"run": run_dir.name, "state": "interrupted", "error": _reasons.get(thread, "handed back")}
+        summary = {"run": name, "state": "interrupted", "error": _reasons.get(thread, "handed back")}
     finally:
         stop.set()
         _reasons.pop(thread, None)
