@@ -130,8 +130,7 @@ def test_preempted_run_resumes_and_a_run_that_kills_its_workers_fails(cluster, s
 
     Planted bugs that fail it: a worker death failing the run at once; a restart that starts over (its
     rows come twice, no "resumed" in run.log); attempts not counted on a scheduler that restarts the
-    task itself (the failing run kills workers until Dask's allowed-failures, then is resubmitted
-    forever); --out passed as given to workers in another directory."""
+    task itself (the failing run is started more than three times)."""
     driver = start_harness(*PACED, "--algos", "paced,failing", "--set", "failing.failure=exit",
                            "--out", "out", "--executor", "dask", "--address", cluster.address, cwd=tmp_path)
     try:
