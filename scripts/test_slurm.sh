@@ -95,6 +95,9 @@ wait "$DRIVER" && rc=0 || rc=$?
 cat "$WORK/harness.out"
 grep -h "resumed from its checkpoint" "$WORK"/out/point/*/seed*/run.log || true
 "$PY" -m harness.cli status "$WORK/out"
+echo "jobs, from slurmctld's log:"
+grep -E "sched: Allocate JobId|REQUEST_KILL_JOB|_job_complete: JobId=[0-9]+ (done|WTERMSIG)" "$WORK/log/slurmctld.log" \
+    | sed -E 's/^\[[^]]*\] //' || true
 [ "$rc" -eq 0 ] || { echo "FAIL: harness exited $rc"; exit 1; }
 grep -q "resumed from its checkpoint" "$WORK"/out/point/*/seed*/run.log || { echo "FAIL: no run resumed"; exit 1; }
 grep -q "died" "$WORK/harness.out" || { echo "FAIL: the terminal did not say a worker died"; exit 1; }
