@@ -10,7 +10,7 @@ EXTRAS := test,bench,dask,tensorboard
 # make setup TORCH_INDEX=https://download.pytorch.org/whl/cpu
 TORCH_INDEX ?=
 
-.PHONY: setup test test-fast test-slow demo bench figure1 lock clean
+.PHONY: setup test test-fast test-slow test-slurm demo bench figure1 lock clean
 
 $(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,10 @@ test-fast: $(STAMP)  ## the quick tests for the edit-run loop (under a minute; `
 
 test-slow: $(STAMP)  ## the long learning checks too
 	$(BIN)/python -m pytest -q
+
+test-slurm: $(STAMP)  ## a single-node Slurm here (root: installs slurm-wlm, munge) and a toy grid on it with a cancelled job
+	$(BIN)/python -c "import dask_jobqueue" 2>/dev/null || $(BIN)/pip install --quiet -e ".[dask]"
+	bash scripts/test_slurm.sh
 
 demo: $(STAMP)  ## the demo grid on both cores (about 6 minutes): results/demo/demo.png and the comparison
 	$(BIN)/harness figure demo --yes

@@ -132,12 +132,30 @@ def grid_options(f):
                      help="Torch threads per worker (other than 1: part of the result hash, since the returns change)."),
         click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present."),
         click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode)."),
-        click.option("--executor", "backend", type=click.Choice(["process", "serial", "dask"]), default="process",
+        click.option("--executor", "backend", type=click.Choice(["process", "serial", "dask", "slurm"]), default="process",
                      show_default=True, help="process: spawned process pool; serial: in this process (debugging); "
-                     "dask: a Dask cluster (local on 127.0.0.1, or --address)."),
-        click.option("--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT."),
+                     "dask: a Dask cluster (local on 127.0.0.1, or --address); slurm: Dask workers in Slurm jobs."),
+        click.option("--address", default=None,
+                     help="With --executor dask: an existing scheduler, tcp://HOST:PORT or tls://HOST:PORT."),
         click.option("--dashboard", default=None, metavar="HOST:PORT",
                      help="With --executor dask (local cluster): serve Dask's dashboard there; default: none."),
+        click.option("--max-attempts", "attempts", type=int, default=3, show_default=True,
+                     help="Dask/Slurm: starts a run gets when its worker dies under it (preemption, kill, segfault, "
+                          "out of memory); each resumes from its checkpoint; then the run is failed."),
+        click.option("--tls-ca-file", default=None, metavar="PEM",
+                     help="With --address tls://: the CA certificate (else Dask's distributed.comm.tls.ca-file)."),
+        click.option("--tls-cert", default=None, metavar="PEM",
+                     help="With --address tls://: this client's certificate (else distributed.comm.tls.client.cert)."),
+        click.option("--tls-key", default=None, metavar="PEM",
+                     help="With --address tls://: its private key (else distributed.comm.tls.client.key)."),
+        click.option("--slurm-partition", default=None, help="--executor slurm: partition (else jobqueue.slurm.queue)."),
+        click.option("--slurm-account", default=None, help="--executor slurm: account (else jobqueue.slurm.account)."),
+        click.option("--slurm-walltime", default=None, metavar="HH:MM:SS",
+                     help="--executor slurm: each job's time limit (else jobqueue.slurm.walltime)."),
+        click.option("--slurm-cores", type=int, default=None,
+                     help="--executor slurm: cores per job, one single-threaded worker each (else jobqueue.slurm.cores)."),
+        click.option("--slurm-jobs", type=int, default=None,
+                     help="--executor slurm: at most this many jobs at once (default: as many as the runs fill)."),
         click.option("--dry-run", is_flag=True, help="Print the plan and its cost; run and write nothing."),
         click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour."),
         click.option("--preset", default=None, metavar="NAME",
@@ -181,10 +199,11 @@ def _given(name: str, value):
 
 def _execution(opts: dict, force: bool = False):
     """The executor's options, checked (one line, exit 2)."""
-    from harness import executor
+    from harness import dask_cluster, executor
 
     how = executor.Execution(opts["workers"], opts["backend"], opts["address"], opts["dashboard"], opts["tensorboard"],
-                             opts["keep_checkpoint"], parse_duration(opts["stall_timeout"], "--stall-timeout"), force)
+                             opts["keep_checkpoint"], parse_duration(opts["stall_timeout"], "--stall-timeout"), force,
+                             dask_cluster.ClusterOptions(**{k: opts[k] for k in _CLUSTER}))
     if how.problem():
         fail(how.problem())
     return how
@@ -224,7 +243,7 @@ def _confirm_cost(grid: "plan.Plan", how, yes: bool, dry_run: bool, what: str = 
 def _execute(plans: list, how) -> list[str]:
     """Execute each plan (one output directory each); the failed runs' names. SIGTERM (kill, a
     scheduler's stop) is handled as Ctrl-C: runs marked interrupted, workers stopped."""
-    from harness import executor
+    from harness import dask_cluster, executor
 
     signal.signal(signal.SIGTERM, _terminate)
     failed, busy = [], []
@@ -241,6 +260,10 @@ def _execute(plans: list, how) -> list[str]:
         sys.exit(143 if terminated else 130)
     except (executor.DaskUnavailable, executor.UnsafeRunDir, executor.Conflict) as e:
         fail(str(e))
+    except dask_cluster.SchedulerLost as e:
+        click.echo(f"harness: error: {e}; the runs in flight were interrupted; rerun the same command "
+                   "against a running scheduler to resume them", err=True)
+        sys.exit(1)
     except OSError as e:
         _stop_on_disk_full(e)
     if busy:
@@ -280,6 +303,10 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
         click.echo(f"{len(failed)} run(s) failed: " + ", ".join(failed), err=True)
         click.echo("see each run's status.json and run.log; rerun the same command to retry them", err=True)
         sys.exit(1)
+
+
+_CLUSTER = ("attempts", "tls_ca_file", "tls_cert", "tls_key", "slurm_partition", "slurm_account", "slurm_walltime",
+            "slurm_cores", "slurm_jobs")
 
 
 def _terminate(signum, frame) -> None:

@@ -20,21 +20,20 @@ import contextlib
 import dataclasses
 import multiprocessing
 import os
-import re
 import signal
-import socket
 import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
 
-from harness import results
+from harness import dask_cluster, results
+from harness.dask_cluster import DaskUnavailable, check_address  # noqa: F401 - the CLI's names for them
 from harness.identity import RunSpec
 from harness.plan import Plan, spec_seconds
 from harness.progress import Progress
 from harness.runner import disk_full
-from harness.threads import configure_process, thread_variables
+from harness.threads import configure_process
 
 
 class Terminated(KeyboardInterrupt):
@@ -43,10 +42,6 @@ class Terminated(KeyboardInterrupt):
 
 class DiskFull(OSError):
     """A run failed with ENOSPC: the driver stops the grid instead of failing run after run."""
-
-
-class DaskUnavailable(ValueError):
-    """The Dask scheduler named by --address cannot be reached (CLI: one line, exit 2)."""
 
 
 def _die_with_parent(parent: int) -> None:
@@ -112,26 +107,23 @@ def run_serial(specs: list[RunSpec], out: Path, progress: Progress, options: dic
 
 
 def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progress: Progress,
-             make_executor: Callable[[], cf.Executor] | None = None, options: dict[str, Any] | None = None,
-             stall_timeout: float | None = None) -> None:
-    """Run the specs on a spawned process pool of `workers` (or on the executor `make_executor`
-    gives, a Dask cluster's), round after round: a round ends when its runs are done or a worker
-    died hard, which breaks a process pool; the runs it lost are resubmitted on a fresh pool."""
-    _PoolRun(out, workers, threads, progress, make_executor, options or {},
+             options: dict[str, Any] | None = None, stall_timeout: float | None = None) -> None:
+    """Run the specs on a spawned process pool of `workers`, round after round: a round ends when
+    its runs are done or a worker died hard, which breaks the pool; the runs it lost are
+    resubmitted on a fresh pool (a Dask cluster's runs go through `harness.dask_cluster.run`)."""
+    _PoolRun(out, workers, threads, progress, options or {},
              STALL_TIMEOUT if stall_timeout is None else stall_timeout).run(list(specs))
 
 
 class _PoolRun:
     def __init__(self, out: Path, workers: int, threads: int, progress: Progress,
-                 make_executor: Callable[[], cf.Executor] | None, options: dict[str, Any], timeout: float) -> None:
+                 options: dict[str, Any], timeout: float) -> None:
         self.out, self.workers, self.threads, self.progress = out, workers, threads, progress
-        self.make_executor, self.options, self.timeout = make_executor, options, timeout
+        self.options, self.timeout = options, timeout
         self.crashes: dict[str, int] = {}
         self.stalled: set[str] = set()
 
     def new_pool(self) -> cf.Executor:
-        if self.make_executor:
-            return self.make_executor()
         return cf.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
                                       initializer=_worker_init, initargs=(self.threads, os.getpid()))
 
@@ -163,8 +155,7 @@ class _PoolRun:
         except (KeyboardInterrupt, DiskFull) as e:
             self.interrupted(futures, e)
             raise
-        if not self.make_executor:
-            pool.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=True, cancel_futures=True)
         return self.after_crash(lost)
 
     def watch(self, futures: dict, lost: list[RunSpec]) -> None:
@@ -174,7 +165,7 @@ class _PoolRun:
         while not_done:
             done, not_done = cf.wait(not_done, timeout=1.0, return_when=cf.FIRST_COMPLETED)
             for f in done:
-                spec = futures.pop(f)  # dropped at once: Dask recomputes results still referenced
+                spec = futures.pop(f)
                 if spec.run_name not in self.stalled:  # a stalled run was reported when it stalled
                     self.collect(f, spec, lost)
             in_flight = [futures[f] for f in not_done if f in futures]
@@ -201,18 +192,13 @@ class _PoolRun:
             raise DiskFull(summary["error"])
 
     def stop_stalled(self, in_flight: list[RunSpec], futures: dict, not_done: set) -> None:
-        cluster = self.make_executor is not None
-        for spec in self.stalled_runs(in_flight, cluster):
+        for spec in self.stalled_runs(in_flight):
             self.stalled.add(spec.run_name)
-            self.stopped_by_us = self.stopped_by_us or not cluster
+            self.stopped_by_us = True
             for f in [f for f, s in futures.items() if s is spec]:
-                f.cancel()  # on Dask the worker is the cluster's: it is left to it
-                if cluster:
-                    not_done.discard(f)
-                    futures.pop(f)
-            error = (f"stalled: no progress for {self.timeout:.0f}s (--stall-timeout); "
-                     + ("left to the Dask cluster" if cluster else "its worker was stopped")
-                     + "; rerun the same command to resume it from its checkpoint")
+                f.cancel()
+            error = (f"stalled: no progress for {self.timeout:.0f}s (--stall-timeout); its worker was stopped; "
+                     "rerun the same command to resume it from its checkpoint")
             with contextlib.suppress(OSError):
                 results.write_status(self.out / spec.run_name, results.State.STALLED, error=error)
             self.progress.record({"run": spec.run_name, "state": results.State.STALLED, "error": error})
@@ -220,7 +206,7 @@ class _PoolRun:
     def began_here(self, spec: RunSpec, status: dict[str, Any]) -> bool:
         return status.get("started") != self.started_before.get(spec.run_name)
 
-    def stalled_runs(self, in_flight: list[RunSpec], cluster: bool) -> list[RunSpec]:
+    def stalled_runs(self, in_flight: list[RunSpec]) -> list[RunSpec]:
         """The runs in flight that have made no progress for `timeout` seconds of this process's
         monotonic clock; on the process pool their workers are killed (SIGKILL also ends a stopped
         one), which breaks the pool: the other runs in flight are resubmitted (they resume from
@@ -241,12 +227,11 @@ class _PoolRun:
             if now - seen[1] < self.timeout:
                 continue
             pid = status.get("pid")
-            if not cluster:
-                if pid not in processes:
-                    continue  # not one of our workers: never signalled
-                with contextlib.suppress(OSError):
-                    os.kill(pid, signal.SIGKILL)
-                    processes[pid].join(5)
+            if pid not in processes:
+                continue  # not one of our workers: never signalled
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+                processes[pid].join(5)
             found.append(spec)
         return found
 
@@ -254,11 +239,7 @@ class _PoolRun:
         """Ctrl-C, SIGTERM or a full disk: stop the workers, mark their runs interrupted."""
         # Before stopping: once its workers are gone the pool marks every future done (broken).
         in_flight = [spec for f, spec in futures.items() if not f.done()]
-        if self.make_executor:  # a cluster's executor: cancel our futures, its owner closes it
-            for f in futures:
-                f.cancel()
-        else:
-            _stop(self.pool)
+        _stop(self.pool)
         why = ("stopped: the disk is full" if isinstance(e, DiskFull)
                else f"interrupted ({'SIGTERM' if isinstance(e, Terminated) else 'Ctrl-C'})")
         for spec in in_flight:
@@ -302,71 +283,6 @@ def _stop(pool: cf.Executor) -> None:
             proc.join(1)
 
 
-ADDRESS = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
-
-
-def check_address(address: str) -> str | None:
-    """Why `address` is not a scheduler address, or None."""
-    m = ADDRESS.fullmatch(address)
-    if not m or not 0 < int(m.group(3)) < 65536:
-        return f"--address {address!r} is not a Dask scheduler address; accepted: tcp://HOST:PORT or tls://HOST:PORT"
-    return None
-
-
-def _client(address: str):
-    from distributed import Client
-
-    m = ADDRESS.fullmatch(address)
-    host, port = m.group(2).strip("[]"), int(m.group(3))
-    # A plain connect first: Dask retries a refused connection for 30 s and then prints pages.
-    try:
-        socket.create_connection((host, port), timeout=5).close()
-    except OSError as e:
-        raise DaskUnavailable(f"cannot reach the Dask scheduler at {address}: {e.strerror or e}") from None
-    try:
-        return Client(address, timeout=15)
-    except (OSError, TimeoutError) as e:
-        raise DaskUnavailable(f"cannot connect to the Dask scheduler at {address}: {str(e).splitlines()[0]}") from None
-
-
-def dask_executor(workers: int, threads: int, address: str | None,
-                  dashboard: str | None = None) -> tuple[cf.Executor, Callable[[], None]]:
-    """A concurrent.futures executor on a Dask cluster: an existing scheduler at `address`, or a
-    local cluster of `workers` single-threaded worker processes bound to 127.0.0.1, with Dask's
-    dashboard only when `dashboard` (HOST:PORT) asks for one."""
-    import dask
-    from distributed import Client, LocalCluster
-
-    # A run whose worker dies (segfault, os._exit, OOM) is failed at once and its rerun resumes
-    # from the checkpoint, rather than killing three more workers first (Dask's default).
-    dask.config.set({"distributed.scheduler.allowed-failures": 0})
-    if address:
-        client = _client(address)
-        close = client.close
-    else:
-        env = thread_variables(threads)
-        if dashboard:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=dashboard, env=env)
-        else:
-            # Dask's scheduler starts an HTTP server (on 8787) even without a dashboard: give it no
-            # routes and a throw-away loopback port, then close it, so that nothing listens for HTTP.
-            with dask.config.set({"distributed.scheduler.http.routes": []}):
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, env=env,
-                                       scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
-            http = getattr(cluster.scheduler, "http_server", None)
-            if http is not None:
-                http.stop()
-        client = Client(cluster)
-
-        def close() -> None:
-            client.close()
-            cluster.close()
-    # pure=False: Dask merges identical calls by default; every run must execute.
-    return client.get_executor(pure=False), close
-
-
 @dataclasses.dataclass(frozen=True)
 class Execution:
     """How a plan is executed: the options of `harness run`, `harness figure` and `api.run` that
@@ -383,6 +299,7 @@ class Execution:
     keep_checkpoint: bool = False
     stall_timeout: float | None = None
     force: bool = False
+    cluster: dask_cluster.ClusterOptions | None = None  # attempts, TLS, Slurm (dask and slurm executors)
 
     def problem(self) -> str | None:
         """What is wrong with these options (one line), or None."""
@@ -397,21 +314,21 @@ class Execution:
 
             if missing():
                 return missing()
-        if self.address and self.backend != "dask":
+        if self.address and self.backend not in dask_cluster.BACKENDS:
             return "--address needs --executor dask"
         if self.dashboard and (self.backend != "dask" or self.address):
             return "--dashboard needs --executor dask without --address (a scheduler you start serves its own)"
         if self.address and check_address(self.address):
             return check_address(self.address)
-        if self.backend == "dask":
+        if self.backend in dask_cluster.BACKENDS:
             try:
                 import distributed  # noqa: F401
             except ImportError:
-                return "--executor dask needs the optional Dask extra: pip install -e '.[dask]'"
-        return None
+                return f"--executor {self.backend} needs the optional Dask extra: pip install -e '.[dask]'"
+        return dask_cluster.check_options(self.backend, self.address, self.cluster or dask_cluster.ClusterOptions())
 
 
-BACKENDS = ("process", "serial", "dask")
+BACKENDS = ("process", "serial", *dask_cluster.BACKENDS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -457,8 +374,9 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
     threads = max((e.spec.threads for e in todo), default=1)
     # Connect to Dask before anything is renamed or written: a wrong --address changes nothing.
     # A local cluster starts no more worker processes than there are runs to run.
-    pool, close = dask_executor(min(how.workers, len(todo)), threads, how.address, how.dashboard) \
-        if how.backend == "dask" and todo else (None, lambda: None)
+    cluster = dask_cluster.connect(how.backend, min(how.workers, len(todo)), threads, how.address, how.dashboard,
+                                   how.cluster, len(todo)) if how.backend in dask_cluster.BACKENDS and todo else None
+    close = cluster.close if cluster else lambda: None
     options = {"tensorboard": how.tensorboard, "keep_checkpoint": how.keep_checkpoint}
     progress = None
     try:
@@ -473,9 +391,10 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
         if specs:
             if how.backend == "serial":
                 run_serial(specs, out, progress, options)
+            elif cluster:
+                dask_cluster.run(cluster, specs, out, progress, options, how.stall_timeout)
             else:
-                run_pool(specs, out, how.workers, threads, progress, options=options, stall_timeout=how.stall_timeout,
-                         make_executor=(lambda: pool) if how.backend == "dask" else None)
+                run_pool(specs, out, how.workers, threads, progress, options=options, stall_timeout=how.stall_timeout)
             progress.tick(0, force=True)
     finally:
         if progress is not None:

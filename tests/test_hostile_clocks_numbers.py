@@ -5,6 +5,8 @@ parsed exactly (each hostile input its own test)."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import types
 
 import pytest
@@ -27,44 +29,55 @@ class _Clock:
         return self.wall
 
 
-def _watch(tmp_path, monkeypatch, timeout=100.0):
+@pytest.fixture
+def worker():
+    """A process standing for the pool's worker: a stalled run's worker is killed by its pid."""
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    yield proc
+    proc.kill()
+    proc.wait()
+
+
+def _watch(tmp_path, monkeypatch, worker, timeout=100.0):
     clock = _Clock()
     monkeypatch.setattr(executor, "time", clock)
     spec = RunSpec("random", "point", 0, 1000, (), 500, 2)
-    run = executor._PoolRun(tmp_path, 1, 1, None, lambda: None, {}, timeout)
+    run = executor._PoolRun(tmp_path, 1, 1, None, {}, timeout)
     run.started_before, run.moved = {spec.run_name: None}, {}
-    run.pool = types.SimpleNamespace(_processes={})
+    run.pool = types.SimpleNamespace(_processes={worker.pid: types.SimpleNamespace(join=worker.wait)})
     (tmp_path / spec.run_name).mkdir(parents=True)
     return clock, spec, run
 
 
-def _status(tmp_path, spec, updated):
+def _status(tmp_path, spec, updated, pid):
     (tmp_path / spec.run_name / "status.json").write_text(json.dumps(
-        {"state": "running", "started": 1.0, "updated": updated, "hash": spec.result_hash()}))
+        {"state": "running", "started": 1.0, "updated": updated, "hash": spec.result_hash(), "pid": pid}))
 
 
-def test_a_wall_clock_jump_forward_does_not_stall_a_healthy_run(tmp_path, monkeypatch):
+def test_a_wall_clock_jump_forward_does_not_stall_a_healthy_run(tmp_path, monkeypatch, worker):
     """Planted bug that fails it: the stall timed as the driver's wall time less the run's last
     update (a clock set forward by a day makes every run look stalled)."""
-    clock, spec, run = _watch(tmp_path, monkeypatch)
+    clock, spec, run = _watch(tmp_path, monkeypatch, worker)
     for i in range(6):
         clock.wall += 86_400 if i == 2 else 50  # the driver's wall clock jumps forward a day
         clock.mono += 50
-        _status(tmp_path, spec, updated=1.8e9 + 50 * i)  # the run keeps moving
-        assert run.stalled_runs([spec], cluster=True) == []
+        _status(tmp_path, spec, updated=1.8e9 + 50 * i, pid=worker.pid)  # the run keeps moving
+        assert run.stalled_runs([spec]) == []
+    assert worker.poll() is None  # its worker left alone
 
 
-def test_a_wall_clock_jump_backward_does_not_hide_a_hung_run(tmp_path, monkeypatch):
+def test_a_wall_clock_jump_backward_does_not_hide_a_hung_run(tmp_path, monkeypatch, worker):
     """Planted bug that fails it: the same wall-clock difference, which goes negative when the
     clock is set back (the hung run's last update then lies in the future)."""
-    clock, spec, run = _watch(tmp_path, monkeypatch)
-    _status(tmp_path, spec, updated=1.8e9)
+    clock, spec, run = _watch(tmp_path, monkeypatch, worker)
+    _status(tmp_path, spec, updated=1.8e9, pid=worker.pid)
     clock.wall -= 86_400  # set back a day: the last update is "tomorrow"
     found = []
-    for _ in range(5):
+    for _ in range(4):
         clock.mono += 40
-        found.append(run.stalled_runs([spec], cluster=True))
-    assert found == [[], [], [], [spec], [spec]]  # 120 s after it was first seen still: stalled
+        found.append(run.stalled_runs([spec]))
+    assert found == [[], [], [], [spec]]  # 120 s after it was first seen still: stalled
+    assert worker.wait(10) == -9  # and its worker stopped
 
 
 @pytest.mark.parametrize("text, value", [("123456789012345", 123456789012345), ("9007199254740993", None),

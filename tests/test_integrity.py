@@ -22,7 +22,7 @@ from click.testing import CliRunner
 import algos
 from algos import conformance
 from algos.random_policy import RandomPolicy
-from harness import executor, plugins, results, runner, tasks
+from harness import dask_cluster, executor, plugins, results, runner, tasks
 from harness.cli import main
 from harness.grid import build_grid
 from harness.identity import RunSpec
@@ -326,7 +326,7 @@ def test_the_local_dask_cluster_starts_no_more_workers_than_runs(tmp_path, monke
         asked.append(workers)
         raise executor.DaskUnavailable("stop here")
 
-    monkeypatch.setattr(executor, "dask_executor", fake)
+    monkeypatch.setattr(dask_cluster, "local_cluster", fake)
     with pytest.raises(executor.DaskUnavailable):
         executor.run_grid([_spec()], tmp_path, workers=8, backend="dask", echo=_quiet)
     assert asked == [1]
