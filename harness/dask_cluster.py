@@ -318,8 +318,8 @@ def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) 
     name = RunSpec.from_dict(spec_dict).run_name
     run_dir = Path(out) / name
     # A start after a worker left: that worker's thread interrupts its run within a second or two.
-    deadline = time.time() + LOCK_WAIT
-    while results.is_locked(run_dir) and time.time() < deadline:
+    deadline = time.monotonic() + LOCK_WAIT
+    while results.is_locked(run_dir) and time.monotonic() < deadline:
         time.sleep(0.25)
     # what the last start left: "interrupted" by a hand-back, or still "running" after a death
     before = (results.read_status(run_dir) or {})
@@ -382,187 +382,235 @@ def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: di
         stall_timeout: float | None = None) -> None:
     """Run `specs` on the cluster until each is finished, failed or stalled; raises DiskFull,
     SchedulerLost, or KeyboardInterrupt (the runs in flight interrupted) like the process pool."""
-    from distributed import TimeoutError as DaskTimeout
-    from distributed import wait
-    from distributed.scheduler import KilledWorker
+    from harness.executor import STALL_TIMEOUT
 
-    from harness.executor import STALL_TIMEOUT, DiskFull
+    _ClusterRun(cluster, specs, out, progress, options or {},
+                STALL_TIMEOUT if stall_timeout is None else stall_timeout).run()
 
-    client, out = cluster.client, Path(out).absolute()  # a worker's working directory is its own
-    attempts = cluster.attempts
-    timeout = STALL_TIMEOUT if stall_timeout is None else stall_timeout
-    events: queue.Queue = queue.Queue()
-    ended: set[str] = set()  # keys whose worker is done with them
 
-    def on_event(event) -> None:
-        ended.add(event[1].get("key")) if event[1].get("event") == "end" else events.put(event[1])
+class _ClusterRun:
+    """The driver's side of a grid on a Dask cluster: submit each run, hear from the workers when
+    a run starts or is handed back, count the starts lost with their workers against the run's
+    attempts, and collect the summaries. Every timeout is on this process's monotonic clock."""
 
-    client.subscribe_topic(TOPIC, on_event)
-    runs = {s.run_name: _Run(s) for s in specs}
-    by_key: dict[str, _Run] = {}
+    def __init__(self, cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: dict[str, Any],
+                 timeout: float) -> None:
+        self.cluster, self.client, self.progress, self.options = cluster, cluster.client, progress, options
+        self.out = Path(out).absolute()  # a worker's working directory is its own
+        self.attempts, self.timeout = cluster.attempts, timeout
+        self.events: queue.Queue = queue.Queue()
+        self.ended: set[str] = set()  # keys whose worker is done with them
+        self.runs = {s.run_name: _Run(s) for s in specs}
+        self.by_key: dict[str, _Run] = {}
+        self.moved: dict[str, tuple[float, float]] = {}  # run -> (its last progress mark, when it changed)
 
-    def submit(r: _Run) -> None:
+    def on_event(self, event) -> None:
+        self.ended.add(event[1].get("key")) if event[1].get("event") == "end" else self.events.put(event[1])
+
+    def submit(self, r: _Run) -> None:
         r.key = f"{r.spec.run_name}#{uuid.uuid4().hex[:8]}"  # a fresh key: Dask remembers a failed one
         r.starts, r.handed_back = 0, False
-        by_key[r.key] = r
-        r.future = client.submit(run_on_worker, r.spec.to_dict(), str(out), options or {}, key=r.key, pure=False)
+        self.by_key[r.key] = r
+        r.future = self.client.submit(run_on_worker, r.spec.to_dict(), str(self.out), self.options, key=r.key,
+                                      pure=False)
 
-    def workers() -> set[str]:
+    def workers(self) -> set[str]:
         try:
-            return set(client.scheduler_info(n_workers=-1)["workers"])
+            return set(self.client.scheduler_info(n_workers=-1)["workers"])
         except Exception:  # noqa: BLE001 - the scheduler is gone: every worker with it
             return set()
 
-    def checkpoint_at(r: _Run) -> int:
-        return (results.read_status(out / r.spec.run_name) or {}).get("checkpoint_steps") or 0
+    def checkpoint_at(self, r: _Run) -> int:
+        return (results.read_status(self.out / r.spec.run_name) or {}).get("checkpoint_steps") or 0
 
-    def settle(r: _Run) -> None:
+    def settle(self, r: _Run) -> None:
         """Cancel `r`'s task and wait until no worker runs it: its worker said it let go, or its lock
         has been free for a while (a start can be a moment from taking it, and dies or lets go then)."""
         r.future.cancel()
-        deadline, free_since = time.time() + HAND_BACK_WAIT, None
-        while time.time() < deadline and r.key not in ended:
-            free_since = None if results.is_locked(out / r.spec.run_name) else free_since or time.time()
-            if free_since and time.time() - free_since >= 2.0:
+        deadline, free_since = time.monotonic() + HAND_BACK_WAIT, None
+        while time.monotonic() < deadline and r.key not in self.ended:
+            free_since = None if results.is_locked(self.out / r.spec.run_name) else free_since or time.monotonic()
+            if free_since and time.monotonic() - free_since >= 2.0:
                 break
             time.sleep(0.1)
 
-    def fail(r: _Run, error: str) -> None:
-        del runs[r.spec.run_name]
+    def fail(self, r: _Run, error: str) -> None:
+        del self.runs[r.spec.run_name]
         if r.future is not None and not r.future.done():
-            settle(r)
+            self.settle(r)
         with contextlib.suppress(OSError):
-            results.write_status(out / r.spec.run_name, "failed", error=error)
-        progress.record({"run": r.spec.run_name, "state": "failed", "error": error})
+            results.write_status(self.out / r.spec.run_name, results.State.FAILED, error=error)
+        self.progress.record({"run": r.spec.run_name, "state": results.State.FAILED, "error": error})
 
-    def died(r: _Run, how: str, resumes_at: int | None = None) -> bool:
+    def died(self, r: _Run, how: str, resumes_at: int | None = None) -> bool:
         """A start of `r` was lost with its worker; whether it has attempts left."""
         r.deaths += 1
-        name = r.spec.run_name
-        if r.deaths >= attempts:
-            fail(r, f"its worker died under it {r.deaths} time(s) ({how}; last on {r.worker}): killed, preempted, "
-                    f"a segfault or out of memory; --max-attempts {attempts} spent; rerun the same command to try again")
+        if r.deaths >= self.attempts:
+            self.fail(r, f"its worker died under it {r.deaths} time(s) ({how}; last on {r.worker}): killed, "
+                         f"preempted, a segfault or out of memory; --max-attempts {self.attempts} spent; rerun the "
+                         "same command to try again")
             return False
-        progress.say(f"{name}: its worker {r.worker} died ({how}); starting it again, attempt {r.deaths + 1} of "
-                     f"{attempts}, from its checkpoint at {checkpoint_at(r) if resumes_at is None else resumes_at:,} samples")
+        at = self.checkpoint_at(r) if resumes_at is None else resumes_at
+        self.progress.say(f"{r.spec.run_name}: its worker {r.worker} died ({how}); starting it again, attempt "
+                          f"{r.deaths + 1} of {self.attempts}, from its checkpoint at {at:,} samples")
         return True
 
-    for r in runs.values():
-        submit(r)
-    lost_since = None
-    last_check = time.time()
-    try:
-        while runs:
-            futures = [r.future for r in runs.values()]
-            try:
-                wait(futures, timeout=1.0, return_when="FIRST_COMPLETED")
-            except (DaskTimeout, TimeoutError):
-                pass
-            except Exception:  # noqa: BLE001 - a client whose scheduler is gone: judged below
-                time.sleep(1.0)
-            while not events.empty():
-                msg = events.get()
-                r = by_key.get(msg.get("key"))
-                if r is None or r.key != msg.get("key") or r.spec.run_name not in runs:
+    def run(self) -> None:
+        from distributed import TimeoutError as DaskTimeout
+        from distributed import wait
+
+        from harness.executor import DiskFull
+
+        self.client.subscribe_topic(TOPIC, self.on_event)
+        for r in self.runs.values():
+            self.submit(r)
+        lost_since = None
+        last_check = time.monotonic()
+        try:
+            while self.runs:
+                try:
+                    wait([r.future for r in self.runs.values()], timeout=1.0, return_when="FIRST_COMPLETED")
+                except (DaskTimeout, TimeoutError):
+                    pass
+                except Exception:  # noqa: BLE001 - a client whose scheduler is gone: judged below
+                    time.sleep(1.0)
+                self.hear_workers()
+                if self.client.status != "running":
+                    lost_since = lost_since or time.monotonic()
+                    if time.monotonic() - lost_since >= SCHEDULER_GRACE:
+                        raise SchedulerLost(f"lost {self.cluster.where} (no connection for {SCHEDULER_GRACE:.0f} s)")
                     continue
-                if msg.get("event") == "handback":
-                    r.handed_back = True
-                    continue
-                # a leaving worker's own event can be lost with it: the start also says what it found
-                r.handed_back = r.handed_back or bool(msg.get("after_hand_back"))
-                if r.starts and r.handed_back:
-                    progress.say(f"{r.spec.run_name}: handed back by {r.worker}, which is leaving the cluster; it "
-                                 f"resumes on {msg.get('worker')} from its checkpoint at {msg.get('checkpoint', 0):,} samples")
-                elif r.starts and r.worker not in workers():  # the scheduler started it again: its worker died
-                    if not died(r, "the scheduler started it again itself", msg.get("checkpoint", 0)):
-                        continue
-                elif r.starts:  # moved by Dask from a worker that is still there: no death
-                    progress.say(f"{r.spec.run_name}: started again on {msg.get('worker')} by Dask ({r.worker} is still "
-                                 f"there); it resumes from its checkpoint at {msg.get('checkpoint', 0):,} samples")
-                r.starts, r.handed_back, r.worker = r.starts + 1, False, msg.get("worker", "?")
-            if client.status != "running":
-                lost_since = lost_since or time.time()
-                if time.time() - lost_since >= SCHEDULER_GRACE:
-                    raise SchedulerLost(f"lost {cluster.where} (no connection for {SCHEDULER_GRACE:.0f} s)")
+                lost_since = None
+                self.collect()
+                self.progress.poll_notes([r.spec for r in self.runs.values()])
+                if time.monotonic() - last_check >= min(5.0, self.timeout / 4):
+                    last_check = time.monotonic()
+                    self.leave_stalled()
+                self.progress.tick(sum(1 for r in self.runs.values() if r.starts and not r.handed_back))
+        except (KeyboardInterrupt, DiskFull, SchedulerLost) as e:
+            self.interrupted(e)
+            raise
+        finally:
+            with contextlib.suppress(Exception):
+                self.client.unsubscribe_topic(TOPIC)
+
+    def hear_workers(self) -> None:
+        """The workers' events: a run began (again, after its worker died or handed it back)."""
+        while not self.events.empty():
+            msg = self.events.get()
+            r = self.by_key.get(msg.get("key"))
+            if r is None or r.key != msg.get("key") or r.spec.run_name not in self.runs:
                 continue
-            lost_since = None
-            for r in [r for r in runs.values() if r.future.done()]:
-                name = r.spec.run_name
-                if r.future.status == "finished":
-                    try:
-                        summary = r.future.result()
-                    except Exception as e:  # noqa: BLE001 - e.g. a result that did not unpickle
-                        summary = {"run": name, "state": "failed", "error": f"{type(e).__name__}: {e}"}
-                elif r.future.status == "error":
-                    e = r.future.exception()
-                    if isinstance(e, KilledWorker):
-                        started = r.starts and not r.handed_back
-                        if started and not died(r, "Dask reported its worker killed"):
-                            continue
-                        r.resubmits += 1
-                        if r.resubmits > 3 * attempts:
-                            fail(r, "its workers kept dying before it began (see the workers' logs)")
-                            continue
-                        submit(r)
-                        continue
-                    error = "no space left on device" if disk_full(e) else f"{type(e).__name__}: {e}"
-                    with contextlib.suppress(OSError):
-                        results.write_status(out / name, "failed", error=error)
-                    summary = {"run": name, "state": "failed", "error": error, "disk_full": disk_full(e)}
-                else:  # cancelled, not by us: the scheduler forgot it (restarted): submit it again
-                    r.resubmits += 1
-                    submit(r)
+            if msg.get("event") == "handback":
+                r.handed_back = True
+                continue
+            # a leaving worker's own event can be lost with it: the start also says what it found
+            r.handed_back = r.handed_back or bool(msg.get("after_hand_back"))
+            at = msg.get("checkpoint", 0)
+            if r.starts and r.handed_back:
+                self.progress.say(f"{r.spec.run_name}: handed back by {r.worker}, which is leaving the cluster; it "
+                                  f"resumes on {msg.get('worker')} from its checkpoint at {at:,} samples")
+            elif r.starts and r.worker not in self.workers():  # the scheduler started it again: its worker died
+                if not self.died(r, "the scheduler started it again itself", at):
                     continue
-                if summary.get("state") == "interrupted" and r.resubmits <= 3 * attempts:
-                    r.resubmits += 1  # its worker left the cluster with it before Dask moved it
-                    submit(r)
+            elif r.starts:  # moved by Dask from a worker that is still there: no death
+                self.progress.say(f"{r.spec.run_name}: started again on {msg.get('worker')} by Dask ({r.worker} is "
+                                  f"still there); it resumes from its checkpoint at {at:,} samples")
+            r.starts, r.handed_back, r.worker = r.starts + 1, False, msg.get("worker", "?")
+
+    def collect(self) -> None:
+        """The runs whose task is done: recorded, or submitted again where their worker was lost."""
+        from distributed.scheduler import KilledWorker
+
+        from harness.executor import DiskFull
+
+        for r in [r for r in self.runs.values() if r.future.done()]:
+            name = r.spec.run_name
+            if r.future.status == "finished":
+                try:
+                    summary = r.future.result()
+                except Exception as e:  # noqa: BLE001 - e.g. a result that did not unpickle
+                    summary = {"run": name, "state": results.State.FAILED, "error": f"{type(e).__name__}: {e}"}
+            elif r.future.status == "error":
+                e = r.future.exception()
+                if isinstance(e, KilledWorker):
+                    self.killed(r)
                     continue
-                del runs[name]
-                progress.record(summary)
-                if summary.get("disk_full"):
-                    raise DiskFull(summary["error"])
-            in_flight = [r.spec for r in runs.values()]
-            progress.poll_notes(in_flight)
-            if time.time() - last_check >= min(5.0, timeout / 4):
-                last_check = time.time()
-                for r in [r for r in runs.values() if r.starts and _stalled(out / r.spec.run_name, timeout)]:
-                    del runs[r.spec.run_name]
-                    r.future.cancel()  # its worker is told to let go; a stopped one is left to the cluster
-                    error = (f"stalled: no progress for {timeout:.0f}s (--stall-timeout); left to the Dask cluster; "
-                             "rerun the same command to resume it from its checkpoint")
-                    with contextlib.suppress(OSError):
-                        results.write_status(out / r.spec.run_name, "stalled", error=error)
-                    progress.record({"run": r.spec.run_name, "state": "stalled", "error": error})
-            progress.tick(sum(1 for r in runs.values() if r.starts and not r.handed_back))
-    except (KeyboardInterrupt, DiskFull, SchedulerLost) as e:
+                error = "no space left on device" if disk_full(e) else f"{type(e).__name__}: {e}"
+                with contextlib.suppress(OSError):
+                    results.write_status(self.out / name, results.State.FAILED, error=error)
+                summary = {"run": name, "state": results.State.FAILED, "error": error, "disk_full": disk_full(e)}
+            else:  # cancelled, not by us: the scheduler forgot it (restarted): submit it again
+                r.resubmits += 1
+                self.submit(r)
+                continue
+            if summary.get("state") == results.State.INTERRUPTED and r.resubmits <= 3 * self.attempts:
+                r.resubmits += 1  # its worker left the cluster with it before Dask moved it
+                self.submit(r)
+                continue
+            del self.runs[name]
+            self.progress.record(summary)
+            if summary.get("disk_full"):
+                raise DiskFull(summary["error"])
+
+    def killed(self, r: _Run) -> None:
+        """Dask gave up on the task (its workers died): a death if it had begun; submitted again."""
+        started = r.starts and not r.handed_back
+        if started and not self.died(r, "Dask reported its worker killed"):
+            return
+        r.resubmits += 1
+        if r.resubmits > 3 * self.attempts:
+            self.fail(r, "its workers kept dying before it began (see the workers' logs)")
+            return
+        self.submit(r)
+
+    def leave_stalled(self) -> None:
+        """Runs with no progress for `timeout` seconds of this clock are reported stalled; their
+        workers are the cluster's, told to let go."""
+        now = time.monotonic()
+        for r in [r for r in self.runs.values() if r.starts]:
+            run_dir = self.out / r.spec.run_name
+            status = results.read_status(run_dir)
+            if not status or status.get("state") != results.State.RUNNING:
+                continue
+            mark = results.last_progress(run_dir, status)  # compared for change only, never with a clock
+            seen = self.moved.get(r.spec.run_name)
+            if seen is None or seen[0] != mark:
+                self.moved[r.spec.run_name] = (mark, now)
+                continue
+            if now - seen[1] < self.timeout:
+                continue
+            del self.runs[r.spec.run_name]
+            r.future.cancel()  # its worker is told to let go; a stopped one is left to the cluster
+            error = (f"stalled: no progress for {self.timeout:.0f}s (--stall-timeout); left to the Dask cluster; "
+                     "rerun the same command to resume it from its checkpoint")
+            with contextlib.suppress(OSError):
+                results.write_status(run_dir, results.State.STALLED, error=error)
+            self.progress.record({"run": r.spec.run_name, "state": results.State.STALLED, "error": error})
+
+    def interrupted(self, e: BaseException) -> None:
+        """Ctrl-C, SIGTERM, a full disk or the scheduler lost: the runs in flight interrupted."""
+        from harness.executor import DiskFull
+
         why = ("stopped: the disk is full" if isinstance(e, DiskFull)
                else "interrupted: the Dask scheduler was lost" if isinstance(e, SchedulerLost)
                else f"interrupted ({'SIGTERM' if type(e).__name__ == 'Terminated' else 'Ctrl-C'})")
-        for r in runs.values():
+        for r in self.runs.values():
             with contextlib.suppress(Exception):
                 r.future.cancel()
         # Their workers interrupt them (status "interrupted"); one that cannot (stopped, or cut off
         # from the scheduler and not yet closing) is marked here once its lock is free.
-        dirs = [out / name for name in runs]
+        dirs = [self.out / name for name in self.runs]
         _wait_let_go(dirs, HAND_BACK_WAIT)
         for run_dir in dirs:
             status = results.read_status(run_dir)
-            if status and status.get("state") == "running" and not results.is_locked(run_dir):
+            if status and status.get("state") == results.State.RUNNING and not results.is_locked(run_dir):
                 with contextlib.suppress(OSError):
-                    results.write_status(run_dir, "interrupted", error=why)
-        raise
-    finally:
-        with contextlib.suppress(Exception):
-            client.unsubscribe_topic(TOPIC)
-
-
-def _stalled(run_dir: Path, timeout: float) -> bool:
-    status = results.read_status(run_dir)
-    return bool(status) and status.get("state") == "running" and time.time() - results.last_progress(run_dir, status) >= timeout
+                    results.write_status(run_dir, results.State.INTERRUPTED, error=why)
 
 
 def _wait_let_go(run_dirs: list[Path], seconds: float) -> None:
     """Until no run in `run_dirs` is held by a process (their workers interrupted them), or `seconds`."""
-    deadline = time.time() + seconds
-    while time.time() < deadline and any(results.is_locked(d) for d in run_dirs):
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and any(results.is_locked(d) for d in run_dirs):
         time.sleep(0.25)
