@@ -21,8 +21,9 @@ $(STAMP): pyproject.toml $(CONSTRAINTS)
 
 setup: $(STAMP)  ## virtual environment with the package and test extras
 
-test: $(STAMP)  ## the test suite CI runs: lint, then every test but the long learning checks
+test: $(STAMP)  ## the test suite CI runs: lint and format, then every test but the long learning checks
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -m "not slow" -q
 
 test-fast: $(STAMP)  ## the quick tests for the edit-run loop (under a minute; `heavy` and `slow` skipped)

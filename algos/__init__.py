@@ -24,8 +24,6 @@ REGISTRY: dict[str, tuple[str, str, dict[str, Any]]] = {
 }
 
 
-
-
 # Named sets of settings (`harness run --preset NAME`), one source for the tests, the demo and the
 # CLI. "tiny": seconds per run on every task, with its budget (PRESET_RUNS), for tests and trying
 # things (it learns little); "demo": the scaled-down SLBO and SAC of `make demo` (minutes, learns
@@ -36,14 +34,30 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "trpo": {"samples_per_update": 250, "n_envs": 1},
         "sac": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32], "log_every": 250},
         # the toy point task has no SAC-paper reward scale; 5 as for the MuJoCo tasks
-        "sac-v1": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32], "reward_scale": 5.0,
-                   "log_every": 250},
+        "sac-v1": {"learning_starts": 200, "batch_size": 32, "q_hidden": [32, 32], "reward_scale": 5.0, "log_every": 250},
         # each model-based variant keeps its shape: SLBO alternates model and policy steps several
         # times a stage, MB-TRPO fits the model once, then takes many policy steps
-        **{name: {"samples_per_stage": 500, "n_inner": 2, "n_model": 5, "n_policy": 2, "imagined_rollouts": 4,
-                  "imagined_horizon": 50, "model_hidden": [32, 32]} for name in ("slbo", "slbo-mse")},
-        "mb-trpo": {"samples_per_stage": 500, "n_inner": 1, "n_model": 10, "n_policy": 4, "imagined_rollouts": 4,
-                    "imagined_horizon": 50, "model_hidden": [32, 32]},
+        **{
+            name: {
+                "samples_per_stage": 500,
+                "n_inner": 2,
+                "n_model": 5,
+                "n_policy": 2,
+                "imagined_rollouts": 4,
+                "imagined_horizon": 50,
+                "model_hidden": [32, 32],
+            }
+            for name in ("slbo", "slbo-mse")
+        },
+        "mb-trpo": {
+            "samples_per_stage": 500,
+            "n_inner": 1,
+            "n_model": 10,
+            "n_policy": 4,
+            "imagined_rollouts": 4,
+            "imagined_horizon": 50,
+            "model_hidden": [32, 32],
+        },
     },
     "demo": {
         "slbo": {"n_inner": 2, "n_policy": 10, "samples_per_stage": 2000},
@@ -56,8 +70,14 @@ class RegistryError(Exception):
     """A registration that would replace an algorithm without saying so."""
 
 
-def register(name: str, module: str, cls_name: str, overrides: dict[str, Any] | None = None,
-             presets: dict[str, dict[str, Any]] | None = None, override: bool = False) -> None:
+def register(
+    name: str,
+    module: str,
+    cls_name: str,
+    overrides: dict[str, Any] | None = None,
+    presets: dict[str, dict[str, Any]] | None = None,
+    override: bool = False,
+) -> None:
     """Add an algorithm (e.g. from a plugin module named in $HARNESS_PLUGINS); `presets` maps a
     preset name ("tiny", "demo") to its settings overrides. A name that is taken (slbo, random) is
     refused unless `override=True`: the new algorithm would take the old one's run directories and
@@ -65,8 +85,10 @@ def register(name: str, module: str, cls_name: str, overrides: dict[str, Any] | 
     entry = (module, cls_name, dict(overrides or {}))
     if name in REGISTRY and REGISTRY[name] != entry and not override:
         old_module, old_cls, _ = REGISTRY[name]
-        raise RegistryError(f"algorithm {name!r} is already registered ({old_module}.{old_cls}); "
-                          f"{module}.{cls_name} may replace it only with register(..., override=True)")
+        raise RegistryError(
+            f"algorithm {name!r} is already registered ({old_module}.{old_cls}); "
+            f"{module}.{cls_name} may replace it only with register(..., override=True)"
+        )
     REGISTRY[name] = entry
     for preset, values in (presets or {}).items():
         PRESETS.setdefault(preset, {})[name] = dict(values)

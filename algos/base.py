@@ -124,8 +124,7 @@ class Algorithm(ABC):
         """Everything needed to continue learning: tensors, numbers, lists, dicts (no objects)."""
 
     @abstractmethod
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        ...
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
     # --- the agent: the acting part, kept when a run finishes ----------------------------------
     def agent_state(self) -> dict[str, Any]:

@@ -53,8 +53,10 @@ def check_learn_takes_exactly_n_samples(name: str, task, budget: int) -> None:
         # from that point could never resume (and nothing would say so until it tried)
         problem = weights_only_problem(algo.state_dict())
         if problem:
-            raise ConformanceError(f"{name}: after {done} samples, state_dict() {problem}, which "
-                                   "torch.load(weights_only=True) refuses: a run could never resume from it")
+            raise ConformanceError(
+                f"{name}: after {done} samples, state_dict() {problem}, which "
+                "torch.load(weights_only=True) refuses: a run could never resume from it"
+            )
 
 
 def check_act(name: str, task, budget: int) -> None:
@@ -143,8 +145,11 @@ def check_resume_equals_uninterrupted(name: str, task, budget: int) -> None:
     for algo in (a, b):
         algo.learn(budget - first)
     obs = _probe(a)
-    same = np.array_equal(a.act(obs, True), b.act(obs, True)) if a.deterministic_act else \
-        np.array_equal(a.act(obs, False), b.act(obs, False))  # a random policy: its stream resumes
+    same = (
+        np.array_equal(a.act(obs, True), b.act(obs, True))
+        if a.deterministic_act
+        else np.array_equal(a.act(obs, False), b.act(obs, False))
+    )  # a random policy: its stream resumes
     if a.samples != b.samples or not same:
         raise ConformanceError(f"{name}: a run resumed from its checkpoint differs from the uninterrupted one")
 
@@ -159,8 +164,7 @@ CHECKS: dict[str, Callable[[str, str, int], None]] = {
 def default_budget(name: str) -> int:
     """Two updates' worth of samples under the tiny preset (at least 600)."""
     values = algos.preset(name, "tiny")
-    per_update = max(values.get("samples_per_stage", 0), values.get("samples_per_update", 0),
-                     values.get("learning_starts", 0))
+    per_update = max(values.get("samples_per_stage", 0), values.get("samples_per_update", 0), values.get("learning_starts", 0))
     return max(600, 2 * per_update + 100)
 
 

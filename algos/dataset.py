@@ -44,8 +44,12 @@ class TransitionDataset:
         obs, actions, next_obs (B, H, ·) and ends (B, H)."""
         idx = self._physical(starts[:, None] + np.arange(horizon)[None, :])
         ends = self.terminals[idx] | self.timeouts[idx]
-        return (torch.from_numpy(self.obs[idx]), torch.from_numpy(self.actions[idx]),
-                torch.from_numpy(self.next_obs[idx]), torch.from_numpy(ends))
+        return (
+            torch.from_numpy(self.obs[idx]),
+            torch.from_numpy(self.actions[idx]),
+            torch.from_numpy(self.next_obs[idx]),
+            torch.from_numpy(ends),
+        )
 
     def sample_windows(self, n: int, horizon: int, rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
         return self.windows(rng.integers(0, self.size - horizon + 1, size=n), horizon)
@@ -57,8 +61,9 @@ class TransitionDataset:
 
     def state_dict(self) -> dict[str, Any]:
         order = self._physical(np.arange(self.size))
-        return {k: torch.from_numpy(getattr(self, k)[order].copy())
-                for k in ("obs", "actions", "next_obs", "terminals", "timeouts")}
+        return {
+            k: torch.from_numpy(getattr(self, k)[order].copy()) for k in ("obs", "actions", "next_obs", "terminals", "timeouts")
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.size = self.next = 0

@@ -71,8 +71,9 @@ class DynamicsModel(nn.Module):
         norm = self.state_normaliser
         return norm.unnormalise(norm(predicted).clamp(-PREDICTION_CLIP, PREDICTION_CLIP))
 
-    def multi_step_loss(self, obs: torch.Tensor, actions: torch.Tensor, next_obs: torch.Tensor,
-                        ends: torch.Tensor, criterion: Criterion = "l2") -> torch.Tensor:
+    def multi_step_loss(
+        self, obs: torch.Tensor, actions: torch.Tensor, next_obs: torch.Tensor, ends: torch.Tensor, criterion: Criterion = "l2"
+    ) -> torch.Tensor:
         """Windows (B, H, ·): obs, actions, next_obs, and `ends` (B, H) where a real episode ended."""
         horizon = obs.shape[1]
         scale = self.diff_normaliser.raw_std.clamp_min(LOSS_STD_FLOOR).to(obs.dtype)
@@ -90,8 +91,14 @@ class DynamicsModel(nn.Module):
 class ModelTrainer:
     """Adam (lr 1e-3) with an L2 weight penalty (1e-5) and gradient-norm clipping (2.0)."""
 
-    def __init__(self, model: DynamicsModel, lr: float = 1e-3, weight_decay: float = 1e-5, grad_clip: float = 2.0,
-                 criterion: Criterion = "l2") -> None:
+    def __init__(
+        self,
+        model: DynamicsModel,
+        lr: float = 1e-3,
+        weight_decay: float = 1e-5,
+        grad_clip: float = 2.0,
+        criterion: Criterion = "l2",
+    ) -> None:
         self.model = model
         self.criterion = criterion
         self.grad_clip = grad_clip

@@ -25,13 +25,17 @@ def _time_limit(env: gym.Env) -> gym.wrappers.TimeLimit | None:
 def _random_state(rs: np.random.RandomState) -> dict[str, Any]:
     """A legacy RandomState's state as plain data (checkpoints load with weights_only=True)."""
     name, keys, pos, has_gauss, cached = rs.get_state()
-    return {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
-            "has_gauss": int(has_gauss), "cached": float(cached)}
+    return {
+        "name": name,
+        "keys": torch.from_numpy(keys.astype(np.int64)),
+        "pos": int(pos),
+        "has_gauss": int(has_gauss),
+        "cached": float(cached),
+    }
 
 
 def _set_random_state(rs: np.random.RandomState, state: dict[str, Any]) -> None:
-    rs.set_state((state["name"], state["keys"].numpy().astype(np.uint32), state["pos"], state["has_gauss"],
-                  state["cached"]))
+    rs.set_state((state["name"], state["keys"].numpy().astype(np.uint32), state["pos"], state["has_gauss"], state["cached"]))
 
 
 def get_env_state(env: gym.Env) -> dict[str, Any]:
@@ -52,14 +56,17 @@ def get_env_state(env: gym.Env) -> dict[str, Any]:
         dm = inner._env
         state["dm_control"] = {
             "physics": torch.from_numpy(dm.physics.get_state().copy()),
-            "step_count": int(dm._step_count), "reset_next_step": bool(dm._reset_next_step),
+            "step_count": int(dm._step_count),
+            "reset_next_step": bool(dm._reset_next_step),
             "task_rng": _random_state(dm.task.random),
         }
     elif hasattr(inner, "get_state") and hasattr(inner, "set_state"):  # envs of our own (the toy task)
         state["custom"] = inner.get_state()
     else:
-        raise TypeError(f"cannot save the state of {type(inner).__name__} mid-episode (not a gymnasium MuJoCo "
-                        f"env, not dm_control, no get_state/set_state): give it get_state() and set_state(state)")
+        raise TypeError(
+            f"cannot save the state of {type(inner).__name__} mid-episode (not a gymnasium MuJoCo "
+            f"env, not dm_control, no get_state/set_state): give it get_state() and set_state(state)"
+        )
     return state
 
 

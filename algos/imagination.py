@@ -41,12 +41,14 @@ def check_fused_architecture(policy: GaussianPolicy, model: DynamicsModel) -> No
     """The fused step supports a Linear/Tanh policy mean, a Linear/ReLU `DynamicsModel` and one
     state normaliser shared by both; anything else needs `imagine_plain` (kernels=plain)."""
     if type(model) is not DynamicsModel or type(policy) is not GaussianPolicy:
-        raise TypeError(f"the fused imagined step supports GaussianPolicy + DynamicsModel, not "
-                        f"{type(policy).__name__} + {type(model).__name__}: set kernels=plain")
-    if not all(isinstance(m, (nn.Linear, nn.Tanh)) for m in policy.mean_net) or \
-            not all(isinstance(m, (nn.Linear, nn.ReLU)) for m in model.net):
-        raise TypeError("the fused imagined step supports a Linear/Tanh policy and a Linear/ReLU model: "
-                        "set kernels=plain")
+        raise TypeError(
+            f"the fused imagined step supports GaussianPolicy + DynamicsModel, not "
+            f"{type(policy).__name__} + {type(model).__name__}: set kernels=plain"
+        )
+    if not all(isinstance(m, (nn.Linear, nn.Tanh)) for m in policy.mean_net) or not all(
+        isinstance(m, (nn.Linear, nn.ReLU)) for m in model.net
+    ):
+        raise TypeError("the fused imagined step supports a Linear/Tanh policy and a Linear/ReLU model: set kernels=plain")
     if model.state_normaliser is not policy.normaliser:
         raise ValueError("imagine: the policy and the model must share one state normaliser")
 
@@ -71,8 +73,9 @@ class _FusedStep:
             return torch.cat([weight_t, bias[None]], 0).contiguous()
 
         w_model_in = dyn[0].weight.detach().T  # (d + act_dim, hidden)
-        self.w_in = with_bias_row(torch.cat([pol[0].weight.detach().T, w_model_in[:d]], 1),
-                                  torch.cat([pol[0].bias.detach(), dyn[0].bias.detach()]))
+        self.w_in = with_bias_row(
+            torch.cat([pol[0].weight.detach().T, w_model_in[:d]], 1), torch.cat([pol[0].bias.detach(), dyn[0].bias.detach()])
+        )
         self.w_action = w_model_in[d:].contiguous()
         self.policy_layers = [with_bias_row(m.weight.detach().T, m.bias.detach()) for m in pol[1:-1]]
         self.policy_last = pol[-1].weight.detach().T.contiguous()
@@ -82,8 +85,9 @@ class _FusedStep:
         # last layer; its extra output column is zero, so the states' column of ones stays one.
         diff = model.diff_normaliser
         scale = (diff.raw_std / norm.std).float()
-        w_out = with_bias_row(dyn[-1].weight.detach().T * scale,
-                              ((dyn[-1].bias.detach().double() * diff.raw_std + diff.mean) / norm.std).float())
+        w_out = with_bias_row(
+            dyn[-1].weight.detach().T * scale, ((dyn[-1].bias.detach().double() * diff.raw_std + diff.mean) / norm.std).float()
+        )
         self.w_out = torch.cat([w_out, torch.zeros(len(w_out), 1)], 1).contiguous()
         # The model's clip: normalise, clip to ±100, un-normalise with the raw σ_s; back in these
         # coordinates that is clip(s'_n)·(σ_s raw / σ_s floored), a factor of 1 except on a
@@ -100,6 +104,7 @@ class _FusedStep:
 
     def _feature_major(self) -> tuple:
         """The same weights transposed for `compiled.imagined_steps` (layer by layer (out, in + 1))."""
+
         def numpy(x: torch.Tensor) -> np.ndarray:
             return np.ascontiguousarray(x.numpy(), dtype=np.float32)
 
@@ -110,9 +115,18 @@ class _FusedStep:
             return flat, shapes, offsets
 
         factor = self.clip_factor if self.clip_factor is not None else torch.ones(len(self.clip_low))
-        return (numpy(self.w_in.T), self.policy_hidden, *stacked(self.policy_layers), numpy(self.policy_last.T),
-                numpy(self.w_action.T), *stacked(self.model_hidden), numpy(self.w_out.T), numpy(self.clip_low),
-                numpy(self.clip_high), numpy(factor))
+        return (
+            numpy(self.w_in.T),
+            self.policy_hidden,
+            *stacked(self.policy_layers),
+            numpy(self.policy_last.T),
+            numpy(self.w_action.T),
+            *stacked(self.model_hidden),
+            numpy(self.w_out.T),
+            numpy(self.clip_low),
+            numpy(self.clip_high),
+            numpy(factor),
+        )
 
 
 def _with_ones(rows: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -148,8 +162,11 @@ class FreshResets:
         return obs
 
     def state_dict(self) -> dict[str, Any]:
-        return {"pool": torch.from_numpy(self._pool.copy()), "seed": self._seed,
-                "rng": self.env.unwrapped.np_random.bit_generator.state}
+        return {
+            "pool": torch.from_numpy(self._pool.copy()),
+            "seed": self._seed,
+            "rng": self.env.unwrapped.np_random.bit_generator.state,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._pool = state["pool"].numpy().copy()
@@ -173,9 +190,16 @@ LOOK_COST, PRIOR_STEPS_PER_END, MAX_CHECK_EVERY = 0.5, 64, 64
 
 
 @torch.no_grad()
-def imagine_plain(policy: GaussianPolicy, model: torch.nn.Module, resets: ResetFn, reward_fn: RewardFn,
-                      termination_fn: TerminationFn | None, n_rollouts: int, horizon: int,
-                      rng: np.random.Generator) -> TransitionBatch:
+def imagine_plain(
+    policy: GaussianPolicy,
+    model: torch.nn.Module,
+    resets: ResetFn,
+    reward_fn: RewardFn,
+    termination_fn: TerminationFn | None,
+    n_rollouts: int,
+    horizon: int,
+    rng: np.random.Generator,
+) -> TransitionBatch:
     """The plain twin of `imagine`, and what a new policy or model class plugs into: step by step,
     a = policy(s) + σ·ε with the same noise draws, s' = model(s, a) (which clips its action input
     and its prediction), dones from the task (and from a non-finite prediction, which then stays
@@ -216,9 +240,17 @@ def imagine_plain(policy: GaussianPolicy, model: torch.nn.Module, resets: ResetF
 
 
 @torch.no_grad()
-def imagine(policy: GaussianPolicy, model: DynamicsModel, resets: ResetFn, reward_fn: RewardFn,
-            termination_fn: TerminationFn | None, n_rollouts: int, horizon: int,
-            rng: np.random.Generator, check_every: int | None = None) -> TransitionBatch:
+def imagine(
+    policy: GaussianPolicy,
+    model: DynamicsModel,
+    resets: ResetFn,
+    reward_fn: RewardFn,
+    termination_fn: TerminationFn | None,
+    n_rollouts: int,
+    horizon: int,
+    rng: np.random.Generator,
+    check_every: int | None = None,
+) -> TransitionBatch:
     """`resets(k)`: k raw start states (e.g. `FreshResets`); `rng` draws the actions' noise.
     `termination_fn` None: the task never terminates early (only non-finite predictions end a rollout).
 
@@ -231,13 +263,19 @@ def imagine(policy: GaussianPolicy, model: DynamicsModel, resets: ResetFn, rewar
     depend on each other's values, so the result is the per-step one bit for bit, as the tests
     check. Blocks follow how often rollouts end (`LOOK_COST`); a task that never terminates starts
     with the whole horizon. `check_every`: a fixed block length instead (1: after every step)."""
-    return _rollouts(_FusedStep(policy, model), resets(n_rollouts), resets, reward_fn, termination_fn, horizon,
-                     rng, check_every)
+    return _rollouts(_FusedStep(policy, model), resets(n_rollouts), resets, reward_fn, termination_fn, horizon, rng, check_every)
 
 
-def _rollouts(f: _FusedStep, starts: np.ndarray, resets: ResetFn, reward_fn: RewardFn,
-              termination_fn: TerminationFn | None, horizon: int, rng: np.random.Generator,
-              check_every: int | None = None) -> TransitionBatch:
+def _rollouts(
+    f: _FusedStep,
+    starts: np.ndarray,
+    resets: ResetFn,
+    reward_fn: RewardFn,
+    termination_fn: TerminationFn | None,
+    horizon: int,
+    rng: np.random.Generator,
+    check_every: int | None = None,
+) -> TransitionBatch:
     """Imagined rollouts through the fused step: blocks of steps, one look for ends per block."""
     r = _Rollouts(f, starts, resets, termination_fn, horizon, rng)
     t = 0
@@ -257,8 +295,15 @@ class _Rollouts:
     the actions' noise, and scratch buffers made once (at batch 8, creating a view costs as much
     as a small kernel)."""
 
-    def __init__(self, f: _FusedStep, starts: np.ndarray, resets: ResetFn, termination_fn: TerminationFn | None,
-                 horizon: int, rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        f: _FusedStep,
+        starts: np.ndarray,
+        resets: ResetFn,
+        termination_fn: TerminationFn | None,
+        horizon: int,
+        rng: np.random.Generator,
+    ) -> None:
         (n, obs_dim), act_dim = starts.shape, f.w_action.shape[0]
         self.f, self.resets, self.termination_fn, self.horizon = f, resets, termination_fn, horizon
         self.n, self.obs_dim, self.act_dim = n, obs_dim, act_dim
@@ -341,9 +386,11 @@ class _Rollouts:
         if self.termination_fn is not None:
             k, n = t1 - t0, self.n
             raw = self.unnormalised(self.states[t0 : t1 + 1])  # (k + 1, n, d): the block's states and next states
-            done = self.termination_fn(raw[:-1].reshape(k * n, self.obs_dim),
-                                       self.actions[t0:t1].reshape(k * n, self.act_dim),
-                                       raw[1:].reshape(k * n, self.obs_dim)).reshape(k, n)
+            done = self.termination_fn(
+                raw[:-1].reshape(k * n, self.obs_dim),
+                self.actions[t0:t1].reshape(k * n, self.act_dim),
+                raw[1:].reshape(k * n, self.obs_dim),
+            ).reshape(k, n)
             ended = done if ended is None else done | ended
         if ended is None:
             return None

@@ -76,8 +76,10 @@ class SACSettings(Settings):
         "(5000 as in CleanRL; the SAC authors used 1000-10000 depending on the task)",
     )
     random_steps: int | None = field(
-        None, "uniform random actions for this many first env steps; None means learning_starts. The SAC "
-        "authors' code: 1000 (10000 on halfcheetah and ant) with learning_starts 1000")
+        None,
+        "uniform random actions for this many first env steps; None means learning_starts. The SAC "
+        "authors' code: 1000 (10000 on halfcheetah and ant) with learning_starts 1000",
+    )
     gradient_steps: int = field(1, "gradient steps per env step once learning has started")
     policy_hidden: list[int] = field([32, 32], "policy hidden layer sizes (the paper: same 2 x 32 as SLBO)")
     policy_activation: str = field("tanh", "policy hidden activation: tanh (the paper's, SLBO's policy) or relu")
@@ -206,8 +208,9 @@ class TwinQ(nn.Module):
 class SquashedGaussianPolicy(nn.Module):
     """pi(a|s) = tanh(N(mu(s), sigma(s))): an MLP with mean and log-std heads (one output layer)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: list[int], log_std_min: float, log_std_max: float,
-                 activation: str = "tanh") -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden: list[int], log_std_min: float, log_std_max: float, activation: str = "tanh"
+    ) -> None:
         super().__init__()
         self.net = mlp([obs_dim, *hidden, 2 * act_dim], activation=ACTIVATIONS[activation], output_scale=0.01)
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
@@ -247,8 +250,12 @@ def squashed_gaussian(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tens
 
 
 def td_target(
-    reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor, next_logp: torch.Tensor,
-    alpha: torch.Tensor | float, gamma: float,
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    next_q: torch.Tensor,
+    next_logp: torch.Tensor,
+    alpha: torch.Tensor | float,
+    gamma: float,
 ) -> torch.Tensor:
     """Soft TD target; bootstraps unless the transition was a true terminal (time-outs bootstrap)."""
     return reward + gamma * (1.0 - terminated) * (next_q - alpha * next_logp)
@@ -289,9 +296,7 @@ class SAC(Algorithm):
             # critic: the trained critic modules by name; target: polyak-averaged copies of some of
             # them, under the same names.
             self.critic, self.target = self._build_critic()
-        self.log_alpha = nn.Parameter(
-            torch.tensor(math.log(s.init_alpha), device=self.device), requires_grad=s.autotune_alpha
-        )
+        self.log_alpha = nn.Parameter(torch.tensor(math.log(s.init_alpha), device=self.device), requires_grad=s.autotune_alpha)
         self.target_entropy = float(-act_dim if s.target_entropy is None else s.target_entropy)
 
         # Two Adams (same lr): the critic's, and the actor's for the policy and the temperature. On
@@ -432,8 +437,13 @@ class SAC(Algorithm):
         return policy_loss.detach(), entropy
 
     def _losses(
-        self, obs_act: torch.Tensor, obs: torch.Tensor, next_obs: torch.Tensor, reward: torch.Tensor,
-        terminated: torch.Tensor, eps: torch.Tensor,
+        self,
+        obs_act: torch.Tensor,
+        obs: torch.Tensor,
+        next_obs: torch.Tensor,
+        reward: torch.Tensor,
+        terminated: torch.Tensor,
+        eps: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """update_order = "simultaneous": the summed SAC losses of one minibatch from the pre-update
         parameters (one backward moves each network by its own loss only), and (q loss, policy
@@ -484,8 +494,7 @@ class SAC(Algorithm):
     # ---------------------------------------------------------------- the agent (what `act` needs)
     def agent_state(self) -> dict[str, Any]:
         """The policy and the acting generator (no critic, optimisers or replay buffer)."""
-        return {"samples": self.samples, "policy": copy.deepcopy(self.policy.state_dict()),
-                "act_gen": self.act_gen.get_state()}
+        return {"samples": self.samples, "policy": copy.deepcopy(self.policy.state_dict()), "act_gen": self.act_gen.get_state()}
 
     def load_agent_state(self, state: dict[str, Any]) -> None:
         self.samples = int(state["samples"])
@@ -495,14 +504,16 @@ class SAC(Algorithm):
     # ---------------------------------------------------------------- save / restore
     def state_dict(self) -> dict[str, Any]:
         """A snapshot (copies, not views of the live tensors) of everything learning depends on."""
-        nets = copy.deepcopy({
-            "policy": self.policy.state_dict(),
-            **{k: m.state_dict() for k, m in self.critic.items()},
-            **{f"{k}_target": m.state_dict() for k, m in self.target.items()},
-            "log_alpha": self.log_alpha.detach(),
-            "critic_optimizer": self.critic_optimizer.state_dict(),
-            "actor_optimizer": self.actor_optimizer.state_dict(),
-        })
+        nets = copy.deepcopy(
+            {
+                "policy": self.policy.state_dict(),
+                **{k: m.state_dict() for k, m in self.critic.items()},
+                **{f"{k}_target": m.state_dict() for k, m in self.target.items()},
+                "log_alpha": self.log_alpha.detach(),
+                "critic_optimizer": self.critic_optimizer.state_dict(),
+                "actor_optimizer": self.actor_optimizer.state_dict(),
+            }
+        )
         return {
             "samples": self.samples,
             "updates": self.updates,

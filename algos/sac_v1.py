@@ -48,7 +48,12 @@ from algos.sac import SAC, SACSettings, TwinQ
 
 # The SAC paper's reward scales (Appendix D, Table 2); swimmer's is the SAC code's (module docstring).
 REWARD_SCALE: dict[str, float] = {
-    "hopper": 5.0, "walker2d": 5.0, "halfcheetah": 5.0, "ant": 5.0, "humanoid": 20.0, "swimmer": 25.0,
+    "hopper": 5.0,
+    "walker2d": 5.0,
+    "halfcheetah": 5.0,
+    "ant": 5.0,
+    "humanoid": 20.0,
+    "swimmer": 25.0,
 }
 
 
@@ -70,7 +75,8 @@ class SACv1Settings(SACSettings):
     autotune_alpha: bool = field(False, "the first SAC's temperature is fixed (True is refused: use sac)")
     init_alpha: float = field(1.0, "the fixed temperature; 1 with the reward scale as the SAC paper writes it")
     reward_scale: float | None = field(
-        None, "rewards are multiplied by this in the Q target; None means the per-task table REWARD_SCALE "
+        None,
+        "rewards are multiplied by this in the Q target; None means the per-task table REWARD_SCALE "
         "(5: hopper, walker2d, halfcheetah, ant; 20: humanoid; 25: swimmer, the SAC code's)",
     )
     value_hidden: list[int] = field([256, 256], "hidden layer sizes of the value network V (and its target)")

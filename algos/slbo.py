@@ -40,12 +40,15 @@ class SLBOSettings(TRPOSettings):
     # The TRPO table (inherited) applies to the policy updates on imagined data.
     # Derived, not set: each TRPO update is on imagined_rollouts x imagined_horizon imagined samples.
     samples_per_update: int = dataclasses.field(
-        default=4000, init=False, metadata={"help": "imagined samples per TRPO update: imagined_rollouts x imagined_horizon"})
+        default=4000, init=False, metadata={"help": "imagined samples per TRPO update: imagined_rollouts x imagined_horizon"}
+    )
     entropy_coef: float = field(0.005, "entropy bonus coefficient (the paper: 0.005, 0 from stage 50 of 100)")
     entropy_kind: str = field("limited", "entropy bonus: the reference code's 'limited' entropy or the 'plain' Gaussian's")
     entropy_off: str = field(
-        "stage", "when the entropy bonus stops: 'stage' (from stage entropy_off_stage on, whatever the budget: "
-        "the reference) or 'fraction' (after entropy_off_fraction of total_samples)")
+        "stage",
+        "when the entropy bonus stops: 'stage' (from stage entropy_off_stage on, whatever the budget: "
+        "the reference) or 'fraction' (after entropy_off_fraction of total_samples)",
+    )
     entropy_off_stage: int = field(50, "first stage without the entropy bonus (entropy_off='stage'; the reference: 50)")
     samples_per_stage: int = field(10_000, "real samples collected per stage")
     n_inner: int = field(20, "inner iterations per stage (model steps, then policy steps)")
@@ -69,8 +72,10 @@ class SLBOSettings(TRPOSettings):
 
     def check_budget(self) -> None:
         if self.total_samples < self.samples_per_stage:
-            raise AlgorithmError(f"a budget of {self.total_samples} real samples is less than one stage "
-                                 f"(samples_per_stage {self.samples_per_stage}): the run would never learn")
+            raise AlgorithmError(
+                f"a budget of {self.total_samples} real samples is less than one stage "
+                f"(samples_per_stage {self.samples_per_stage}): the run would never learn"
+            )
 
     def validate(self) -> None:
         super().validate()
@@ -105,8 +110,7 @@ class SLBO(ActsWithGaussianPolicy, Algorithm):
             self.value_fn = ValueFunction(self.normaliser, tuple(s.value_hidden))
             self.model = DynamicsModel(self.normaliser, task.act_dim, tuple(s.model_hidden))
         self.value_fitter = make_value_fitter(self.value_fn, s.value_lr, s.kernels)
-        self.model_trainer = ModelTrainer(self.model, s.model_lr, s.model_weight_decay, s.model_grad_clip,
-                                          s.model_loss)  # type: ignore[arg-type]
+        self.model_trainer = ModelTrainer(self.model, s.model_lr, s.model_weight_decay, s.model_grad_clip, s.model_loss)  # type: ignore[arg-type]
         self.dataset = TransitionDataset(s.dataset_size, task.obs_dim, task.act_dim)
         self.resets = FreshResets(task.make_env(), seed)  # where imagined rollouts (re)start
         if s.kernels == "fast":
@@ -184,8 +188,9 @@ class SLBO(ActsWithGaussianPolicy, Algorithm):
 
     def _add_stage_data(self) -> None:
         """The stage's real transitions into the dataset; the normalisers take in the new data."""
-        new = {k: np.asarray(v, dtype=np.float32 if k in ("obs", "actions", "next_obs") else bool)
-               for k, v in self._stage.items()}
+        new = {
+            k: np.asarray(v, dtype=np.float32 if k in ("obs", "actions", "next_obs") else bool) for k, v in self._stage.items()
+        }
         if self._obs is not None:  # the stage ends mid-episode; the dataset marks a cut there
             new["timeouts"][-1] = True
         self._stage = {k: [] for k in self._stage}
@@ -197,8 +202,10 @@ class SLBO(ActsWithGaussianPolicy, Algorithm):
     def fit_model(self, n_steps: int) -> list[float]:
         """n_steps Adam steps on the multi-step model loss, each on model_batch / H windows of H."""
         H = self.settings.multi_step
-        return [self.model_trainer.step(self.dataset.sample_windows(self.settings.model_batch // H, H, self.model_rng))
-                for _ in range(n_steps)]
+        return [
+            self.model_trainer.step(self.dataset.sample_windows(self.settings.model_batch // H, H, self.model_rng))
+            for _ in range(n_steps)
+        ]
 
     def improve_policy(self, n_updates: int, entropy_coef: float) -> list[dict[str, float]]:
         """n_updates TRPO updates, each on fresh imagined rollouts of the current model."""
@@ -206,34 +213,56 @@ class SLBO(ActsWithGaussianPolicy, Algorithm):
         updates = []
         for _ in range(n_updates):
             t0 = time.perf_counter()
-            batch = self._imagine(self.policy, self.model, self.resets, self.task.reward_fn, self.task.termination_fn,
-                                  s.imagined_rollouts, s.imagined_horizon, self.imagine_rng)
+            batch = self._imagine(
+                self.policy,
+                self.model,
+                self.resets,
+                self.task.reward_fn,
+                self.task.termination_fn,
+                s.imagined_rollouts,
+                s.imagined_horizon,
+                self.imagine_rng,
+            )
             t1 = time.perf_counter()
-            update = trpo_update(self.policy, self.value_fn, self.value_fitter, batch, s, entropy_coef,
-                                 self.fit_generator)
-            updates.append(update | {"imagined_return": batch.rewards.sum().item() / s.imagined_rollouts,
-                                     "imagined_terminals": batch.terminals.float().mean().item(),
-                                     "seconds_imagine": t1 - t0, "seconds_update": time.perf_counter() - t1})
+            update = trpo_update(self.policy, self.value_fn, self.value_fitter, batch, s, entropy_coef, self.fit_generator)
+            updates.append(
+                update
+                | {
+                    "imagined_return": batch.rewards.sum().item() / s.imagined_rollouts,
+                    "imagined_terminals": batch.terminals.float().mean().item(),
+                    "seconds_imagine": t1 - t0,
+                    "seconds_update": time.perf_counter() - t1,
+                }
+            )
         return updates
-
 
     # --- acting ---------------------------------------------------------------------------
     # --- checkpoints ----------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        return copy.deepcopy({
-            "samples": self.samples, "stages_done": self.stages_done,
-            "normaliser": self.normaliser.state_dict(), "policy": self.policy.state_dict(),
-            "value_fn": self.value_fn.state_dict(), "value_fitter": self.value_fitter.state_dict(),
-            "model": self.model.state_dict(), "model_optimiser": self.model_trainer.optimiser.state_dict(),
-            "dataset": self.dataset.state_dict(), "resets": self.resets.state_dict(),
-            "stage": {k: torch.as_tensor(np.asarray(v)) for k, v in self._stage.items()},
-            "obs": None if self._obs is None else torch.from_numpy(np.asarray(self._obs).copy()),
-            "first_reset_seed": self._first_reset_seed,
-            "fit_generator": self.fit_generator.get_state(), "noise": torch.from_numpy(self.noise.x.copy()),
-            **{name: getattr(self, name).bit_generator.state
-               for name in ("collect_rng", "act_rng", "model_rng", "imagine_rng")},
-            "env": get_env_state(self.env),
-        })
+        return copy.deepcopy(
+            {
+                "samples": self.samples,
+                "stages_done": self.stages_done,
+                "normaliser": self.normaliser.state_dict(),
+                "policy": self.policy.state_dict(),
+                "value_fn": self.value_fn.state_dict(),
+                "value_fitter": self.value_fitter.state_dict(),
+                "model": self.model.state_dict(),
+                "model_optimiser": self.model_trainer.optimiser.state_dict(),
+                "dataset": self.dataset.state_dict(),
+                "resets": self.resets.state_dict(),
+                "stage": {k: torch.as_tensor(np.asarray(v)) for k, v in self._stage.items()},
+                "obs": None if self._obs is None else torch.from_numpy(np.asarray(self._obs).copy()),
+                "first_reset_seed": self._first_reset_seed,
+                "fit_generator": self.fit_generator.get_state(),
+                "noise": torch.from_numpy(self.noise.x.copy()),
+                **{
+                    name: getattr(self, name).bit_generator.state
+                    for name in ("collect_rng", "act_rng", "model_rng", "imagine_rng")
+                },
+                "env": get_env_state(self.env),
+            }
+        )
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.samples, self.stages_done = int(state["samples"]), int(state["stages_done"])
@@ -269,21 +298,27 @@ class _StageDiagnostics:
         self.recent = tuple(x[::5] for x in algo.dataset.recent_windows(s.samples_per_stage, s.multi_step))
         self.unseen_loss = algo.model_trainer.loss(self.recent)  # the new data, before the model trains on it
 
-    def log_inner(self, inner: int, model_losses: list[float], updates: list[dict[str, float]],
-                  entropy_coef: float, seconds_model: float) -> None:
+    def log_inner(
+        self, inner: int, model_losses: list[float], updates: list[dict[str, float]], entropy_coef: float, seconds_model: float
+    ) -> None:
         algo = self.algo
         last = updates[-1] if updates else {}
         # None where there is nothing to average (no data; NaN would read as divergence)
         mean = lambda key: float(np.mean([u[key] for u in updates])) if updates else None  # noqa: E731
         t_value_fit = sum(u["seconds_value_fit"] for u in updates)
         algo.log(
-            stage=algo.stages_done, inner=inner,
+            stage=algo.stages_done,
+            inner=inner,
             model_loss_train=float(np.mean(model_losses)) if model_losses else None,
             model_loss_recent=algo.model_trainer.loss(self.recent),
             model_loss_unseen=self.unseen_loss,
-            kl=mean("kl"), entropy=last.get("entropy"), policy_std=last.get("policy_std"),
-            surrogate_improvement=mean("surrogate_improvement"), steps_accepted=mean("step_accepted"),
-            value_loss=last.get("value_loss"), imagined_return=mean("imagined_return"),
+            kl=mean("kl"),
+            entropy=last.get("entropy"),
+            policy_std=last.get("policy_std"),
+            surrogate_improvement=mean("surrogate_improvement"),
+            steps_accepted=mean("step_accepted"),
+            value_loss=last.get("value_loss"),
+            imagined_return=mean("imagined_return"),
             # fraction of steps that end an episode: imagined (termination function on the model's
             # predictions, or a non-finite one) against the stage's real data, which was collected
             # with OU noise on top of the sampled action (imagined rollouts have no OU noise), so a
@@ -291,7 +326,8 @@ class _StageDiagnostics:
             imagined_terminals=mean("imagined_terminals"),
             real_terminals=getattr(algo, "_real_terminal_rate", None),
             entropy_coef=entropy_coef,
-            seconds_model=seconds_model, seconds_imagine=sum(u["seconds_imagine"] for u in updates),
+            seconds_model=seconds_model,
+            seconds_imagine=sum(u["seconds_imagine"] for u in updates),
             # the policy steps: GAE, natural gradient, line search
             seconds_trpo=sum(u["seconds_update"] for u in updates) - t_value_fit,
             seconds_value_fit=t_value_fit,

@@ -56,15 +56,20 @@ _NEVER_TERMINATE = ("swimmer", "halfcheetah", "point")
 @dataclasses.dataclass
 class ModelFreeTRPOSettings(TRPOSettings):
     batch_layout: str = field(
-        "columns", "columns: n_envs columns from fresh resets per batch, as the reference; "
-        "continuous: one env runs on across updates (the code's version 1)")
+        "columns",
+        "columns: n_envs columns from fresh resets per batch, as the reference; "
+        "continuous: one env runs on across updates (the code's version 1)",
+    )
     n_envs: int = field(8, "columns per batch with batch_layout=columns (the reference: 8 envs x 500 steps)")
     normaliser_update: str = field(
-        "batch", "batch: the state normaliser learns from every batch before its update; stage: the reference's "
-        "MF mode, from stage_collect OU-noised real steps (counted as samples) before every stage_updates updates")
+        "batch",
+        "batch: the state normaliser learns from every batch before its update; stage: the reference's "
+        "MF mode, from stage_collect OU-noised real steps (counted as samples) before every stage_updates updates",
+    )
     stage_updates: int = field(20, "TRPO updates per stage with normaliser_update=stage (the reference: 20)")
-    stage_collect: int = field(10_000, "OU-noised real steps per stage that only update the normaliser "
-                               "(normaliser_update=stage; the reference: 10,000)")
+    stage_collect: int = field(
+        10_000, "OU-noised real steps per stage that only update the normaliser (normaliser_update=stage; the reference: 10,000)"
+    )
     ou_theta: float = field(0.15, "OU noise mean reversion of the stage collection (normaliser_update=stage)")
     ou_sigma: float = field(0.3, "OU noise scale of the stage collection (normaliser_update=stage)")
 
@@ -73,8 +78,10 @@ class ModelFreeTRPOSettings(TRPOSettings):
         if self.batch_layout not in BATCH_LAYOUTS:
             raise AlgorithmError(f"batch_layout must be one of {BATCH_LAYOUTS}, not {self.batch_layout!r}")
         if self.batch_layout == "columns" and (self.n_envs < 1 or self.samples_per_update % self.n_envs):
-            raise AlgorithmError(f"n_envs ({self.n_envs}) must be >= 1 and divide samples_per_update "
-                                 f"({self.samples_per_update}): a batch is n_envs columns of equal length")
+            raise AlgorithmError(
+                f"n_envs ({self.n_envs}) must be >= 1 and divide samples_per_update "
+                f"({self.samples_per_update}): a batch is n_envs columns of equal length"
+            )
         if self.normaliser_update not in NORMALISER_UPDATES:
             raise AlgorithmError(f"normaliser_update must be one of {NORMALISER_UPDATES}, not {self.normaliser_update!r}")
         if self.normaliser_update == "stage" and (self.stage_updates < 1 or self.stage_collect < 1):
@@ -115,9 +122,12 @@ class TRPO(ActsWithGaussianPolicy, Algorithm):
         # --- the partial batch, preallocated
         k, o, a = settings.samples_per_update, task.obs_dim, task.act_dim
         self._buf = {
-            "obs": np.zeros((k, o), np.float32), "actions": np.zeros((k, a), np.float32),
-            "rewards": np.zeros(k, np.float32), "next_obs": np.zeros((k, o), np.float32),
-            "terminals": np.zeros(k, bool), "timeouts": np.zeros(k, bool),
+            "obs": np.zeros((k, o), np.float32),
+            "actions": np.zeros((k, a), np.float32),
+            "rewards": np.zeros(k, np.float32),
+            "next_obs": np.zeros((k, o), np.float32),
+            "terminals": np.zeros(k, bool),
+            "timeouts": np.zeros(k, bool),
         }
         self._n = 0
         # steps left in the current column (batch_layout=columns); 0: the next step starts one
@@ -261,8 +271,10 @@ class TRPO(ActsWithGaussianPolicy, Algorithm):
         }
         if self.settings.normaliser_update == "stage":
             state["stage_collection"] = {
-                "noise_rng": self.noise_rng.bit_generator.state, "noise": torch.from_numpy(self.noise.x.copy()),
-                "env": get_env_state(self.stage_env), "first_reset_seed": self._stage_first_reset_seed,
+                "noise_rng": self.noise_rng.bit_generator.state,
+                "noise": torch.from_numpy(self.noise.x.copy()),
+                "env": get_env_state(self.stage_env),
+                "first_reset_seed": self._stage_first_reset_seed,
                 "obs": None if self._stage_env_obs is None else torch.from_numpy(np.asarray(self._stage_env_obs).copy()),
             }
         return copy.deepcopy(state)  # no aliasing with live parameters or buffers

@@ -1,6 +1,6 @@
 """Env steps per second for every task with uniform random actions (one process, one thread).
 
-    python benchmarks/bench_envs.py [--steps 5000]
+python benchmarks/bench_envs.py [--steps 5000]
 """
 
 from __future__ import annotations

@@ -35,8 +35,11 @@ def main() -> None:
     torch.set_flush_denormal(True)  # as SLBO's stages run
     fixed = [int(k) for k in args.fixed.split(",") if k]
     lengths: list[int | None] = [1, None, *fixed]  # 1: a look after every step; None: adaptive blocks
-    print(f"{'task':<12} {'ends/step':>9} {'per step':>9} {'blocks':>7} {'ratio':>6}"
-          + "".join(f"{f'fixed {k}':>9}" for k in fixed) + "   (ms per batch, median)")
+    print(
+        f"{'task':<12} {'ends/step':>9} {'per step':>9} {'blocks':>7} {'ratio':>6}"
+        + "".join(f"{f'fixed {k}':>9}" for k in fixed)
+        + "   (ms per batch, median)"
+    )
     for name in args.tasks.split(","):
         task = get_task(name)
         cls, settings = algos.get("slbo")
@@ -49,17 +52,27 @@ def main() -> None:
             out = {}
             for k in lengths:
                 start = time.perf_counter()
-                out[k] = imagine(algo.policy, algo.model, resampled(starts, np.random.default_rng(r)), task.reward_fn,
-                                 task.termination_fn, s.imagined_rollouts, s.imagined_horizon,
-                                 np.random.default_rng(r), k)
+                out[k] = imagine(
+                    algo.policy,
+                    algo.model,
+                    resampled(starts, np.random.default_rng(r)),
+                    task.reward_fn,
+                    task.termination_fn,
+                    s.imagined_rollouts,
+                    s.imagined_horizon,
+                    np.random.default_rng(r),
+                    k,
+                )
                 times[k].append(time.perf_counter() - start)
             for k in lengths[1:]:
                 if not all(torch.equal(a, b) for a, b in zip(out[1], out[k])):
                     raise SystemExit(f"{name}: the batch of blocks of {k or 'adaptive'} differs from the per-step one")
         ends = float(out[1].terminals.float().mean())
         ms = {k: statistics.median(v) * 1e3 for k, v in times.items()}
-        print(f"{name:<12} {ends:>9.4f} {ms[1]:>9.1f} {ms[None]:>7.1f} {ms[1] / ms[None]:>6.2f}"
-              + "".join(f"{ms[k]:>9.1f}" for k in fixed))
+        print(
+            f"{name:<12} {ends:>9.4f} {ms[1]:>9.1f} {ms[None]:>7.1f} {ms[1] / ms[None]:>6.2f}"
+            + "".join(f"{ms[k]:>9.1f}" for k in fixed)
+        )
 
 
 if __name__ == "__main__":

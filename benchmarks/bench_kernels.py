@@ -61,8 +61,16 @@ def main() -> None:
             print(f"  {key:<22} {rows[True][key]:.6g} / {rows[False][key]:.6g}")
 
     algo = stages[True]
-    batch = algo._imagine(algo.policy, algo.model, algo.resets, task.reward_fn, task.termination_fn,
-                          settings.imagined_rollouts, settings.imagined_horizon, algo.imagine_rng)
+    batch = algo._imagine(
+        algo.policy,
+        algo.model,
+        algo.resets,
+        task.reward_fn,
+        task.termination_fn,
+        settings.imagined_rollouts,
+        settings.imagined_horizon,
+        algo.imagine_rng,
+    )
     obs_n = algo.normaliser(batch.obs)
     targets = torch.randn(len(obs_n), generator=torch.Generator().manual_seed(0))
     starts = algo.resets(2000)
@@ -72,19 +80,24 @@ def main() -> None:
         fitters[path] = algos.common.value.make_value_fitter(algo.value_fn, settings.value_lr)
     if type(fitters[True]) is type(fitters[False]):
         raise SystemExit(f"both paths built a {type(fitters[True]).__name__}: numba does not run here")
-    times: dict[str, dict[bool, list[float]]] = {"value fit": {True: [], False: []},
-                                                 "imagined batch": {True: [], False: []}}
+    times: dict[str, dict[bool, list[float]]] = {"value fit": {True: [], False: []}, "imagined batch": {True: [], False: []}}
     for r in range(args.repeats):
         for path in (True, False):
             _path(path)
             start = time.perf_counter()
-            fitters[path].fit(obs_n, targets, settings.value_epochs, settings.value_batch_size,
-                              torch.Generator().manual_seed(r))
+            fitters[path].fit(obs_n, targets, settings.value_epochs, settings.value_batch_size, torch.Generator().manual_seed(r))
             times["value fit"][path].append(time.perf_counter() - start)
             start = time.perf_counter()
-            imagine(algo.policy, algo.model, algos.imagination.resampled(starts, np.random.default_rng(r)),
-                    task.reward_fn, task.termination_fn, settings.imagined_rollouts, settings.imagined_horizon,
-                    np.random.default_rng(r))
+            imagine(
+                algo.policy,
+                algo.model,
+                algos.imagination.resampled(starts, np.random.default_rng(r)),
+                task.reward_fn,
+                task.termination_fn,
+                settings.imagined_rollouts,
+                settings.imagined_horizon,
+                np.random.default_rng(r),
+            )
             times["imagined batch"][path].append(time.perf_counter() - start)
     _path(True)
     cls, sac_settings = algos.get("sac")

@@ -50,9 +50,21 @@ def sb3(task, warmup: int, seed: int) -> Callable[[int], None]:
     from stable_baselines3 import SAC as SB3SAC
 
     model = SB3SAC(
-        "MlpPolicy", task.make_env(), learning_rate=3e-4, buffer_size=1_000_000, learning_starts=warmup,
-        batch_size=256, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto",
-        policy_kwargs=dict(net_arch=dict(pi=[32, 32], qf=[256, 256])), seed=seed, device="cpu", verbose=0,
+        "MlpPolicy",
+        task.make_env(),
+        learning_rate=3e-4,
+        buffer_size=1_000_000,
+        learning_starts=warmup,
+        batch_size=256,
+        tau=0.005,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        ent_coef="auto",
+        policy_kwargs=dict(net_arch=dict(pi=[32, 32], qf=[256, 256])),
+        seed=seed,
+        device="cpu",
+        verbose=0,
     )
     model.learn(warmup + 200)
     return lambda n: model.learn(n, reset_num_timesteps=False)
@@ -68,8 +80,10 @@ def main() -> None:
     parser.add_argument("--impls", default="sac,sb3", help="comma-separated: sac, sac-simultaneous, sac-v1, sb3")
     args = parser.parse_args()
     task = get_task(args.task)
-    print(f"task {task.name} ({task.env_id}, obs {task.obs_dim}, act {task.act_dim}), torch threads "
-          f"{torch.get_num_threads()}, {args.steps} timed steps each after {args.warmup} + 200 untimed")
+    print(
+        f"task {task.name} ({task.env_id}, obs {task.obs_dim}, act {task.act_dim}), torch threads "
+        f"{torch.get_num_threads()}, {args.steps} timed steps each after {args.warmup} + 200 untimed"
+    )
     builders = {**BUILDERS, "sb3": sb3}
     runners = {name: builders[name](task, args.warmup, args.seed) for name in args.impls.split(",")}
     elapsed = dict.fromkeys(runners, 0.0)

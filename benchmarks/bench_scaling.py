@@ -33,8 +33,10 @@ def main() -> None:
             wall = time.perf_counter() - start
             assert not outcome.failed, outcome
         rates[workers] = args.runs * budget / wall
-        print(f"{workers} worker(s): {args.runs} runs of {args.algo} on {args.env} x {budget} samples "
-              f"in {wall:.1f}s = {rates[workers]:.0f} samples/s")
+        print(
+            f"{workers} worker(s): {args.runs} runs of {args.algo} on {args.env} x {budget} samples "
+            f"in {wall:.1f}s = {rates[workers]:.0f} samples/s"
+        )
     print(f"throughput ratio 2 workers / 1 worker: {rates[2] / rates[1]:.2f}x")
 
 

@@ -49,15 +49,21 @@ def main() -> None:
     trpo = sum(r["seconds_trpo"] for r in rows)
     value_fit = sum(r["seconds_value_fit"] for r in rows)
     scale = full_inner / n_inner
-    print(f"{args.algo} on {args.task}, 1 thread, {n_inner} of {full_inner} inner iterations timed"
-          + (f" (x{scale:g} extrapolated)" if scale != 1 else ""))
+    print(
+        f"{args.algo} on {args.task}, 1 thread, {n_inner} of {full_inner} inner iterations timed"
+        + (f" (x{scale:g} extrapolated)" if scale != 1 else "")
+    )
     print(f"  collection (10k real steps) {collect:7.1f} s")
     print(f"  model training             {model * scale:7.1f} s  ({settings.n_model * full_inner} Adam steps)")
-    print(f"  imagined rollouts          {imagine * scale:7.1f} s  "
-          f"({settings.n_policy * full_inner * settings.samples_per_update / 1e6:.1f}M imagined steps)")
+    print(
+        f"  imagined rollouts          {imagine * scale:7.1f} s  "
+        f"({settings.n_policy * full_inner * settings.samples_per_update / 1e6:.1f}M imagined steps)"
+    )
     print(f"  TRPO policy steps          {trpo * scale:7.1f} s  ({settings.n_policy * full_inner} updates: GAE, CG, line search)")
-    print(f"  value fits                 {value_fit * scale:7.1f} s  "
-          f"({settings.n_policy * full_inner} fits of {settings.value_epochs} epochs of {settings.value_batch_size})")
+    print(
+        f"  value fits                 {value_fit * scale:7.1f} s  "
+        f"({settings.n_policy * full_inner} fits of {settings.value_epochs} epochs of {settings.value_batch_size})"
+    )
     other = stage - model - imagine - trpo - value_fit
     print(f"  other                      {other * scale:7.1f} s")
     print(f"  seconds per stage          {collect + stage * scale:7.1f} s")

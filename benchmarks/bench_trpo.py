@@ -57,10 +57,24 @@ def sb3_steps_per_second(task_name: str, samples: int) -> float:
     from sb3_contrib import TRPO as SB3TRPO
 
     model = SB3TRPO(
-        "MlpPolicy", get_task(task_name).make_env(), learning_rate=1e-3, n_steps=4000, batch_size=64,
-        gamma=0.99, gae_lambda=0.95, cg_max_steps=10, cg_damping=0.1, line_search_shrinking_factor=0.5,
-        line_search_max_iter=10, n_critic_updates=5, normalize_advantage=True, target_kl=0.01,
-        sub_sampling_factor=1, seed=0, device="cpu", verbose=0,
+        "MlpPolicy",
+        get_task(task_name).make_env(),
+        learning_rate=1e-3,
+        n_steps=4000,
+        batch_size=64,
+        gamma=0.99,
+        gae_lambda=0.95,
+        cg_max_steps=10,
+        cg_damping=0.1,
+        line_search_shrinking_factor=0.5,
+        line_search_max_iter=10,
+        n_critic_updates=5,
+        normalize_advantage=True,
+        target_kl=0.01,
+        sub_sampling_factor=1,
+        seed=0,
+        device="cpu",
+        verbose=0,
         policy_kwargs=dict(net_arch=dict(pi=[32, 32], vf=[64, 64]), activation_fn=torch.nn.Tanh, log_std_init=0.0),
     )
     start = time.perf_counter()
@@ -93,11 +107,12 @@ def main() -> None:
     task = get_task(args.task)
     print(f"task {task.name} (obs {task.obs_dim}, act {task.act_dim}), torch threads {torch.get_num_threads()}")
     times = time_one_update(args.task)
-    print(f"trpo_update on 4000 samples: median {statistics.median(times) * 1e3:.1f} ms, "
-          f"min {min(times) * 1e3:.1f} ms over {len(times)}")
+    print(
+        f"trpo_update on 4000 samples: median {statistics.median(times) * 1e3:.1f} ms, "
+        f"min {min(times) * 1e3:.1f} ms over {len(times)}"
+    )
     ours, update_share = ours_steps_per_second(args.task, args.samples)
-    print(f"ours       : {ours:8.0f} env steps/s over {args.samples} samples "
-          f"({update_share * 100:.0f}% of the time in updates)")
+    print(f"ours       : {ours:8.0f} env steps/s over {args.samples} samples ({update_share * 100:.0f}% of the time in updates)")
     theirs = sb3_steps_per_second(args.task, args.samples)
     print(f"sb3-contrib: {theirs:8.0f} env steps/s over {args.samples} samples")
     print(f"ratio ours / sb3-contrib: {ours / theirs:.2f}x")

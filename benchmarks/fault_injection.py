@@ -33,8 +33,24 @@ import sys
 import time
 from pathlib import Path
 
-GRID = ["--algos", "trpo,random", "--envs", "point,swimmer", "--seeds", "4", "--steps", "20k",
-        "--eval-every", "2k", "--eval-episodes", "2", "--workers", "2", "--set", "trpo.samples_per_update=1000"]
+GRID = [
+    "--algos",
+    "trpo,random",
+    "--envs",
+    "point,swimmer",
+    "--seeds",
+    "4",
+    "--steps",
+    "20k",
+    "--eval-every",
+    "2k",
+    "--eval-episodes",
+    "2",
+    "--workers",
+    "2",
+    "--set",
+    "trpo.samples_per_update=1000",
+]
 # Faster (point only), for the driver and disk-full faults: each run a few seconds.
 SMALL_GRID = [*GRID[:2], "--envs", "point", "--seeds", "2", *GRID[6:]]
 # tmpfs space left for the grid: a run takes about 40 kB (4 kB pages), its checkpoint tens of kB.
@@ -98,8 +114,10 @@ def driver_fault(out: Path, how: str) -> None:
     time.sleep(15)
     left = [pid for pid in grid if alive(pid)]
     states = sorted({json.loads(p.read_text())["state"] for p in out.glob("**/status.json")})
-    print(f"driver {'kill -9' if how == 'kill' else 'SIGTERM'}: exit {proc.returncode}, {len(grid)} processes of the "
-          f"grid, {len(left)} left after 15 s; run states {states}; last line: {output.strip().splitlines()[-1]!r}")
+    print(
+        f"driver {'kill -9' if how == 'kill' else 'SIGTERM'}: exit {proc.returncode}, {len(grid)} processes of the "
+        f"grid, {len(left)} left after 15 s; run states {states}; last line: {output.strip().splitlines()[-1]!r}"
+    )
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     if left or (how == "term" and (proc.returncode != 143 or "running" in states)):
@@ -121,11 +139,19 @@ def disk_full_inside(out: Path) -> None:
     states = [json.loads(p.read_text()) for p in out.glob("**/status.json")]
     full = [s for s in states if "no space left on device" in (s.get("error") or "")]
     temps = [str(p) for p in out.glob("**/*.tmp")]
-    print(f"disk full: exit {r.returncode}; error lines {errors}; traceback: {'Traceback' in r.stdout + r.stderr}; "
-          f"{len(full)} run(s) failed with 'no space left on device'; states {sorted({s['state'] for s in states})}; "
-          f"temp files left: {temps}")
-    ok = r.returncode == 1 and len(errors) == 1 and "Traceback" not in r.stderr and full and not temps \
+    print(
+        f"disk full: exit {r.returncode}; error lines {errors}; traceback: {'Traceback' in r.stdout + r.stderr}; "
+        f"{len(full)} run(s) failed with 'no space left on device'; states {sorted({s['state'] for s in states})}; "
+        f"temp files left: {temps}"
+    )
+    ok = (
+        r.returncode == 1
+        and len(errors) == 1
+        and "Traceback" not in r.stderr
+        and full
+        and not temps
         and not any(s["state"] == "running" for s in states)
+    )
     filler.unlink()  # space freed
     resume_to_the_end(cmd)
     if not ok:
@@ -140,8 +166,11 @@ def disk_full(out: Path) -> None:
         sys.exit(subprocess.run([*wrap, *me]).returncode)
     print("no tmpfs can be mounted here; running the simulated ENOSPC test instead")
     test = Path(__file__).resolve().parent.parent / "tests/test_faults_data.py"
-    sys.exit(subprocess.run([sys.executable, "-m", "pytest", "-q", f"{test}::test_disk_full_fails_the_run_stops_the_grid_"
-                             "and_the_rerun_resumes"]).returncode)
+    sys.exit(
+        subprocess.run(
+            [sys.executable, "-m", "pytest", "-q", f"{test}::test_disk_full_fails_the_run_stops_the_grid_and_the_rerun_resumes"]
+        ).returncode
+    )
 
 
 def main() -> None:
@@ -181,8 +210,10 @@ def main() -> None:
             sys.exit(f"gave up after {attempts} attempts")
     runs = sorted(p.parent for p in out.glob("**/status.json"))
     bad = check_finished(out)
-    print(f"{len(runs)} runs, {kills} workers killed, {attempts} harness invocations; "
-          f"{len(runs) - len(bad)} finished exactly once with well-formed CSVs")
+    print(
+        f"{len(runs)} runs, {kills} workers killed, {attempts} harness invocations; "
+        f"{len(runs) - len(bad)} finished exactly once with well-formed CSVs"
+    )
     for b in bad:
         print("BAD", *b)
     sys.exit(1 if bad else 0)

@@ -36,8 +36,20 @@ from pathlib import Path
 
 import numpy as np
 
-FIELDS = ["impl", "task", "seed", "steps", "return_mean", "return_std", "det_return_mean", "det_return_std",
-          "episodes", "wall_time", "steps_per_s", "code_revision"]
+FIELDS = [
+    "impl",
+    "task",
+    "seed",
+    "steps",
+    "return_mean",
+    "return_std",
+    "det_return_mean",
+    "det_return_std",
+    "episodes",
+    "wall_time",
+    "steps_per_s",
+    "code_revision",
+]
 
 
 def parse_count(text: str) -> int:
@@ -54,12 +66,23 @@ class SB3Agent:
         from torch import nn
 
         self.model = SB3SAC(
-            "MlpPolicy", task.make_env(), learning_rate=3e-4, buffer_size=1_000_000, learning_starts=5000,
-            batch_size=256, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto",
+            "MlpPolicy",
+            task.make_env(),
+            learning_rate=3e-4,
+            buffer_size=1_000_000,
+            learning_starts=5000,
+            batch_size=256,
+            tau=0.005,
+            gamma=0.99,
+            train_freq=1,
+            gradient_steps=1,
+            ent_coef="auto",
             target_entropy="auto",
             # sb3's default activation (ReLU) for both networks, as a user would run it.
             policy_kwargs=dict(net_arch=dict(pi=[32, 32], qf=[256, 256]), activation_fn=nn.ReLU),
-            seed=seed, device="cpu", verbose=0,
+            seed=seed,
+            device="cpu",
+            verbose=0,
         )
         self.samples = 0
 
@@ -83,8 +106,10 @@ def build(impl: str, task, seed: int):
     cls, settings = algos.get(name)
     overrides = dict(kv.split("=", 1) for kv in sets.split("+") if kv)
     # Values arrive as text: convert by the default's type (the ablations set strings, numbers, bools).
-    typed = {k: type(getattr(settings, k))(v) if not isinstance(getattr(settings, k), bool) else v == "True"
-             for k, v in overrides.items()}
+    typed = {
+        k: type(getattr(settings, k))(v) if not isinstance(getattr(settings, k), bool) else v == "True"
+        for k, v in overrides.items()
+    }
     return cls(task, dataclasses.replace(settings, **typed), seed)
 
 
@@ -106,13 +131,27 @@ def run_one(job: tuple[str, str, int, list[int], int, str, str]) -> str:
         wall = time.time() - start
         stochastic = evaluate(agent, task, seed, episodes, deterministic=False)
         deterministic = evaluate(agent, task, seed, episodes, deterministic=True)
-        rows.append(dict(impl=impl, task=task_name, seed=seed, steps=point,
-                         return_mean=stochastic.mean(), return_std=stochastic.std(),
-                         det_return_mean=deterministic.mean(), det_return_std=deterministic.std(),
-                         episodes=episodes, wall_time=round(wall, 1), steps_per_s=round(point / wall, 1),
-                         code_revision=revision))
-        print(f"{impl:8s} {task_name:12s} seed {seed}  {point:>7d} samples  return {stochastic.mean():8.1f}  "
-              f"(mean action {deterministic.mean():8.1f})  {wall:7.1f}s", flush=True)
+        rows.append(
+            dict(
+                impl=impl,
+                task=task_name,
+                seed=seed,
+                steps=point,
+                return_mean=stochastic.mean(),
+                return_std=stochastic.std(),
+                det_return_mean=deterministic.mean(),
+                det_return_std=deterministic.std(),
+                episodes=episodes,
+                wall_time=round(wall, 1),
+                steps_per_s=round(point / wall, 1),
+                code_revision=revision,
+            )
+        )
+        print(
+            f"{impl:8s} {task_name:12s} seed {seed}  {point:>7d} samples  return {stochastic.mean():8.1f}  "
+            f"(mean action {deterministic.mean():8.1f})  {wall:7.1f}s",
+            flush=True,
+        )
     tmp = out_path + ".tmp"
     with open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, FIELDS)
@@ -125,8 +164,9 @@ def run_one(job: tuple[str, str, int, list[int], int, str, str]) -> str:
 def code_revision() -> str:
     root = Path(__file__).resolve().parent.parent
     rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                           capture_output=True, text=True)
+    dirty = subprocess.run(
+        ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
+    )
     return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
@@ -148,8 +188,10 @@ def summarise(out: Path) -> None:
         sto = np.array([float(r["return_mean"]) for r in rs])
         det = np.array([float(r["det_return_mean"]) for r in rs])
         sps = np.mean([float(r["steps_per_s"]) for r in rs])
-        print(f"{task:12s} {impl:8s} {steps:>7d} {len(rs):>5d}  {sto.mean():7.0f} +- {sto.std():5.0f}  "
-              f"{det.mean():7.0f} +- {det.std():5.0f}  {sps:6.1f}   seeds {','.join(r['seed'] for r in rs)}")
+        print(
+            f"{task:12s} {impl:8s} {steps:>7d} {len(rs):>5d}  {sto.mean():7.0f} +- {sto.std():5.0f}  "
+            f"{det.mean():7.0f} +- {det.std():5.0f}  {sps:6.1f}   seeds {','.join(r['seed'] for r in rs)}"
+        )
     print(f"\nwrote {out / 'side_by_side.csv'} ({len(rows)} rows)")
 
 
@@ -164,8 +206,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default="results/sac_side_by_side")
     parser.add_argument("--summary-only", action="store_true", help="only concatenate and print")
-    parser.add_argument("--revision", help="code revision to record (default: git HEAD of this checkout; "
-                        "give it when running from an exported copy of an older commit)")
+    parser.add_argument(
+        "--revision",
+        help="code revision to record (default: git HEAD of this checkout; "
+        "give it when running from an exported copy of an older commit)",
+    )
     args = parser.parse_args()
 
     out = Path(args.out)

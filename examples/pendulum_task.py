@@ -34,9 +34,16 @@ def reward(obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> t
 
 
 register(
-    TaskSpec(name="pendulum", env_id="examples/UnitPendulum-v0", obs_dim=3, act_dim=1, horizon=200,
-                   reward_fn=reward, termination_fn=None,
-                   obs_layout={"cos_sin": (0, 2), "angular_velocity": (2, 3)},
-                   description="gymnasium's Pendulum, actions in [-1, 1] (example plugin)"),
+    TaskSpec(
+        name="pendulum",
+        env_id="examples/UnitPendulum-v0",
+        obs_dim=3,
+        act_dim=1,
+        horizon=200,
+        reward_fn=reward,
+        termination_fn=None,
+        obs_layout={"cos_sin": (0, 2), "angular_velocity": (2, 3)},
+        description="gymnasium's Pendulum, actions in [-1, 1] (example plugin)",
+    ),
     f"{__name__}:UnitPendulum",
 )

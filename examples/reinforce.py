@@ -92,11 +92,18 @@ class Reinforce(Algorithm):
 
     def state_dict(self):
         pack = lambda eps: [[(torch.as_tensor(o), torch.as_tensor(a), r) for o, a, r in e] for e in eps]  # noqa: E731
-        return {"samples": self.samples, "weights": self.weights.detach().clone(),
-                "log_std": self.log_std.detach().clone(), "optimiser": self.optimiser.state_dict(),
-                "collect_rng": self.collect_rng.bit_generator.state,
-                "act_rng": self.act_rng.bit_generator.state, "env": get_env_state(self.env),
-                "obs": torch.as_tensor(self.obs), "episode": pack([self.episode])[0], "finished": pack(self.finished)}
+        return {
+            "samples": self.samples,
+            "weights": self.weights.detach().clone(),
+            "log_std": self.log_std.detach().clone(),
+            "optimiser": self.optimiser.state_dict(),
+            "collect_rng": self.collect_rng.bit_generator.state,
+            "act_rng": self.act_rng.bit_generator.state,
+            "env": get_env_state(self.env),
+            "obs": torch.as_tensor(self.obs),
+            "episode": pack([self.episode])[0],
+            "finished": pack(self.finished),
+        }
 
     def load_state_dict(self, state):
         unpack = lambda e: [(o.numpy(), a.numpy(), r) for o, a, r in e]  # noqa: E731

@@ -54,8 +54,10 @@ def main() -> None:
     model = SAC("MlpPolicy", gym.make(TASK), learning_starts=min(1000, args.steps // 2), seed=args.seed, verbose=0)
     model.learn(total_timesteps=args.steps)
     mean, std = evaluate_policy(model, Monitor(gym.make(TASK)), n_eval_episodes=args.episodes, deterministic=True)
-    print(f"SAC after {args.steps} steps: return {mean:.1f} ± {std:.1f} (mean action, {args.episodes} episodes); "
-          f"random actions: {random_return(args.episodes, args.seed):.1f}")
+    print(
+        f"SAC after {args.steps} steps: return {mean:.1f} ± {std:.1f} (mean action, {args.episodes} episodes); "
+        f"random actions: {random_return(args.episodes, args.seed):.1f}"
+    )
 
     if args.frame:
         import imageio.v3 as iio  # a dependency of the harness (its videos)

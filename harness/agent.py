@@ -25,8 +25,20 @@ from harness import results
 AGENT = "agent.pt"
 FORMAT = 1
 # What the file holds besides `state` (the algorithm's `agent_state()`).
-KEYS = {"format": int, "harness_version": str, "algo": str, "task": str, "task_version": int, "seed": int,
-        "variant": str, "steps": int, "settings": dict, "eval_episodes": int, "result_hash": str, "state": dict}
+KEYS = {
+    "format": int,
+    "harness_version": str,
+    "algo": str,
+    "task": str,
+    "task_version": int,
+    "seed": int,
+    "variant": str,
+    "steps": int,
+    "settings": dict,
+    "eval_episodes": int,
+    "result_hash": str,
+    "state": dict,
+}
 
 
 class AgentError(ValueError):
@@ -42,11 +54,18 @@ def save(run_dir: Path, spec, settings, state: dict[str, Any], steps: int) -> Pa
     from harness.tasks import get_task
 
     data = {
-        "format": FORMAT, "harness_version": harness.__version__, "algo": spec.algo, "task": spec.task,
-        "task_version": get_task(spec.task).version, "seed": spec.seed, "variant": spec.short_variant,
+        "format": FORMAT,
+        "harness_version": harness.__version__,
+        "algo": spec.algo,
+        "task": spec.task,
+        "task_version": get_task(spec.task).version,
+        "seed": spec.seed,
+        "variant": spec.short_variant,
         "steps": int(steps),
-        "settings": dataclasses.asdict(settings), "eval_episodes": spec.eval_episodes,
-        "result_hash": spec.result_hash(), "state": state,
+        "settings": dataclasses.asdict(settings),
+        "eval_episodes": spec.eval_episodes,
+        "result_hash": spec.result_hash(),
+        "state": state,
     }
     path = Path(run_dir) / AGENT
     with results.atomic_file(path, "wb") as f:
@@ -62,8 +81,11 @@ def _settings(cls, saved: dict[str, Any], algo: str):
     unknown = sorted(set(saved) - set(fields))
     if unknown:
         raise AgentError(f"the agent's {algo} settings {', '.join(unknown)} are unknown to this version of {algo}")
-    values = {k: tuple(v) if isinstance(getattr(defaults, k), tuple) and isinstance(v, list) else v
-              for k, v in saved.items() if fields[k].init}  # init=False fields are derived from the others
+    values = {
+        k: tuple(v) if isinstance(getattr(defaults, k), tuple) and isinstance(v, list) else v
+        for k, v in saved.items()
+        if fields[k].init
+    }  # init=False fields are derived from the others
     return dataclasses.replace(defaults, **values)
 
 
@@ -98,8 +120,13 @@ class Agent:
         from harness.evaluation import evaluate
 
         self.reset()
-        return evaluate(self.algorithm, self.task, self.info["seed"] if seed is None else seed,
-                        self.info["eval_episodes"] if episodes is None else episodes, deterministic)
+        return evaluate(
+            self.algorithm,
+            self.task,
+            self.info["seed"] if seed is None else seed,
+            self.info["eval_episodes"] if episodes is None else episodes,
+            deterministic,
+        )
 
 
 def agent_path(where: str | Path) -> Path:
@@ -114,8 +141,10 @@ def read(where: str | Path) -> dict[str, Any]:
 
     path = agent_path(where)
     if not path.is_file():
-        raise AgentError(f"{path} does not exist (a run keeps its agent when it finishes; unfinished runs, "
-                         "and runs finished before runs kept agents, have none)")
+        raise AgentError(
+            f"{path} does not exist (a run keeps its agent when it finishes; unfinished runs, "
+            "and runs finished before runs kept agents, have none)"
+        )
     try:
         data = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as e:  # noqa: BLE001 - damaged, or holding objects that weights_only refuses
@@ -127,8 +156,10 @@ def read(where: str | Path) -> dict[str, Any]:
         if not isinstance(data.get(key), kind) or isinstance(data.get(key), bool):
             raise AgentError(f"{path} is not an agent file: its {key!r} is {type(data.get(key)).__name__}")
     if data["format"] > FORMAT:
-        raise AgentError(f"{path} has agent format {data['format']}; this harness reads up to {FORMAT} "
-                         f"(it was written by harness {data['harness_version']})")
+        raise AgentError(
+            f"{path} has agent format {data['format']}; this harness reads up to {FORMAT} "
+            f"(it was written by harness {data['harness_version']})"
+        )
     return data
 
 
@@ -140,8 +171,7 @@ def load(where: str | Path) -> Agent:
     path = agent_path(where)
     data = read(path)
     if data["algo"] not in algos.names():
-        raise AgentError(f"{path}: algorithm {data['algo']!r} is not registered here "
-                         "(a plugin's module goes in HARNESS_PLUGINS)")
+        raise AgentError(f"{path}: algorithm {data['algo']!r} is not registered here (a plugin's module goes in HARNESS_PLUGINS)")
     try:
         task = get_task(data["task"])
     except KeyError:

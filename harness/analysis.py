@@ -47,8 +47,7 @@ def label(algo: str, variant: str) -> str:
     return run_label(algo, variant)
 
 
-NUMERIC_COLUMNS = ["seed", "steps", "wall_time", "return_mean", "return_std", "det_return_mean",
-                   "det_return_std", "episodes"]
+NUMERIC_COLUMNS = ["seed", "steps", "wall_time", "return_mean", "return_std", "det_return_mean", "det_return_std", "episodes"]
 
 
 def read_eval(path: Path) -> tuple[pd.DataFrame | None, str | None]:
@@ -86,8 +85,10 @@ def read_eval(path: Path) -> tuple[pd.DataFrame | None, str | None]:
     back = df.index[df["steps"].diff() <= 0]
     if len(back):  # a run's evaluations only move forward: such a file is not one run's record
         i = df.index.get_loc(back[0])
-        return None, (f"{results.EVAL_CSV} goes back in steps at row {i + 2} ({int(df['steps'].iat[i]):,} after "
-                      f"{int(df['steps'].iat[i - 1]):,}): not one run's record, left out rather than interpolated")
+        return None, (
+            f"{results.EVAL_CSV} goes back in steps at row {i + 2} ({int(df['steps'].iat[i]):,} after "
+            f"{int(df['steps'].iat[i - 1]):,}): not one run's record, left out rather than interpolated"
+        )
     return df.assign(run_dir=results.shown(run_dir)), None
 
 
@@ -107,9 +108,13 @@ def _run_dirs(d: Path) -> list[Path]:
     return sorted(p for p in found if ".replaced-" not in p.name)
 
 
-def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None = None,
-               judge: Callable[[Path], object] | None = None, want: set[str] | None = None,
-               elsewhere: set[str] | None = None) -> pd.DataFrame:
+def load_evals(
+    dirs: Iterable[str | Path],
+    on_skip: Callable[[str], None] | None = None,
+    judge: Callable[[Path], object] | None = None,
+    want: set[str] | None = None,
+    elsewhere: set[str] | None = None,
+) -> pd.DataFrame:
     """Every evaluation row below `dirs`, one tidy frame, with `label`, `run_dir`, `state`, `hash`
     and `cell` columns. `on_skip` hears every run left out or marked, by name, and why.
 
@@ -127,15 +132,15 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
             raise NoResults(f"{d} is not a directory")
         frames += _read_runs_below(d, on_skip, judge, want, elsewhere, other_hash, refused)
     for why, names in refused.items():
-        _say(on_skip, f"left out {names[0]}: {why}" if len(names) == 1 else
-             f"left out {len(names)} runs: {why}: {_names(names)}")
+        _say(on_skip, f"left out {names[0]}: {why}" if len(names) == 1 else f"left out {len(names)} runs: {why}: {_names(names)}")
     if not frames:
-        raise NoResults(f"no results in {', '.join(map(str, dirs))} (expected run directories holding "
-                        f"{results.EVAL_CSV}{' of the result hashes asked for' if want is not None else ''})")
+        raise NoResults(
+            f"no results in {', '.join(map(str, dirs))} (expected run directories holding "
+            f"{results.EVAL_CSV}{' of the result hashes asked for' if want is not None else ''})"
+        )
     df = pd.concat(frames, ignore_index=True)
     df["variant"] = df["variant"].fillna("").astype(str)
-    df["label"] = [label(a, v) + (SUPERSEDED if old else "")
-                   for a, v, old in zip(df["algo"], df["variant"], df["superseded"])]
+    df["label"] = [label(a, v) + (SUPERSEDED if old else "") for a, v, old in zip(df["algo"], df["variant"], df["superseded"])]
     df = _one_copy_of_each_run(df, judge)
     if judge:
         df = _label_cells_apart(df, on_skip)
@@ -144,8 +149,7 @@ def load_evals(dirs: Iterable[str | Path], on_skip: Callable[[str], None] | None
     runs = df.groupby("run_dir", sort=False).agg(state=("state", "first"), steps=("steps", "max"))
     unfinished = [f"{d} ({r.state} at {int(r.steps):,})" for d, r in runs.iterrows() if r.state != "finished"]
     if unfinished:  # counted once each, after duplicates are dropped
-        _say(on_skip, f"{len(unfinished)} run(s) have not finished and count up to where they stopped: "
-                      f"{_names(unfinished)}")
+        _say(on_skip, f"{len(unfinished)} run(s) have not finished and count up to where they stopped: {_names(unfinished)}")
     return df.drop(columns=["_key", "_why"]).sort_values(RUN_KEYS + ["steps"]).reset_index(drop=True)
 
 
@@ -181,13 +185,22 @@ def _read_runs_below(d: Path, on_skip, judge, want, elsewhere, other_hash: list,
             state = "stopped"
         if kind == "unjudged":
             _say(on_skip, f"{results.shown(run_dir)}: {ident.why}")
-        found.append(df.assign(superseded=kind == "superseded", state=state,
-                               hash=getattr(ident, "hash", ""), cell=getattr(ident, "cell", ""),
-                               _key=[getattr(ident, "key", ())] * len(df), _why=getattr(ident, "why", "")))
+        found.append(
+            df.assign(
+                superseded=kind == "superseded",
+                state=state,
+                hash=getattr(ident, "hash", ""),
+                cell=getattr(ident, "cell", ""),
+                _key=[getattr(ident, "key", ())] * len(df),
+                _why=getattr(ident, "why", ""),
+            )
+        )
     old = [f for f in found if f["superseded"].iat[0]]
     if old:
-        _say(on_skip, f"{len(old)} run(s) below {d} are labelled{SUPERSEDED}: {old[0]['_why'].iat[0]} "
-                      f"(e.g. {old[0]['run_dir'].iat[0]})")
+        _say(
+            on_skip,
+            f"{len(old)} run(s) below {d} are labelled{SUPERSEDED}: {old[0]['_why'].iat[0]} (e.g. {old[0]['run_dir'].iat[0]})",
+        )
     return found
 
 
@@ -208,15 +221,19 @@ def _name_other_hashes(df: pd.DataFrame, other_hash: list, dirs, on_skip) -> Non
     clash = []
     for run_dir in other_hash:
         try:
-            row = pd.read_csv(io.BytesIO(results.read_bytes(run_dir / results.EVAL_CSV)), nrows=1,
-                              dtype={"variant": str}, keep_default_na=False)
+            row = pd.read_csv(
+                io.BytesIO(results.read_bytes(run_dir / results.EVAL_CSV)), nrows=1, dtype={"variant": str}, keep_default_na=False
+            )
             if (row["task"].iat[0], label(row["algo"].iat[0], row["variant"].iat[0])) in wanted:
                 clash.append(results.shown(run_dir))
         except (OSError, ValueError, KeyError, IndexError, pd.errors.ParserError):
             pass
     if clash:
-        _say(on_skip, f"left out {len(clash)} run(s) of another result hash than the one asked for "
-                      f"(other settings, budget or evaluation protocol; never pooled): {_names(clash)}")
+        _say(
+            on_skip,
+            f"left out {len(clash)} run(s) of another result hash than the one asked for "
+            f"(other settings, budget or evaluation protocol; never pooled): {_names(clash)}",
+        )
     rest = len(other_hash) - len(clash)
     if rest:
         _say(on_skip, f"left out {rest} other run(s) below {', '.join(map(str, dirs))} that are not asked for")
@@ -243,8 +260,11 @@ def _label_cells_apart(df: pd.DataFrame, on_skip: Callable[[str], None] | None) 
             key = runs.loc[runs["cell"] == cell, "_key"].iat[0]
             new = f"{lab} [{difference(key, base)}]"
             df.loc[(df["task"] == task) & (df["label"] == lab) & (df["cell"] == cell), "label"] = new
-            _say(on_skip, f"{task} {lab}: {counts[cell]} run(s) of other settings are labelled {new!r}, not pooled "
-                          f"(e.g. {runs.loc[runs['cell'] == cell, 'run_dir'].iat[0]})")
+            _say(
+                on_skip,
+                f"{task} {lab}: {counts[cell]} run(s) of other settings are labelled {new!r}, not pooled "
+                f"(e.g. {runs.loc[runs['cell'] == cell, 'run_dir'].iat[0]})",
+            )
     return df
 
 
@@ -287,8 +307,13 @@ def iqm(scores: np.ndarray) -> float:
     return float(x[cut : len(x) - cut].mean())
 
 
-def stratified_bootstrap_ci(scores_by_task: list[np.ndarray], statistic: Callable[[np.ndarray], float] = iqm,
-                            reps: int = 2000, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+def stratified_bootstrap_ci(
+    scores_by_task: list[np.ndarray],
+    statistic: Callable[[np.ndarray], float] = iqm,
+    reps: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> tuple[float, float]:
     """Percentile CI of `statistic` over runs resampled with replacement within each task."""
     rng = np.random.default_rng(seed)
     stats = np.empty(reps)
@@ -308,8 +333,9 @@ def probability_of_improvement(x_by_task: list[np.ndarray], y_by_task: list[np.n
     return float(np.mean(per_task))
 
 
-def probability_of_improvement_ci(x_by_task: list[np.ndarray], y_by_task: list[np.ndarray], reps: int = 2000,
-                                  seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+def probability_of_improvement_ci(
+    x_by_task: list[np.ndarray], y_by_task: list[np.ndarray], reps: int = 2000, seed: int = 0, level: float = 0.95
+) -> tuple[float, float]:
     """Percentile CI of P(X > Y) over runs resampled with replacement within each method and task
     (the stratified bootstrap of the IQM's interval, with the two methods as strata too)."""
     rng = np.random.default_rng(seed)
@@ -379,8 +405,9 @@ def seeds_to_decide(p: float, level: float, power: float = 0.8) -> int | None:
     return max(math.ceil(total / 2), fewest_seeds_deciding(level))
 
 
-def normalised_scores(at: pd.DataFrame, one: dict[str, float], no_one: str = "no runs for the score's 1"
-                      ) -> tuple[dict[str, list[np.ndarray]], dict[str, str]]:
+def normalised_scores(
+    at: pd.DataFrame, one: dict[str, float], no_one: str = "no runs for the score's 1"
+) -> tuple[dict[str, list[np.ndarray]], dict[str, str]]:
     """(per label, per task, (score - random's mean) / (one[task] - random's mean) of every run;
     {task: why it is left out}). A task without `random` runs, without a finite `one`, or whose
     `one` is random's, is left out (named), never given another yardstick; the labels kept are
@@ -415,14 +442,18 @@ def returns_at(df: pd.DataFrame, column: str, budget: int) -> pd.DataFrame:
 def last_common_step(df: pd.DataFrame) -> int:
     """The largest step every finished run reached (every run, when none has finished): a failed
     or interrupted run does not pull the default budget down to where it stopped."""
-    runs = df.groupby("run_dir").agg(steps=("steps", "max"), state=("state", "first")) if "state" in df \
+    runs = (
+        df.groupby("run_dir").agg(steps=("steps", "max"), state=("state", "first"))
+        if "state" in df
         else df.groupby("run_dir").agg(steps=("steps", "max")).assign(state="unknown")
+    )
     finished = runs[runs["state"] == "finished"]
     return int((finished if len(finished) else runs)["steps"].min())
 
 
 def samples_to_reach(df: pd.DataFrame, column: str, threshold: float) -> pd.Series:
     """Per run, the first evaluation step whose return is ≥ threshold (NaN if never)."""
+
     def first(run: pd.DataFrame) -> float:
         hit = run.loc[run[column] >= threshold, "steps"]
         return float(hit.iloc[0]) if len(hit) else np.nan

@@ -24,16 +24,45 @@ from harness.agent import Agent, AgentError  # noqa: F401 - part of the API
 # One row per evaluated run (`evaluate`, `harness evaluate --out`): the run's identity, the
 # protocol of this evaluation, its returns, and the run's own eval.csv value at the same step in
 # the same mode with that evaluation's episode count (equal returns where the protocol is the same).
-EVALUATE_COLUMNS = ["algo", "task", "seed", "variant", "steps", "mode", "eval_seed", "episodes", "return_mean",
-                    "return_std", "run_return_mean", "run_episodes", "same_protocol", "run_dir"]
+EVALUATE_COLUMNS = [
+    "algo",
+    "task",
+    "seed",
+    "variant",
+    "steps",
+    "mode",
+    "eval_seed",
+    "episodes",
+    "return_mean",
+    "return_std",
+    "run_return_mean",
+    "run_episodes",
+    "same_protocol",
+    "run_dir",
+]
 
 
-def run(algos: str | Iterable[str], envs: str | Iterable[str] | None = None, seeds: int | Iterable[int] = 1,
-        steps: int | str | None = None, out: str | Path = "results", settings: dict[str, dict[str, Any]] | None = None,
-        preset: str | None = None, eval_every: int | str | None = None, eval_episodes: int | None = None,
-        workers: int | None = None, executor: str = "process", force: bool = False, tensorboard: bool = False,
-        keep_checkpoint: bool = False, device: str = "cpu", threads: int = 1, dry_run: bool = False,
-        yes: bool = False, echo: Callable[[str], None] = print):
+def run(
+    algos: str | Iterable[str],
+    envs: str | Iterable[str] | None = None,
+    seeds: int | Iterable[int] = 1,
+    steps: int | str | None = None,
+    out: str | Path = "results",
+    settings: dict[str, dict[str, Any]] | None = None,
+    preset: str | None = None,
+    eval_every: int | str | None = None,
+    eval_episodes: int | None = None,
+    workers: int | None = None,
+    executor: str = "process",
+    force: bool = False,
+    tensorboard: bool = False,
+    keep_checkpoint: bool = False,
+    device: str = "cpu",
+    threads: int = 1,
+    dry_run: bool = False,
+    yes: bool = False,
+    echo: Callable[[str], None] = print,
+):
     """Run a grid as `harness run` does, with its defaults (the paper's five tasks, 1M samples,
     an evaluation every 10k samples of 10 episodes, one worker per CPU) and its checks:
     algorithms × tasks × seeds (an int N: seeds 0..N-1) × swept settings (`settings={"slbo":
@@ -51,13 +80,28 @@ def run(algos: str | Iterable[str], envs: str | Iterable[str] | None = None, see
     from harness import plan
     from harness.grid import GridError
 
-    request = plan.Request.make(algos, envs, seeds if isinstance(seeds, int) else None,
-                                None if isinstance(seeds, int) else list(seeds), steps, eval_every, eval_episodes,
-                                settings=settings, preset=preset, device=device, threads=threads)
+    request = plan.Request.make(
+        algos,
+        envs,
+        seeds if isinstance(seeds, int) else None,
+        None if isinstance(seeds, int) else list(seeds),
+        steps,
+        eval_every,
+        eval_episodes,
+        settings=settings,
+        preset=preset,
+        device=device,
+        threads=threads,
+    )
     for note in request.notes:
         echo(f"note: {note}")
-    how = grid_executor.Execution(os.cpu_count() or 1 if workers is None else workers, executor, force=force,
-                                  tensorboard=tensorboard, keep_checkpoint=keep_checkpoint)
+    how = grid_executor.Execution(
+        os.cpu_count() or 1 if workers is None else workers,
+        executor,
+        force=force,
+        tensorboard=tensorboard,
+        keep_checkpoint=keep_checkpoint,
+    )
     if how.problem():
         raise GridError(how.problem())
     grid = plan.Plan.of(request.specs(), Path(out))
@@ -110,8 +154,7 @@ def agent_paths(paths: Iterable[str | Path], on_skip: Callable[[str], None] | No
             if (run_dir / agent_file.AGENT).is_file():
                 found.append(run_dir / agent_file.AGENT)
             elif on_skip:
-                on_skip(f"left out {run_dir}: no {agent_file.AGENT} (not finished, or finished before runs "
-                        "kept their agents)")
+                on_skip(f"left out {run_dir}: no {agent_file.AGENT} (not finished, or finished before runs kept their agents)")
     return list(dict.fromkeys(found))
 
 
@@ -141,32 +184,49 @@ def check_agent_of_its_run(loaded: Agent) -> None:
         config = json.loads(results_layout.read_bytes(config_path).decode("utf-8"))
         spec, recorded = config["spec"], config["hash"]
     except (OSError, ValueError, KeyError, TypeError):
-        raise AgentError(f"{loaded.path}: its run's {results_layout.CONFIG} is unusable; refusing to compare the "
-                         "agent with that run") from None
+        raise AgentError(
+            f"{loaded.path}: its run's {results_layout.CONFIG} is unusable; refusing to compare the agent with that run"
+        ) from None
     info = loaded.info
     mine = (info["algo"], info["task"], info["seed"], info["result_hash"])
     theirs = (spec.get("algo"), spec.get("task"), spec.get("seed"), recorded)
     if mine != theirs:
-        raise AgentError(f"{loaded.path} is the agent of {mine[0]} on {mine[1]}, seed {mine[2]} (result hash "
-                         f"{mine[3]}), but lies in the run of {theirs[0]} on {theirs[1]}, seed {theirs[2]} "
-                         f"(result hash {theirs[3]}); refusing to compare it with that run's eval.csv")
+        raise AgentError(
+            f"{loaded.path} is the agent of {mine[0]} on {mine[1]}, seed {mine[2]} (result hash "
+            f"{mine[3]}), but lies in the run of {theirs[0]} on {theirs[1]}, seed {theirs[2]} "
+            f"(result hash {theirs[3]}); refusing to compare it with that run's eval.csv"
+        )
 
 
 def evaluation_row(loaded: Agent, returns: np.ndarray, episodes: int, seed: int, deterministic: bool) -> dict[str, Any]:
     info = loaded.info
     run_return, run_episodes = _run_value(loaded.path, loaded.steps, deterministic)
     return {
-        "algo": info["algo"], "task": info["task"], "seed": info["seed"], "variant": info["variant"],
-        "steps": loaded.steps, "mode": "deterministic" if deterministic else "stochastic", "eval_seed": seed,
-        "episodes": episodes, "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
-        "run_return_mean": run_return, "run_episodes": run_episodes,
+        "algo": info["algo"],
+        "task": info["task"],
+        "seed": info["seed"],
+        "variant": info["variant"],
+        "steps": loaded.steps,
+        "mode": "deterministic" if deterministic else "stochastic",
+        "eval_seed": seed,
+        "episodes": episodes,
+        "return_mean": float(np.mean(returns)),
+        "return_std": float(np.std(returns)),
+        "run_return_mean": run_return,
+        "run_episodes": run_episodes,
         "same_protocol": episodes == info["eval_episodes"] and seed == info["seed"],
         "run_dir": results_layout.shown(loaded.path.parent),
     }
 
 
-def evaluate(*paths: str | Path, episodes: int | None = None, seed: int | None = None, deterministic: bool = False,
-             on_skip: Callable[[str], None] | None = None, each: Callable[[dict[str, Any]], None] | None = None):
+def evaluate(
+    *paths: str | Path,
+    episodes: int | None = None,
+    seed: int | None = None,
+    deterministic: bool = False,
+    on_skip: Callable[[str], None] | None = None,
+    each: Callable[[dict[str, Any]], None] | None = None,
+):
     """Evaluate the saved agents of `paths` (run directories, directories of runs, agent files)
     through the harness's evaluation: `episodes` (default: each run's own count; the paper's is
     20) from the start states of `seed` (default: each run's), sampled actions or the mean
@@ -187,8 +247,14 @@ def evaluate(*paths: str | Path, episodes: int | None = None, seed: int | None =
     return pd.DataFrame(rows, columns=EVALUATE_COLUMNS)
 
 
-def record_video(run_dir: str | Path, path: str | Path, seed: int | None = None, deterministic: bool = True,
-                 width: int = 320, height: int = 240) -> dict[str, Any]:
+def record_video(
+    run_dir: str | Path,
+    path: str | Path,
+    seed: int | None = None,
+    deterministic: bool = True,
+    width: int = 320,
+    height: int = 240,
+) -> dict[str, Any]:
     """Film one episode of a run's agent into `path` (.mp4): {"return", "frames", "fps", "gl"}.
     Raises harness.video.NoGL where no OpenGL platform works for MuJoCo's offscreen renderer."""
     from harness import video

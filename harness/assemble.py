@@ -12,16 +12,38 @@ import pandas as pd
 
 from harness import analysis, claims, compare, figures, identity, plots, results
 
-OUTPUTS = ("{name}.png", "{name}.pdf", "{name}_aggregate.png", "{name}_aggregate.pdf", "{name}_aggregate.csv",
-           "claims.md", "runs.csv", *compare.OUTPUT_FILES)
+OUTPUTS = (
+    "{name}.png",
+    "{name}.pdf",
+    "{name}_aggregate.png",
+    "{name}_aggregate.pdf",
+    "{name}_aggregate.csv",
+    "claims.md",
+    "runs.csv",
+    *compare.OUTPUT_FILES,
+)
 # The aggregate's 1 per task: TRPO after the dotted line's budget (the paper's yardstick), or TRPO
 # at the figure's own budget; random is 0 either way.
 NORMALISERS = ("dotted", "same-budget")
 
 
-def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, dotted_runs: list,
-         names: dict[str, str], steps: int, n_seeds: int, task_names: tuple[str, ...], band: str, mode: str,
-         warn: Callable[[str], None], echo: Callable[[str], None], normaliser: str = "dotted") -> None:
+def draw(
+    spec,
+    name: str,
+    folder: Path,
+    sources: list[Path],
+    curve_runs: list,
+    dotted_runs: list,
+    names: dict[str, str],
+    steps: int,
+    n_seeds: int,
+    task_names: tuple[str, ...],
+    band: str,
+    mode: str,
+    warn: Callable[[str], None],
+    echo: Callable[[str], None],
+    normaliser: str = "dotted",
+) -> None:
     """The figure, its aggregate figure, compare tables, claims and runs.csv in `folder`, from exactly
     the runs it asks for (in `folder` or below `sources`). Raises analysis.NoResults when none is
     there; OSError when an output cannot be written (no partial file is left)."""
@@ -41,8 +63,9 @@ def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, d
         budget = dotted_runs[0].budget
         short = final[final["steps"] < budget]
         if len(short):  # a run still on its way would put the line where it stopped
-            warn(f"the dotted line leaves out {len(short)} run(s) that have not reached {budget:,}: "
-                 + ", ".join(short["run_dir"]))
+            warn(
+                f"the dotted line leaves out {len(short)} run(s) that have not reached {budget:,}: " + ", ".join(short["run_dir"])
+            )
         final = final[final["steps"] >= budget]
         ref = ref[ref["run_dir"].isin(set(final["run_dir"]))]
         dotted = final.groupby("task")[column].mean().to_dict() or None
@@ -56,62 +79,130 @@ def draw(spec, name: str, folder: Path, sources: list[Path], curve_runs: list, d
     folder.mkdir(parents=True, exist_ok=True)
     _write_runs_used(folder / "runs.csv", df, ref if dotted else None, echo)
     dotted_budget = dotted_runs[0].budget if dotted_runs else None
-    _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode, column,
-                  warn, echo, dotted_finals, dotted_budget, normaliser)
+    _draw_outputs(
+        spec,
+        name,
+        folder,
+        df,
+        names,
+        dotted,
+        dotted_label,
+        steps,
+        task_names,
+        title,
+        band,
+        mode,
+        column,
+        warn,
+        echo,
+        dotted_finals,
+        dotted_budget,
+        normaliser,
+    )
 
 
 def _write_runs_used(path: Path, curves, dotted, echo: Callable[[str], None]) -> None:
     """runs.csv: every run the figure drew, where it lies, its result hash, state and steps."""
     frames = [(curves, "curve")] + ([(dotted, "dotted line")] if dotted is not None else [])
-    rows = pd.concat([df.groupby("run_dir", sort=False).agg(
-        task=("task", "first"), algo=("algo", "first"), variant=("variant", "first"), seed=("seed", "first"),
-        hash=("hash", "first"), state=("state", "first"), steps=("steps", "max")).reset_index().assign(role=role)
-        for df, role in frames], ignore_index=True)
+    rows = pd.concat(
+        [
+            df.groupby("run_dir", sort=False)
+            .agg(
+                task=("task", "first"),
+                algo=("algo", "first"),
+                variant=("variant", "first"),
+                seed=("seed", "first"),
+                hash=("hash", "first"),
+                state=("state", "first"),
+                steps=("steps", "max"),
+            )
+            .reset_index()
+            .assign(role=role)
+            for df, role in frames
+        ],
+        ignore_index=True,
+    )
     with results.atomic_file(path, newline="") as f:
         rows[["role", "task", "algo", "variant", "seed", "hash", "state", "steps", "run_dir"]].sort_values(
-            ["role", "task", "algo", "seed"]).to_csv(f, index=False)
+            ["role", "task", "algo", "seed"]
+        ).to_csv(f, index=False)
     echo(f"wrote {path}: the {len(rows)} runs drawn")
 
 
-def aggregate_tables(at: pd.DataFrame, dotted: dict[str, float] | None, dotted_budget: int | None, steps: int
-                     ) -> dict[str, tuple[dict[str, list[np.ndarray]], dict[str, str], str]]:
+def aggregate_tables(
+    at: pd.DataFrame, dotted: dict[str, float] | None, dotted_budget: int | None, steps: int
+) -> dict[str, tuple[dict[str, list[np.ndarray]], dict[str, str], str]]:
     """Per normaliser: (normalised scores per label and task, {task left out: why}, what the 1 is).
     The dotted normaliser is the dotted line's mean final return where a task has one; a task
     without it is left out (named), never given the same-budget 1 in its place."""
     same = at[at["label"] == "trpo"].groupby("task")["value"].mean().to_dict()
     out = {}
     for normaliser, one, what in (
-            ("dotted", dotted or {}, f"TRPO after {dotted_budget or 0:,} samples (the dotted line's mean final return)"),
-            ("same-budget", same, f"TRPO at {steps:,} samples")):
-        no_one = (f"no TRPO run reached {dotted_budget:,}" if dotted_budget else "no dotted line") \
-            if normaliser == "dotted" else f"no TRPO runs at {steps:,}"
+        ("dotted", dotted or {}, f"TRPO after {dotted_budget or 0:,} samples (the dotted line's mean final return)"),
+        ("same-budget", same, f"TRPO at {steps:,} samples"),
+    ):
+        no_one = (
+            (f"no TRPO run reached {dotted_budget:,}" if dotted_budget else "no dotted line")
+            if normaliser == "dotted"
+            else f"no TRPO runs at {steps:,}"
+        )
         out[normaliser] = (*analysis.normalised_scores(at, one, no_one), what)
     return out
 
 
-def aggregate_table(normalised: dict[str, tuple[dict[str, list[np.ndarray]], dict[str, str], str]], drawn: str,
-                    legend: dict[str, str]) -> pd.DataFrame:
+def aggregate_table(
+    normalised: dict[str, tuple[dict[str, list[np.ndarray]], dict[str, str], str]], drawn: str, legend: dict[str, str]
+) -> pd.DataFrame:
     """`{name}_aggregate.csv`: per normaliser and curve, the IQM of normalised scores and its 95%
     stratified-bootstrap CI (the values the aggregate figure draws for the normaliser `drawn`)."""
     rows = []
     for normaliser, (scores, left_out, what) in normalised.items():
         for lab, by_task in scores.items():
             low, high = analysis.stratified_bootstrap_ci(by_task)
-            rows.append({"normaliser": normaliser, "drawn": normaliser == drawn, "one": what,
-                         "algorithm": legend.get(lab, lab), "iqm": analysis.iqm(np.concatenate(by_task)),
-                         "ci_low": low, "ci_high": high, "tasks": len(by_task), "runs": sum(len(s) for s in by_task),
-                         "left_out": "; ".join(f"{t}: {why}" for t, why in left_out.items())})
+            rows.append(
+                {
+                    "normaliser": normaliser,
+                    "drawn": normaliser == drawn,
+                    "one": what,
+                    "algorithm": legend.get(lab, lab),
+                    "iqm": analysis.iqm(np.concatenate(by_task)),
+                    "ci_low": low,
+                    "ci_high": high,
+                    "tasks": len(by_task),
+                    "runs": sum(len(s) for s in by_task),
+                    "left_out": "; ".join(f"{t}: {why}" for t, why in left_out.items()),
+                }
+            )
     columns = ["normaliser", "drawn", "one", "algorithm", "iqm", "ci_low", "ci_high", "tasks", "runs", "left_out"]
     return pd.DataFrame(rows, columns=columns)
 
 
-def _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, task_names, title, band, mode,
-                  column, warn, echo, dotted_finals, dotted_budget, normaliser) -> None:
+def _draw_outputs(
+    spec,
+    name,
+    folder,
+    df,
+    names,
+    dotted,
+    dotted_label,
+    steps,
+    task_names,
+    title,
+    band,
+    mode,
+    column,
+    warn,
+    echo,
+    dotted_finals,
+    dotted_budget,
+    normaliser,
+) -> None:
     order = plots.paper_order(list(task_names))
     curves = [(figures.curve_label(c), c.algo) for c in spec.curves]
     drawn = df[df["label"].isin(names)]
-    for p in plots.draw(drawn.assign(label=lambda d: d["label"].map(names)), order, curves, title, folder / name,
-                        band, mode, dotted, dotted_label):
+    for p in plots.draw(
+        drawn.assign(label=lambda d: d["label"].map(names)), order, curves, title, folder / name, band, mode, dotted, dotted_label
+    ):
         echo(f"wrote {p}")
     algos_drawn = [c.algo for c in spec.curves]
     if len(set(algos_drawn)) == len(algos_drawn):  # one curve per algorithm (Figure 1's): tables name algorithms
@@ -123,8 +214,10 @@ def _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, ta
     used = normaliser
     if normaliser == "dotted" and not normalised["dotted"][0]:
         used = "same-budget"
-        warn(f"the aggregate figure normalises by TRPO at {steps:,} samples: no task has both the dotted line's "
-             f"runs and random runs")
+        warn(
+            f"the aggregate figure normalises by TRPO at {steps:,} samples: no task has both the dotted line's "
+            f"runs and random runs"
+        )
     scores, left_out, what = normalised[used]
     if not scores:
         why = "; ".join(f"{t}: {w}" for t, w in left_out.items()) or "no algorithm has runs on every task"
@@ -135,9 +228,12 @@ def _draw_outputs(spec, name, folder, df, names, dotted, dotted_label, steps, ta
         note = f"; left out: {', '.join(f'{t} ({w})' for t, w in left_out.items())}" if left_out else ""
         if used != normaliser:
             note += "; no dotted-line runs to normalise by"
-        for p in plots.draw_aggregate({legend[lab]: s for lab, s in scores.items()}, curves,
-                                      f"{title}\nscores normalised per task: random 0, {what} 1; scores at "
-                                      f"{steps:,} samples, {mode} evaluation{note}", folder / f"{name}_aggregate"):
+        for p in plots.draw_aggregate(
+            {legend[lab]: s for lab, s in scores.items()},
+            curves,
+            f"{title}\nscores normalised per task: random 0, {what} 1; scores at {steps:,} samples, {mode} evaluation{note}",
+            folder / f"{name}_aggregate",
+        ):
             echo(f"wrote {p}")
         path = folder / f"{name}_aggregate.csv"
         with results.atomic_file(path, newline="") as f:

@@ -34,8 +34,7 @@ def check_extension(algo: str, task: str, budget: int) -> str | None:
     with tempfile.TemporaryDirectory(prefix="harness-check-") as tmp:
         extended, straight = Path(tmp) / "extended", Path(tmp) / "straight"
         quiet = dict(backend="serial")
-        first = executor.run_grid(_grid(algo, task, budget, every), extended, echo=lambda _: None, keep_checkpoint=True,
-                                  **quiet)
+        first = executor.run_grid(_grid(algo, task, budget, every), extended, echo=lambda _: None, keep_checkpoint=True, **quiet)
         if first.failed:
             return f"the run of {budget} samples failed: {first.summaries}"
         longer = _grid(algo, task, 2 * budget, every)
@@ -56,11 +55,12 @@ def check_extension(algo: str, task: str, budget: int) -> str | None:
         config = json.loads((run_dir / "config.json").read_text())
         if [e.get("budget") for e in config.get("extended_from", [])] != [budget]:
             return f"config.json does not say what the run was extended from: {config.get('extended_from')!r}"
-        a, b = (pd.read_csv(out / longer[0].run_name / "eval.csv").drop(columns="wall_time")
-                for out in (extended, straight))
+        a, b = (pd.read_csv(out / longer[0].run_name / "eval.csv").drop(columns="wall_time") for out in (extended, straight))
         if not a.equals(b):
-            return (f"extended from {budget} to {2 * budget} samples, eval.csv differs from a run straight to "
-                    f"{2 * budget}: returns {a['return_mean'].tolist()} against {b['return_mean'].tolist()}")
+            return (
+                f"extended from {budget} to {2 * budget} samples, eval.csv differs from a run straight to "
+                f"{2 * budget}: returns {a['return_mean'].tolist()} against {b['return_mean'].tolist()}"
+            )
     return None
 
 
@@ -69,9 +69,9 @@ def run_checks(algo: str, task: str, budget: int | None) -> list[tuple[str, str 
     budget = budget or conformance.default_budget(algo)
     outcome = conformance.run_checks(algo, tasks.get_task(task), budget)
     try:
-        outcome.append(("a finished run extended to a larger budget equals a run straight to it",
-                        check_extension(algo, task, budget)))
+        outcome.append(
+            ("a finished run extended to a larger budget equals a run straight to it", check_extension(algo, task, budget))
+        )
     except Exception as e:  # noqa: BLE001 - a crash is a failed check too, said in one line
-        outcome.append(("a finished run extended to a larger budget equals a run straight to it",
-                        f"raised {one_line(e)}"))
+        outcome.append(("a finished run extended to a larger budget equals a run straight to it", f"raised {one_line(e)}"))
     return outcome

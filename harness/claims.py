@@ -81,8 +81,9 @@ class Comparison:
 
 def compare(x: np.ndarray, y: np.ndarray) -> Comparison:
     p_ahead, p_behind = analysis.exact_test(x, y)
-    return Comparison(analysis.probability_of_improvement([x], [y]),
-                      analysis.probability_of_improvement_ci([x], [y]), p_ahead, p_behind)
+    return Comparison(
+        analysis.probability_of_improvement([x], [y]), analysis.probability_of_improvement_ci([x], [y]), p_ahead, p_behind
+    )
 
 
 def _to_decide(undecided: list[tuple[str, Comparison]]) -> str:
@@ -140,17 +141,20 @@ def scaled(budget: int, against: str = "") -> str:
     return f"; {verb} {budget:,} samples{against} (the claim is at {CLAIM_BUDGET:,})"
 
 
-def judge(df: pd.DataFrame, column: str, budget: int, dotted: dict[str, np.ndarray] | None,
-          tasks: list[str]) -> tuple[pd.DataFrame, dict[str, str]]:
+def judge(
+    df: pd.DataFrame, column: str, budget: int, dotted: dict[str, np.ndarray] | None, tasks: list[str]
+) -> tuple[pd.DataFrame, dict[str, str]]:
     """(one row per claim and task: numbers and verdict, {claim: headline}). `dotted`: per task,
     the final returns of TRPO's runs after 8x the budget (one value per run)."""
     means = curve_means(df, column, budget)
     at = analysis.returns_at(df, column, budget)
     final = {k: g["value"].to_numpy() for k, g in at.groupby(["task", "label"])}
     rows: list[dict[str, str]] = []
-    overall = {"1 (faster)": _claim1_faster(means, budget, tasks, rows),
-               "1 (SLBO at 1M ≈ TRPO at 8M)": _claim1_about_trpo8x(final, dotted, budget, tasks, rows),
-               "2": _claim2_mse_worse(means, budget, tasks, rows)}
+    overall = {
+        "1 (faster)": _claim1_faster(means, budget, tasks, rows),
+        "1 (SLBO at 1M ≈ TRPO at 8M)": _claim1_about_trpo8x(final, dotted, budget, tasks, rows),
+        "2": _claim2_mse_worse(means, budget, tasks, rows),
+    }
     return pd.DataFrame(rows), overall
 
 
@@ -180,9 +184,14 @@ def _claim1_faster(means: dict, budget: int, tasks: list[str], rows: list) -> st
                 undecided = [(f"P(SLBO>{b})", c) for b, c in comparisons.items() if c.side == "undecided"]
                 verdict = f"inconclusive ({_to_decide(undecided)})"
         verdicts.append(verdict)
-        rows.append({"claim": "1: SLBO learns faster than SAC, TRPO, MB-TRPO", "task": task,
-                     "numbers": f"curve mean to {budget:,}: SLBO {_fmt(slbo)}; " + "; ".join(parts),
-                     "verdict": verdict})
+        rows.append(
+            {
+                "claim": "1: SLBO learns faster than SAC, TRPO, MB-TRPO",
+                "task": task,
+                "numbers": f"curve mean to {budget:,}: SLBO {_fmt(slbo)}; " + "; ".join(parts),
+                "verdict": verdict,
+            }
+        )
     return headline(verdicts) + scaled(budget)
 
 
@@ -201,13 +210,15 @@ def _claim1_about_trpo8x(final: dict, dotted: dict | None, budget: int, tasks: l
             # SLBO x against ABOUT y as x * 10 against y * 9: 0.9 * 100 is not 90 in floating point
             c = compare(slbo * ABOUT.denominator, ref * ABOUT.numerator)
             about = f"{float(ABOUT):g} TRPO"
-            numbers = (f"SLBO at {budget:,} {_fmt(slbo)}; TRPO at {8 * budget:,} {_fmt(ref)}; ratio of means "
-                       f"{slbo.mean() / ref.mean():.2f}; {c.text('SLBO', about)}")
-            verdict = {"ahead": "supported", "behind": "contradicted"}.get(c.side) or \
-                f"inconclusive ({_to_decide([(f'P(SLBO>{about})', c)])})"
+            numbers = (
+                f"SLBO at {budget:,} {_fmt(slbo)}; TRPO at {8 * budget:,} {_fmt(ref)}; ratio of means "
+                f"{slbo.mean() / ref.mean():.2f}; {c.text('SLBO', about)}"
+            )
+            verdict = {"ahead": "supported", "behind": "contradicted"}.get(
+                c.side
+            ) or f"inconclusive ({_to_decide([(f'P(SLBO>{about})', c)])})"
         verdicts.append(verdict)
-        rows.append({"claim": "1: SLBO at 1M reaches about TRPO at 8M", "task": task, "numbers": numbers,
-                     "verdict": verdict})
+        rows.append({"claim": "1: SLBO at 1M reaches about TRPO at 8M", "task": task, "numbers": numbers, "verdict": verdict})
     return headline(verdicts) + scaled(budget, f" against TRPO at {8 * budget:,}")
 
 
@@ -217,21 +228,32 @@ def _claim2_mse_worse(means: dict, budget: int, tasks: list[str], rows: list) ->
     for task in tasks:
         slbo, mse = means.get((task, "slbo")), means.get((task, "slbo-mse"))
         if slbo is None or mse is None:
-            rows.append({"claim": "2: SLBO-MSE clearly worse than SLBO", "task": task,
-                         "numbers": f"SLBO {_fmt(slbo)}; SLBO-MSE {_fmt(mse)}", "verdict": "not testable"})
+            rows.append(
+                {
+                    "claim": "2: SLBO-MSE clearly worse than SLBO",
+                    "task": task,
+                    "numbers": f"SLBO {_fmt(slbo)}; SLBO-MSE {_fmt(mse)}",
+                    "verdict": "not testable",
+                }
+            )
             continue
         testable += 1
         c = compare(slbo, mse)
         worse += c.side == "ahead"
         better += c.side == "behind"
         undecided += c.side == "undecided"
-        verdict = {"ahead": "SLBO-MSE worse", "behind": "SLBO-MSE better"}.get(c.side) or \
-            f"undecided ({_to_decide([('P(SLBO>SLBO-MSE)', c)])})"
-        rows.append({"claim": "2: SLBO-MSE clearly worse than SLBO", "task": task,
-                     "numbers": f"curve mean to {budget:,}: SLBO {_fmt(slbo)}; SLBO-MSE {_fmt(mse)}; "
-                                f"{c.text('SLBO', 'SLBO-MSE')}", "verdict": verdict})
-    counts = (f"worse on {worse} of {testable} tasks, better on {better}, undecided on {undecided}; "
-              f"the claim needs {CLAIM2_TASKS}")
+        verdict = {"ahead": "SLBO-MSE worse", "behind": "SLBO-MSE better"}.get(
+            c.side
+        ) or f"undecided ({_to_decide([('P(SLBO>SLBO-MSE)', c)])})"
+        rows.append(
+            {
+                "claim": "2: SLBO-MSE clearly worse than SLBO",
+                "task": task,
+                "numbers": f"curve mean to {budget:,}: SLBO {_fmt(slbo)}; SLBO-MSE {_fmt(mse)}; {c.text('SLBO', 'SLBO-MSE')}",
+                "verdict": verdict,
+            }
+        )
+    counts = f"worse on {worse} of {testable} tasks, better on {better}, undecided on {undecided}; the claim needs {CLAIM2_TASKS}"
     if testable < CLAIM2_TASKS:
         return f"not testable ({counts})"
     return f"{claim2(worse, undecided, len(tasks) - testable)} ({counts})" + scaled(budget)
@@ -245,8 +267,7 @@ def claim2(worse: int, undecided: int, untested: int) -> str:
 
 
 def markdown(table: pd.DataFrame, overall: dict[str, str], header: str) -> str:
-    lines = ["# The paper's claims, judged from these runs\n", header, "",
-             "| claim | verdict |", "|---|---|"]
+    lines = ["# The paper's claims, judged from these runs\n", header, "", "| claim | verdict |", "|---|---|"]
     lines += [f"| {claim} | {verdict} |" for claim, verdict in overall.items()]
     lines += ["", table.to_markdown(index=False), "", __doc__.split("\n\n", 1)[1].strip(), ""]
     return "\n".join(lines)

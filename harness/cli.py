@@ -13,7 +13,7 @@ from pathlib import Path
 import click
 
 import algos
-from harness import cli_readers, outputs, plan, plugins, results, tasks
+from harness import cli_readers, outputs, plan, plugins, results, stopping, tasks
 from harness.cli_common import csv_list, fail, output_failed, warn
 from harness.grid import GridError, parse_count
 from harness.threads import command_threads, configure_process
@@ -54,8 +54,7 @@ class OneLineErrors(click.Group):
 
 
 @click.group(cls=OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__import__("harness").__version__, "--version", prog_name="harness",
-                      message="%(prog)s %(version)s")
+@click.version_option(__import__("harness").__version__, "--version", prog_name="harness", message="%(prog)s %(version)s")
 def main() -> None:
     """Model-based and model-free RL side by side on the SLBO paper's tasks."""
     configure_process(command_threads())  # this process's threads, inherited by the workers it spawns
@@ -70,8 +69,10 @@ def list_cmd() -> None:
         t = tasks.get_task(name)
         dt = f"{t.control_dt:.3f}" if t.control_dt else "-"
         fn = "yes" if t.reward_fn is not None else "no"
-        click.echo(f"  {name:<14} {t.obs_dim:>4} {t.act_dim:>4} {dt:>6} {t.horizon:>7}  {fn:<9}  {t.env_id}"
-                   + (f"  {t.description}" if t.description else ""))
+        click.echo(
+            f"  {name:<14} {t.obs_dim:>4} {t.act_dim:>4} {dt:>6} {t.horizon:>7}  {fn:<9}  {t.env_id}"
+            + (f"  {t.description}" if t.description else "")
+        )
         if t.differences:
             click.echo(f"  {'':<14} differs from rllab: {t.differences}")
     click.echo("algorithms:")
@@ -89,8 +90,10 @@ def list_cmd() -> None:
 
     click.echo("figures:")
     for name, fig in FIGURES.items():
-        click.echo(f"  {name:<10} {fig.title}: {', '.join(fig.tasks)}; {len(fig.curves)} curves, "
-                   f"{fig.budget:,} samples, {fig.seeds} seeds")
+        click.echo(
+            f"  {name:<10} {fig.title}: {', '.join(fig.tasks)}; {len(fig.curves)} curves, "
+            f"{fig.budget:,} samples, {fig.seeds} seeds"
+        )
 
 
 @main.command("check")
@@ -104,8 +107,7 @@ def check_cmd(algo, task, budget) -> None:
     from harness import checks
 
     if algo not in algos.names():
-        fail(f"unknown algorithm {algo!r}; valid: {', '.join(algos.names())} "
-             "(a plugin's module goes in HARNESS_PLUGINS)")
+        fail(f"unknown algorithm {algo!r}; valid: {', '.join(algos.names())} (a plugin's module goes in HARNESS_PLUGINS)")
     if task not in tasks.names():
         fail(f"unknown task {task!r}; valid: {', '.join(tasks.names())}")
     try:
@@ -126,51 +128,112 @@ def check_cmd(algo, task, budget) -> None:
 def grid_options(f):
     """The options `harness run` and `harness figure` share: one meaning, one set of checks."""
     options = [
-        click.option("--workers", type=int, default=os.cpu_count() or 1, show_default=True,
-                     help="Runs in parallel (one process each)."),
-        click.option("--threads", type=int, default=1, show_default=True,
-                     help="Torch threads per worker (other than 1: part of the result hash, since the returns change)."),
+        click.option(
+            "--workers", type=int, default=os.cpu_count() or 1, show_default=True, help="Runs in parallel (one process each)."
+        ),
+        click.option(
+            "--threads",
+            type=int,
+            default=1,
+            show_default=True,
+            help="Torch threads per worker (other than 1: part of the result hash, since the returns change).",
+        ),
         click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present."),
         click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode)."),
-        click.option("--executor", "backend", type=click.Choice(["process", "serial", "dask", "slurm"]), default="process",
-                     show_default=True, help="process: spawned process pool; serial: in this process (debugging); "
-                     "dask: a Dask cluster (local on 127.0.0.1, or --address); slurm: Dask workers in Slurm jobs."),
-        click.option("--address", default=None,
-                     help="With --executor dask: an existing scheduler, tcp://HOST:PORT or tls://HOST:PORT."),
-        click.option("--dashboard", default=None, metavar="HOST:PORT",
-                     help="With --executor dask (local cluster): serve Dask's dashboard there; default: none."),
-        click.option("--max-attempts", "attempts", type=int, default=3, show_default=True,
-                     help="Dask/Slurm: starts a run gets when its worker dies under it (preemption, kill, segfault, "
-                          "out of memory); each resumes from its checkpoint; then the run is failed."),
-        click.option("--tls-ca-file", default=None, metavar="PEM",
-                     help="With --address tls://: the CA certificate (else Dask's distributed.comm.tls.ca-file)."),
-        click.option("--tls-cert", default=None, metavar="PEM",
-                     help="With --address tls://: this client's certificate (else distributed.comm.tls.client.cert)."),
-        click.option("--tls-key", default=None, metavar="PEM",
-                     help="With --address tls://: its private key (else distributed.comm.tls.client.key)."),
+        click.option(
+            "--executor",
+            "backend",
+            type=click.Choice(["process", "serial", "dask", "slurm"]),
+            default="process",
+            show_default=True,
+            help="process: spawned process pool; serial: in this process (debugging); "
+            "dask: a Dask cluster (local on 127.0.0.1, or --address); slurm: Dask workers in Slurm jobs.",
+        ),
+        click.option(
+            "--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT or tls://HOST:PORT."
+        ),
+        click.option(
+            "--dashboard",
+            default=None,
+            metavar="HOST:PORT",
+            help="With --executor dask (local cluster): serve Dask's dashboard there; default: none.",
+        ),
+        click.option(
+            "--max-attempts",
+            "attempts",
+            type=int,
+            default=3,
+            show_default=True,
+            help="Dask/Slurm: starts a run gets when its worker dies under it (preemption, kill, segfault, "
+            "out of memory); each resumes from its checkpoint; then the run is failed.",
+        ),
+        click.option(
+            "--tls-ca-file",
+            default=None,
+            metavar="PEM",
+            help="With --address tls://: the CA certificate (else Dask's distributed.comm.tls.ca-file).",
+        ),
+        click.option(
+            "--tls-cert",
+            default=None,
+            metavar="PEM",
+            help="With --address tls://: this client's certificate (else distributed.comm.tls.client.cert).",
+        ),
+        click.option(
+            "--tls-key",
+            default=None,
+            metavar="PEM",
+            help="With --address tls://: its private key (else distributed.comm.tls.client.key).",
+        ),
         click.option("--slurm-partition", default=None, help="--executor slurm: partition (else jobqueue.slurm.queue)."),
         click.option("--slurm-account", default=None, help="--executor slurm: account (else jobqueue.slurm.account)."),
-        click.option("--slurm-walltime", default=None, metavar="HH:MM:SS",
-                     help="--executor slurm: each job's time limit (else jobqueue.slurm.walltime)."),
-        click.option("--slurm-cores", type=int, default=None,
-                     help="--executor slurm: cores per job, one single-threaded worker each (else jobqueue.slurm.cores)."),
-        click.option("--slurm-jobs", type=int, default=None,
-                     help="--executor slurm: at most this many jobs at once (default: as many as the runs fill)."),
+        click.option(
+            "--slurm-walltime",
+            default=None,
+            metavar="HH:MM:SS",
+            help="--executor slurm: each job's time limit (else jobqueue.slurm.walltime).",
+        ),
+        click.option(
+            "--slurm-cores",
+            type=int,
+            default=None,
+            help="--executor slurm: cores per job, one single-threaded worker each (else jobqueue.slurm.cores).",
+        ),
+        click.option(
+            "--slurm-jobs",
+            type=int,
+            default=None,
+            help="--executor slurm: at most this many jobs at once (default: as many as the runs fill).",
+        ),
         click.option("--dry-run", is_flag=True, help="Print the plan and its cost; run and write nothing."),
         click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour."),
-        click.option("--preset", default=None, metavar="NAME",
-                     help="Named settings for every algorithm (tiny: seconds a run, for trying things; demo: "
-                          "make demo's); --set and a figure's own settings win over them."),
-        click.option("--stall-timeout", default="30m", show_default=True, metavar="DURATION",
-                     help="A run that makes no progress this long (90s, 30m, 2h) is reported as stalled and "
-                          "left; the grid goes on."),
-        click.option("--tensorboard", is_flag=True,
-                     help="Also write each run's evaluations and diagnostics as TensorBoard scalars in its "
-                          "directory, live (tensorboard --logdir OUT); the CSVs stay the record."),
-        click.option("--keep-checkpoint", is_flag=True,
-                     help="Keep each finished run's whole final checkpoint, so that the same grid with a larger "
-                          "--steps extends it (where its algorithm learns regardless of the budget); its agent "
-                          "(agent.pt) is always kept."),
+        click.option(
+            "--preset",
+            default=None,
+            metavar="NAME",
+            help="Named settings for every algorithm (tiny: seconds a run, for trying things; demo: "
+            "make demo's); --set and a figure's own settings win over them.",
+        ),
+        click.option(
+            "--stall-timeout",
+            default="30m",
+            show_default=True,
+            metavar="DURATION",
+            help="A run that makes no progress this long (90s, 30m, 2h) is reported as stalled and left; the grid goes on.",
+        ),
+        click.option(
+            "--tensorboard",
+            is_flag=True,
+            help="Also write each run's evaluations and diagnostics as TensorBoard scalars in its "
+            "directory, live (tensorboard --logdir OUT); the CSVs stay the record.",
+        ),
+        click.option(
+            "--keep-checkpoint",
+            is_flag=True,
+            help="Keep each finished run's whole final checkpoint, so that the same grid with a larger "
+            "--steps extends it (where its algorithm learns regardless of the budget); its agent "
+            "(agent.pt) is always kept.",
+        ),
     ]
     for option in reversed(options):
         f = option(f)
@@ -201,9 +264,17 @@ def _execution(opts: dict, force: bool = False):
     """The executor's options, checked (one line, exit 2)."""
     from harness import dask_cluster, executor
 
-    how = executor.Execution(opts["workers"], opts["backend"], opts["address"], opts["dashboard"], opts["tensorboard"],
-                             opts["keep_checkpoint"], parse_duration(opts["stall_timeout"], "--stall-timeout"), force,
-                             dask_cluster.ClusterOptions(**{k: opts[k] for k in _CLUSTER}))
+    how = executor.Execution(
+        opts["workers"],
+        opts["backend"],
+        opts["address"],
+        opts["dashboard"],
+        opts["tensorboard"],
+        opts["keep_checkpoint"],
+        parse_duration(opts["stall_timeout"], "--stall-timeout"),
+        force,
+        dask_cluster.ClusterOptions(**{k: opts[k] for k in _CLUSTER}),
+    )
     if how.problem():
         fail(how.problem())
     return how
@@ -212,9 +283,21 @@ def _execution(opts: dict, force: bool = False):
 def _request(algo_text, env_text, seeds, seed_list, steps, eval_every, sets, opts, **defaults):
     """The request from the command line (one line, exit 2, for anything refused)."""
     try:
-        request = plan.Request.make(algo_text, env_text, seeds, seed_list, steps, eval_every,
-                                    _given("eval_episodes", opts["eval_episodes"]), sets, None, opts["preset"],
-                                    opts["device"], opts["threads"], **defaults)
+        request = plan.Request.make(
+            algo_text,
+            env_text,
+            seeds,
+            seed_list,
+            steps,
+            eval_every,
+            _given("eval_episodes", opts["eval_episodes"]),
+            sets,
+            None,
+            opts["preset"],
+            opts["device"],
+            opts["threads"],
+            **defaults,
+        )
     except GridError as e:
         fail(str(e))
     for note in request.notes:
@@ -255,14 +338,17 @@ def _execute(plans: list, how) -> list[str]:
             failed += outcome.failed
             busy += outcome.busy
     except KeyboardInterrupt as e:
-        terminated = isinstance(e, executor.Terminated)
+        terminated = isinstance(e, stopping.Terminated)
         click.echo(f"{'terminated' if terminated else 'interrupted'}; rerun the same command to resume", err=True)
         sys.exit(143 if terminated else 130)
     except (executor.DaskUnavailable, executor.UnsafeRunDir, executor.Conflict) as e:
         fail(str(e))
     except dask_cluster.SchedulerLost as e:
-        click.echo(f"harness: error: {e}; the runs in flight were interrupted; rerun the same command "
-                   "against a running scheduler to resume them", err=True)
+        click.echo(
+            f"harness: error: {e}; the runs in flight were interrupted; rerun the same command "
+            "against a running scheduler to resume them",
+            err=True,
+        )
         sys.exit(1)
     except OSError as e:
         _stop_on_disk_full(e)
@@ -278,16 +364,22 @@ def _execute(plans: list, how) -> list[str]:
 @click.option("--seed-list", default=None, help="Explicit seeds instead of --seeds, e.g. 0,3,7.")
 @click.option("--steps", default="1M", show_default=True, help="Real-sample budget per run: 1M, 200k, 50000.")
 @click.option("--out", default="results", show_default=True, type=click.Path(file_okay=False), help="Output directory.")
-@click.option("--set", "sets", multiple=True, metavar="ALGO.FIELD=V[,V...]",
-              help="Override a setting; several comma-separated values sweep it as another grid axis.")
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="ALGO.FIELD=V[,V...]",
+    help="Override a setting; several comma-separated values sweep it as another grid axis.",
+)
 @click.option("--eval-every", default="10k", show_default=True, help="Evaluate every this many real samples.")
 @click.option("--force", is_flag=True, help="Also replace finished runs made with other settings (old ones are kept aside).")
 @grid_options
 def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every, force, **opts) -> None:
     """Run a grid of algorithms × tasks × seeds (× swept settings); finished runs are skipped."""
     how = _execution(opts, force)
-    request = _request(algo_text, env_text, seeds, seed_list, _given("steps", steps), _given("eval_every", eval_every),
-                       sets, opts)
+    request = _request(
+        algo_text, env_text, seeds, seed_list, _given("steps", steps), _given("eval_every", eval_every), sets, opts
+    )
     out_path = outputs.writable_dir(out, "--out")
     grid = plan.Plan.of(request.specs(), out_path)
     _confirm_cost(grid, how, opts["yes"], opts["dry_run"])
@@ -305,25 +397,33 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
         sys.exit(1)
 
 
-_CLUSTER = ("attempts", "tls_ca_file", "tls_cert", "tls_key", "slurm_partition", "slurm_account", "slurm_walltime",
-            "slurm_cores", "slurm_jobs")
+_CLUSTER = (
+    "attempts",
+    "tls_ca_file",
+    "tls_cert",
+    "tls_key",
+    "slurm_partition",
+    "slurm_account",
+    "slurm_walltime",
+    "slurm_cores",
+    "slurm_jobs",
+)
 
 
 def _terminate(signum, frame) -> None:
-    from harness import executor
-
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the clean-up that follows must not be cut short
-    raise executor.Terminated()
+    raise stopping.Terminated()
 
 
 def _stop_on_disk_full(e: OSError) -> typing.NoReturn:
     """A full disk stops the whole grid (every run would hit it) with one line; the runs resume."""
-    from harness import executor
-
-    if not isinstance(e, executor.DiskFull) and e.errno != errno.ENOSPC:
+    if not isinstance(e, stopping.DiskFull) and e.errno != errno.ENOSPC:
         raise e
-    click.echo(f"harness: error: the grid stopped: {e.args[0] if isinstance(e, executor.DiskFull) else e}; "
-               "free some space and rerun the same command to resume", err=True)
+    click.echo(
+        f"harness: error: the grid stopped: {e.args[0] if isinstance(e, stopping.DiskFull) else e}; "
+        "free some space and rerun the same command to resume",
+        err=True,
+    )
     sys.exit(1)
 
 
@@ -331,22 +431,32 @@ def _stop_on_disk_full(e: OSError) -> typing.NoReturn:
 @click.argument("name")
 @click.option("--budget", default=None, help="Scale the budget down (e.g. 100k); the title says so.")
 @click.option("--seeds", type=int, default=None, help="Fewer seeds than the paper's 10; the title says so.")
-@click.option("--envs", "env_text", default=None,
-              help="These tasks instead of the figure's (others are allowed; the title says so).")
+@click.option(
+    "--envs", "env_text", default=None, help="These tasks instead of the figure's (others are allowed; the title says so)."
+)
 @click.option("--out", default="results", show_default=True, help="Experiments land in OUT/NAME.")
-@click.option("--from", "from_dirs", multiple=True, metavar="DIR",
-              help="Reuse the finished runs below DIR (curated or cluster results) whose result hash is the one "
-                   "the figure needs; runs of other hashes are never pooled. Repeatable.")
+@click.option(
+    "--from",
+    "from_dirs",
+    multiple=True,
+    metavar="DIR",
+    help="Reuse the finished runs below DIR (curated or cluster results) whose result hash is the one "
+    "the figure needs; runs of other hashes are never pooled. Repeatable.",
+)
 @click.option("--eval-every", default=None, help="Default: budget / 20, at most 10k.")
 @click.option("--band", type=click.Choice(["std", "se", "ci95"]), default="std", show_default=True)
 @click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
 @click.option("--draw-only", is_flag=True, help="Draw from the runs that exist; run nothing.")
-@click.option("--normaliser", type=click.Choice(["dotted", "same-budget"]), default="dotted", show_default=True,
-              help="The aggregate figure's 1 per task: TRPO after the dotted line's budget (the paper's), or TRPO "
-                   "at the figure's budget; random is 0.")
+@click.option(
+    "--normaliser",
+    type=click.Choice(["dotted", "same-budget"]),
+    default="dotted",
+    show_default=True,
+    help="The aggregate figure's 1 per task: TRPO after the dotted line's budget (the paper's), or TRPO "
+    "at the figure's budget; random is 0.",
+)
 @grid_options
-def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, mode, draw_only, normaliser,
-               **opts) -> None:
+def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, mode, draw_only, normaliser, **opts) -> None:
     """Run the missing runs of a paper figure (`harness run` with the figure's grid), then draw it:
     OUT/NAME/NAME.png and .pdf, the aggregate figure, the compare tables and, for figure1, claims.md."""
     from harness import analysis, assemble, figures
@@ -361,11 +471,20 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
     if seeds is not None and seeds <= 0:
         fail("--budget and --seeds must be positive")
-    request = _request(list(dict.fromkeys(c.algo for c in spec.curves)), task_names,
-                       seeds if seeds is not None else spec.seeds, None, budget, eval_every, (), opts,
-                       default_budget=spec.budget,
-                       default_eval_every=spec.eval_every_at, default_eval_episodes=spec.eval_episodes,
-                       budget_flag="--budget")
+    request = _request(
+        list(dict.fromkeys(c.algo for c in spec.curves)),
+        task_names,
+        seeds if seeds is not None else spec.seeds,
+        None,
+        budget,
+        eval_every,
+        (),
+        opts,
+        default_budget=spec.budget,
+        default_eval_every=spec.eval_every_at,
+        default_eval_episodes=spec.eval_episodes,
+        budget_flag="--budget",
+    )
     try:
         curve_runs, dotted_runs, names = figures.runs_for(spec, request)
     except GridError as e:
@@ -378,8 +497,10 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
     folder = outputs.writable_dir(out, "--out") / name
     outputs.refuse_linked_dirs([folder, folder / figures.DOTTED_DIR])
     reusable = plan.Reusable.below(sources)
-    plans = [plan.Plan.of(curve_runs, folder, reusable.by_hash),
-             plan.Plan.of(dotted_runs, folder / figures.DOTTED_DIR, reusable.by_hash)]
+    plans = [
+        plan.Plan.of(curve_runs, folder, reusable.by_hash),
+        plan.Plan.of(dotted_runs, folder / figures.DOTTED_DIR, reusable.by_hash),
+    ]
     # runs that differ from the wanted ones in one setting only (below --from or in the figure's folder)
     near = plan.Reusable.below(sources + [folder]).near_misses((curve_runs, 1), (dotted_runs, spec.dotted_factor))
     for line in near:
@@ -388,8 +509,23 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         return  # a dry run
     outputs.refuse_unsafe([folder / f.format(name=name) for f in assemble.OUTPUTS])
     try:
-        assemble.draw(spec, name, folder, sources, curve_runs, dotted_runs, names, request.budget, len(request.seeds),
-                      task_names, band, mode, warn, click.echo, normaliser)
+        assemble.draw(
+            spec,
+            name,
+            folder,
+            sources,
+            curve_runs,
+            dotted_runs,
+            names,
+            request.budget,
+            len(request.seeds),
+            task_names,
+            band,
+            mode,
+            warn,
+            click.echo,
+            normaliser,
+        )
     except analysis.NoResults as e:
         fail(str(e) + (f"; {near[0]}" if near else ""))
     except OSError as e:
@@ -401,16 +537,23 @@ def _run_figure(name: str, plans: list, how, opts: dict) -> bool:
     run (True), or the runs (False: the figure is drawn from what finished)."""
     both = plans[0] + plans[1]
     total, reused = len(both.entries), len(both.reused)
-    click.echo(f"{name}: {total} runs ({len(plans[0].entries)} curve runs, {len(plans[1].entries)} for the dotted line); "
-               f"{reused} reused from --from, {len(both.to_run())} to run")
+    click.echo(
+        f"{name}: {total} runs ({len(plans[0].entries)} curve runs, {len(plans[1].entries)} for the dotted line); "
+        f"{reused} reused from --from, {len(both.to_run())} to run"
+    )
     _confirm_cost(both, how, opts["yes"], opts["dry_run"], f"{name}: ")
     if opts["dry_run"]:
         for line in both.lines():
             click.echo(line)
         todo = len(both.to_run())
-        at_once = (f"as many runs at once as the cluster at {how.address} has workers (the estimate above "
-                   f"assumes --workers {how.workers})" if how.address
-                   else f"{min(how.workers, todo)} worker(s)" if todo else "no run to start")
+        at_once = (
+            f"as many runs at once as the cluster at {how.address} has workers (the estimate above "
+            f"assumes --workers {how.workers})"
+            if how.address
+            else f"{min(how.workers, todo)} worker(s)"
+            if todo
+            else "no run to start"
+        )
         click.echo(f"executor: {how.backend}, {at_once}; nothing was run or written")
         return True
     for grid in plans:
@@ -437,10 +580,16 @@ def status_cmd(directory: str) -> None:
         st = results.told_status(run)
         ret = st.get("last_return")
         wall = st.get("wall_time")
-        rows.append((str(run.relative_to(directory)), st.get("state", "unknown"), str(st.get("steps", 0)),
-                     f"{ret:.1f}" if ret is not None else "-", f"{wall:.0f}s" if wall else "-",
-                     (st.get("error") or "") if st.get("state") == results.State.DAMAGED
-                     else (st.get("error") or "")[:100]))
+        rows.append(
+            (
+                str(run.relative_to(directory)),
+                st.get("state", "unknown"),
+                str(st.get("steps", 0)),
+                f"{ret:.1f}" if ret is not None else "-",
+                f"{wall:.0f}s" if wall else "-",
+                (st.get("error") or "") if st.get("state") == results.State.DAMAGED else (st.get("error") or "")[:100],
+            )
+        )
     widths = [max(len(r[i]) for r in rows + [("run", "state", "steps", "return", "wall", "error")]) for i in range(6)]
     for r in [("run", "state", "steps", "return", "wall", "error")] + rows:
         click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())

@@ -17,12 +17,24 @@ from harness.grid import MAX_SEED, GridError, parse_count
 @click.argument("directories", nargs=-1, required=True)
 @click.option("--at", "at_text", default=None, help="Budgets to compare at, e.g. 100k,200k (default: the last common one).")
 @click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
-@click.option("--normalise-by", "--reference", "reference", default="trpo", show_default=True,
-              help="Algorithm whose score is 1 in normalised scores (random's is 0).")
-@click.option("--reach", "reach_items", multiple=True, metavar="TASK=RETURN",
-              help="Samples needed to reach RETURN on TASK (default: the reference's final mean return).")
-@click.option("--out", default=".", show_default=True,
-              help="Where to write compare_*.csv and compare.md (never into a run directory).")
+@click.option(
+    "--normalise-by",
+    "--reference",
+    "reference",
+    default="trpo",
+    show_default=True,
+    help="Algorithm whose score is 1 in normalised scores (random's is 0).",
+)
+@click.option(
+    "--reach",
+    "reach_items",
+    multiple=True,
+    metavar="TASK=RETURN",
+    help="Samples needed to reach RETURN on TASK (default: the reference's final mean return).",
+)
+@click.option(
+    "--out", default=".", show_default=True, help="Where to write compare_*.csv and compare.md (never into a run directory)."
+)
 def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None:
     """Compare algorithms across result directories: per-task returns, IQM, P(improvement).
     Runs are pooled only with runs of the same settings (result hash but the seed): others are
@@ -68,9 +80,13 @@ def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None
 @click.option("--title", default="Learning curves", show_default=True)
 @click.option("--band", type=click.Choice(["std", "se", "ci95"]), default="std", show_default=True)
 @click.option("--mode", type=click.Choice(["stochastic", "deterministic"]), default="stochastic", show_default=True)
-@click.option("--dotted", "dotted_dir", default=None, metavar="DIR",
-              help="Draw the mean final return of the runs below DIR as a dotted line on each panel "
-                   "(e.g. TRPO after 8x the samples).")
+@click.option(
+    "--dotted",
+    "dotted_dir",
+    default=None,
+    metavar="DIR",
+    help="Draw the mean final return of the runs below DIR as a dotted line on each panel (e.g. TRPO after 8x the samples).",
+)
 @click.option("--dotted-label", default=None, help="The dotted line's legend (default: its runs' algorithm and budget).")
 def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode, dotted_dir, dotted_label) -> None:
     """Learning curves (one panel per task, in the paper's order) of whatever runs lie below DIRECTORIES."""
@@ -96,14 +112,15 @@ def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode, dott
     if ref is not None:
         final = ref.sort_values("steps").groupby("run_dir").tail(1)
         if final["label"].nunique() > 1:
-            fail(f"--dotted {dotted_dir}: holds runs of {final['label'].nunique()} curves "
-                 f"({', '.join(sorted(final['label'].unique()))}); give a folder of one")
+            fail(
+                f"--dotted {dotted_dir}: holds runs of {final['label'].nunique()} curves "
+                f"({', '.join(sorted(final['label'].unique()))}); give a folder of one"
+            )
         dotted = final.groupby("task")[analysis.MODES[mode]].mean().to_dict()
         if dotted_label is None:
             dotted_label = f"{final['label'].iat[0]} at {int(final['steps'].max()):,} samples"
     try:
-        for p in plots.draw(df, plots.paper_order(list(df["task"])), curves, title, stem, band, mode, dotted,
-                            dotted_label or ""):
+        for p in plots.draw(df, plots.paper_order(list(df["task"])), curves, title, stem, band, mode, dotted, dotted_label or ""):
             click.echo(f"wrote {p}")
     except OSError as e:
         output_failed(e)
@@ -111,8 +128,7 @@ def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode, dott
 
 @click.command("collect")
 @click.argument("directory")
-@click.option("--output", default="evaluations.csv", show_default=True,
-              help="CSV path (never inside a run directory).")
+@click.option("--output", default="evaluations.csv", show_default=True, help="CSV path (never inside a run directory).")
 def collect_cmd(directory, output) -> None:
     """One tidy CSV of every evaluation row below DIRECTORY, with each run's state and result hash."""
     from harness import analysis, identity
@@ -145,8 +161,10 @@ def _evaluate_outputs(out_csv: str | None, video: str | None):
         with results.open_regular(out_path, newline="") as f:
             header = next(csv.reader(f), None)
         if header != api.EVALUATE_COLUMNS:
-            fail(f"--out {out_csv} exists with other columns; give a new file (rows are only appended "
-                 f"to a file of `harness evaluate` rows)")
+            fail(
+                f"--out {out_csv} exists with other columns; give a new file (rows are only appended "
+                f"to a file of `harness evaluate` rows)"
+            )
     video_path = None
     if video is not None:
         video_path = outputs.writable_file(video, "--video")
@@ -159,15 +177,20 @@ def _evaluate_outputs(out_csv: str | None, video: str | None):
 
 @click.command("evaluate")
 @click.argument("run_dirs", nargs=-1, required=True)
-@click.option("--episodes", type=int, default=None,
-              help="Episodes per run (default: the run's own --eval-episodes; the paper's: 20).")
+@click.option(
+    "--episodes", type=int, default=None, help="Episodes per run (default: the run's own --eval-episodes; the paper's: 20)."
+)
 @click.option("--seed", type=int, default=None, help="Seed of the episodes' start states (default: the run's).")
 @click.option("--deterministic", is_flag=True, help="Act with the mean action instead of sampled actions.")
-@click.option("--out", "out_csv", default=None, metavar="CSV",
-              help="Append one tidy row per run to this CSV (created if missing).")
-@click.option("--video", default=None, metavar="FILE.mp4",
-              help="Also film one episode of the (one) run as an MP4 (MuJoCo's offscreen renderer; MUJOCO_GL=egl "
-                   "needs no display).")
+@click.option(
+    "--out", "out_csv", default=None, metavar="CSV", help="Append one tidy row per run to this CSV (created if missing)."
+)
+@click.option(
+    "--video",
+    default=None,
+    metavar="FILE.mp4",
+    help="Also film one episode of the (one) run as an MP4 (MuJoCo's offscreen renderer; MUJOCO_GL=egl needs no display).",
+)
 def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> None:
     """Evaluate the saved agents of finished runs (RUN_DIR: a run, a grid's directory, or an agent.pt)
     through the harness's evaluation, printing each return beside the run's eval.csv value."""
@@ -192,8 +215,7 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
     def show(row) -> None:
         run = row["run_dir"]
         protocol = f"{row['episodes']} episodes, seed {row['eval_seed']}, {row['mode']}"
-        line = (f"{run}  {row['steps']:,} samples  return {row['return_mean']:.2f} ± {row['return_std']:.2f} "
-                f"({protocol})")
+        line = f"{run}  {row['steps']:,} samples  return {row['return_mean']:.2f} ± {row['return_std']:.2f} ({protocol})"
         if row["run_return_mean"] == row["run_return_mean"]:  # not NaN
             line += f"  eval.csv: {row['run_return_mean']:.2f} ({row['run_episodes']:.0f} episodes, seed {row['seed']})"
         click.echo(line)
@@ -217,8 +239,10 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
             shot = video_module.record(agents[0], video_path, seed, deterministic)
         except (video_module.NoGL, video_module.VideoError) as e:
             fail(f"--video: {e}")
-        click.echo(f"wrote {video_path}: one episode, return {shot['return']:.2f}, {shot['frames']} frames at "
-                   f"{shot['fps']:.1f} fps (MUJOCO_GL={shot['gl']})")
+        click.echo(
+            f"wrote {video_path}: one episode, return {shot['return']:.2f}, {shot['frames']} frames at "
+            f"{shot['fps']:.1f} fps (MUJOCO_GL={shot['gl']})"
+        )
 
 
 COMMANDS = (compare_cmd, plot_cmd, collect_cmd, evaluate_cmd)

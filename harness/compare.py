@@ -24,17 +24,29 @@ def per_task_table(df: pd.DataFrame, column: str, budgets: list[int]) -> pd.Data
         at = analysis.returns_at(df, column, budget)
         for (task, lab), g in at.groupby(["task", "label"]):
             v = g["value"].to_numpy()
-            rows.append({"task": task, "algorithm": lab, "budget": budget, "seeds": len(v), "mean": v.mean(),
-                         "std": v.std(), "se": v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0})
+            rows.append(
+                {
+                    "task": task,
+                    "algorithm": lab,
+                    "budget": budget,
+                    "seeds": len(v),
+                    "mean": v.mean(),
+                    "std": v.std(),
+                    "se": v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0,
+                }
+            )
     return pd.DataFrame(rows)
 
 
 def wall_times(df: pd.DataFrame) -> pd.DataFrame:
     last = df.sort_values("steps").groupby(analysis.RUN_KEYS + ["label"]).tail(1)
     last = last.assign(samples_per_s=last["steps"] / last["wall_time"].clip(lower=1e-9))
-    return last.groupby(["task", "label"]).agg(runs=("seed", "count"), wall_time_s=("wall_time", "mean"),
-                                               samples_per_s=("samples_per_s", "mean")).reset_index().rename(
-        columns={"label": "algorithm"})
+    return (
+        last.groupby(["task", "label"])
+        .agg(runs=("seed", "count"), wall_time_s=("wall_time", "mean"), samples_per_s=("samples_per_s", "mean"))
+        .reset_index()
+        .rename(columns={"label": "algorithm"})
+    )
 
 
 def normalised_scores(at: pd.DataFrame, reference: str) -> dict[str, list[np.ndarray]] | str:
@@ -46,8 +58,10 @@ def normalised_scores(at: pd.DataFrame, reference: str) -> dict[str, list[np.nda
         if "random" not in set(t["label"]):
             return f"no `random` runs on {task} to anchor normalised scores (add --algos random to the grid)"
         if reference not in set(t["label"]):
-            return (f"no `{reference}` runs on {task} for the normalised score's 1 (labels there: "
-                    f"{', '.join(sorted(set(t['label'])))}; choose --reference)")
+            return (
+                f"no `{reference}` runs on {task} for the normalised score's 1 (labels there: "
+                f"{', '.join(sorted(set(t['label'])))}; choose --reference)"
+            )
         lo = t.loc[t["label"] == "random", "value"].mean()
         hi = t.loc[t["label"] == reference, "value"].mean()
         if np.isclose(hi, lo):
@@ -61,15 +75,24 @@ def aggregate(scores: dict[str, list[np.ndarray]]) -> tuple[pd.DataFrame, pd.Dat
     agg = []
     for lab, by_task in scores.items():
         low, high = analysis.stratified_bootstrap_ci(by_task)
-        agg.append({"algorithm": lab, "iqm": analysis.iqm(np.concatenate(by_task)), "ci_low": low, "ci_high": high,
-                    "tasks": len(by_task), "runs": sum(len(s) for s in by_task)})
+        agg.append(
+            {
+                "algorithm": lab,
+                "iqm": analysis.iqm(np.concatenate(by_task)),
+                "ci_low": low,
+                "ci_high": high,
+                "tasks": len(by_task),
+                "runs": sum(len(s) for s in by_task),
+            }
+        )
     pairs = []
     labs = sorted(scores)
     for x in labs:
         for y in labs:
             if x != y:
-                pairs.append({"algorithm": x, "versus": y,
-                              "p_improvement": analysis.probability_of_improvement(scores[x], scores[y])})
+                pairs.append(
+                    {"algorithm": x, "versus": y, "p_improvement": analysis.probability_of_improvement(scores[x], scores[y])}
+                )
     return pd.DataFrame(agg).sort_values("iqm", ascending=False), pd.DataFrame(pairs)
 
 
@@ -79,21 +102,34 @@ def reach_table(df: pd.DataFrame, column: str, thresholds: dict[str, float]) -> 
         steps = analysis.samples_to_reach(df[df["task"] == task], column, threshold)
         for lab, s in steps.groupby(level="label"):
             v = s.to_numpy()
-            rows.append({"task": task, "algorithm": lab, "threshold": threshold,
-                         "reached": f"{np.isfinite(v).sum()}/{len(v)}",
-                         "median_samples": float(np.nanmedian(v)) if np.isfinite(v).any() else np.nan})
+            rows.append(
+                {
+                    "task": task,
+                    "algorithm": lab,
+                    "threshold": threshold,
+                    "reached": f"{np.isfinite(v).sum()}/{len(v)}",
+                    "median_samples": float(np.nanmedian(v)) if np.isfinite(v).any() else np.nan,
+                }
+            )
     return pd.DataFrame(rows)
 
 
-def compare(dirs: list[str], budgets: list[int] | None, mode: str, reference: str,
-            reach: dict[str, float] | None, on_skip: Callable[[str], None] | None = None,
-            judge: Callable[[Path], object] | None = None) -> dict[str, pd.DataFrame | str]:
+def compare(
+    dirs: list[str],
+    budgets: list[int] | None,
+    mode: str,
+    reference: str,
+    reach: dict[str, float] | None,
+    on_skip: Callable[[str], None] | None = None,
+    judge: Callable[[Path], object] | None = None,
+) -> dict[str, pd.DataFrame | str]:
     """The tables of the runs below `dirs` (see `analysis.load_evals` for which runs count)."""
     return tables(analysis.load_evals(dirs, on_skip, judge), budgets, mode, reference, reach)
 
 
-def tables(df: pd.DataFrame, budgets: list[int] | None, mode: str, reference: str,
-           reach: dict[str, float] | None) -> dict[str, pd.DataFrame | str]:
+def tables(
+    df: pd.DataFrame, budgets: list[int] | None, mode: str, reference: str, reach: dict[str, float] | None
+) -> dict[str, pd.DataFrame | str]:
     """Per-task returns at `budgets` (default: the last step every finished run reached), the
     aggregate of normalised scores, samples to reach a return, wall times."""
     column = analysis.MODES[mode]
@@ -117,9 +153,11 @@ def tables(df: pd.DataFrame, budgets: list[int] | None, mode: str, reference: st
         ref = at[at["label"] == reference].groupby("task")["value"].mean()
         reach = ref.to_dict()
         if not reach:
-            out["samples_to_reach"] = (f"no `{reference}` runs at {budgets[-1]} samples to set the returns to "
-                                       f"reach (labels here: {', '.join(sorted(at['label'].unique()))}); "
-                                       "choose --reference or give --reach TASK=RETURN")
+            out["samples_to_reach"] = (
+                f"no `{reference}` runs at {budgets[-1]} samples to set the returns to "
+                f"reach (labels here: {', '.join(sorted(at['label'].unique()))}); "
+                "choose --reference or give --reach TASK=RETURN"
+            )
     if reach:
         out["samples_to_reach"] = reach_table(df, column, reach)
     out["wall_time"] = wall_times(df)

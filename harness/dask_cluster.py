@@ -40,6 +40,7 @@ from typing import Any, Callable
 from harness import results
 from harness.identity import RunSpec
 from harness.runner import disk_full
+from harness.stopping import STALL_TIMEOUT, DiskFull
 from harness.threads import thread_variables
 
 BACKENDS = ("dask", "slurm")
@@ -118,10 +119,13 @@ def check_options(backend: str, address: str | None, opts: ClusterOptions) -> st
     if address and address.startswith("tls://") and not any(tls):
         import dask
 
-        if not (dask.config.get("distributed.comm.tls.ca-file", None)
-                and dask.config.get("distributed.comm.tls.client.cert", None)):
-            return ("--address tls:// needs certificates: --tls-ca-file, --tls-cert, --tls-key, or Dask's configuration "
-                    "(distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and .key)")
+        if not (
+            dask.config.get("distributed.comm.tls.ca-file", None) and dask.config.get("distributed.comm.tls.client.cert", None)
+        ):
+            return (
+                "--address tls:// needs certificates: --tls-ca-file, --tls-cert, --tls-key, or Dask's configuration "
+                "(distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and .key)"
+            )
     return None
 
 
@@ -131,8 +135,9 @@ def security(opts: ClusterOptions):
     from distributed.security import Security
 
     if opts.tls_ca_file:
-        return Security(tls_ca_file=opts.tls_ca_file, tls_client_cert=opts.tls_cert, tls_client_key=opts.tls_key,
-                        require_encryption=True)
+        return Security(
+            tls_ca_file=opts.tls_ca_file, tls_client_cert=opts.tls_cert, tls_client_key=opts.tls_key, require_encryption=True
+        )
     return Security()
 
 
@@ -156,15 +161,24 @@ def _probe(address: str, sec) -> None:
                     tls.recv(1)
         except (ssl.SSLError, OSError) as e:
             reason = getattr(e, "reason", None) or str(e).splitlines()[0]
-            raise DaskUnavailable(f"the Dask scheduler at {address} refused the TLS connection ({reason}); "
-                                  "check --tls-ca-file/--tls-cert/--tls-key or distributed.comm.tls.*") from None
+            raise DaskUnavailable(
+                f"the Dask scheduler at {address} refused the TLS connection ({reason}); "
+                "check --tls-ca-file/--tls-cert/--tls-key or distributed.comm.tls.*"
+            ) from None
 
 
 def _quiet_dask() -> None:
     """The driver says what happened in its own lines; Dask's client (and the scheduler of a cluster
     started here) log the same as pages."""
-    for name in ("distributed.client", "distributed.comm", "distributed.core", "distributed.batched",
-                 "distributed.deploy", "distributed.scheduler", "tornado"):
+    for name in (
+        "distributed.client",
+        "distributed.comm",
+        "distributed.core",
+        "distributed.batched",
+        "distributed.deploy",
+        "distributed.scheduler",
+        "tornado",
+    ):
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
@@ -174,8 +188,7 @@ def _own_cluster_config():
     time, so that a worker that dies takes no queued run down with it."""
     import dask
 
-    return dask.config.set({"distributed.scheduler.allowed-failures": 0,
-                            "distributed.scheduler.worker-saturation": 1.0})
+    return dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0})
 
 
 class Cluster:
@@ -199,15 +212,22 @@ def local_cluster(workers: int, threads: int, dashboard: str | None = None) -> C
     env = thread_variables(threads)
     with _own_cluster_config():
         if dashboard:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=dashboard, env=env)
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=dashboard, env=env
+            )
         else:
             # Dask's scheduler starts an HTTP server (on 8787) even without a dashboard: give it no
             # routes and a throw-away loopback port, then close it, so that nothing listens for HTTP.
             with dask.config.set({"distributed.scheduler.http.routes": []}):
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, env=env,
-                                       scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
+                cluster = LocalCluster(
+                    n_workers=workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    env=env,
+                    scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+                )
             http = getattr(cluster.scheduler, "http_server", None)
             if http is not None:
                 http.stop()
@@ -245,21 +265,22 @@ def slurm_cluster(threads: int, opts: ClusterOptions):
     prologue = [f"export {v}={n}" for v, n in thread_variables(threads).items()]
     prologue += [f"export {v}={os.environ[v]!r}" for v in ("HARNESS_PLUGINS", "PYTHONPATH") if os.environ.get(v)]
     kwargs: dict[str, Any] = {
-        "cores": cores, "processes": cores,  # one thread per worker: a worker runs one run at a time
+        "cores": cores,
+        "processes": cores,  # one thread per worker: a worker runs one run at a time
         "memory": dask.config.get(conf + "memory", None) or f"{4 * cores}GB",
         "python": sys.executable,
         "job_script_prologue": list(dask.config.get(conf + "job-script-prologue", None) or []) + prologue,
     }
-    for key, value in (("queue", opts.slurm_partition), ("account", opts.slurm_account),
-                       ("walltime", opts.slurm_walltime)):
+    for key, value in (("queue", opts.slurm_partition), ("account", opts.slurm_account), ("walltime", opts.slurm_walltime)):
         if value is not None:
             kwargs[key] = value
     with _own_cluster_config():
         return SLURMCluster(**kwargs)
 
 
-def connect(backend: str, workers: int, threads: int, address: str | None, dashboard: str | None,
-            opts: ClusterOptions | None, runs: int) -> Cluster:
+def connect(
+    backend: str, workers: int, threads: int, address: str | None, dashboard: str | None, opts: ClusterOptions | None, runs: int
+) -> Cluster:
     """The cluster the grid's `runs` runs go to; raises DaskUnavailable with one line."""
     opts = opts or ClusterOptions()
     _quiet_dask()
@@ -268,8 +289,9 @@ def connect(backend: str, workers: int, threads: int, address: str | None, dashb
     return cluster
 
 
-def _connect(backend: str, workers: int, threads: int, address: str | None, dashboard: str | None,
-             opts: ClusterOptions, runs: int) -> Cluster:
+def _connect(
+    backend: str, workers: int, threads: int, address: str | None, dashboard: str | None, opts: ClusterOptions, runs: int
+) -> Cluster:
     if backend == "slurm":
         from distributed import Client
 
@@ -322,20 +344,32 @@ def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) 
     while results.is_locked(run_dir) and time.monotonic() < deadline:
         time.sleep(0.25)
     # what the last start left: "interrupted" by a hand-back, or still "running" after a death
-    before = (results.read_status(run_dir) or {})
+    before = results.read_status(run_dir) or {}
     handed_back = before.get("state") == "interrupted" and str(before.get("error")).startswith(HandedBack.__name__)
-    worker.log_event(TOPIC, {"key": key, "event": "start", "pid": os.getpid(), "worker": worker.address,
-                             "after_hand_back": handed_back, "checkpoint": before.get("checkpoint_steps") or 0})
+    worker.log_event(
+        TOPIC,
+        {
+            "key": key,
+            "event": "start",
+            "pid": os.getpid(),
+            "worker": worker.address,
+            "after_hand_back": handed_back,
+            "checkpoint": before.get("checkpoint_steps") or 0,
+        },
+    )
     thread, guard, stop, done = threading.get_ident(), threading.Lock(), threading.Event(), [False]
 
     def watch() -> None:
         while not stop.wait(0.5):
             ts = worker.state.tasks.get(key)
             status = getattr(worker.status, "name", str(worker.status))
-            why = ("its Dask task was cancelled (its driver stopped, or lost the scheduler)"
-                   if ts is None or ts.state in ("cancelled", "released", "forgotten")
-                   else f"its worker is leaving the cluster ({status}); it resumes elsewhere" if status in LEAVING
-                   else None)
+            why = (
+                "its Dask task was cancelled (its driver stopped, or lost the scheduler)"
+                if ts is None or ts.state in ("cancelled", "released", "forgotten")
+                else f"its worker is leaving the cluster ({status}); it resumes elsewhere"
+                if status in LEAVING
+                else None
+            )
             if why:
                 with guard:
                     if not done[0]:
@@ -378,14 +412,17 @@ class _Run:
     worker: str = "?"
 
 
-def run(cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: dict[str, Any] | None = None,
-        stall_timeout: float | None = None) -> None:
+def run(
+    cluster: Cluster,
+    specs: list[RunSpec],
+    out: Path,
+    progress,
+    options: dict[str, Any] | None = None,
+    stall_timeout: float | None = None,
+) -> None:
     """Run `specs` on the cluster until each is finished, failed or stalled; raises DiskFull,
     SchedulerLost, or KeyboardInterrupt (the runs in flight interrupted) like the process pool."""
-    from harness.executor import STALL_TIMEOUT
-
-    _ClusterRun(cluster, specs, out, progress, options or {},
-                STALL_TIMEOUT if stall_timeout is None else stall_timeout).run()
+    _ClusterRun(cluster, specs, out, progress, options or {}, STALL_TIMEOUT if stall_timeout is None else stall_timeout).run()
 
 
 class _ClusterRun:
@@ -393,8 +430,9 @@ class _ClusterRun:
     a run starts or is handed back, count the starts lost with their workers against the run's
     attempts, and collect the summaries. Every timeout is on this process's monotonic clock."""
 
-    def __init__(self, cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: dict[str, Any],
-                 timeout: float) -> None:
+    def __init__(
+        self, cluster: Cluster, specs: list[RunSpec], out: Path, progress, options: dict[str, Any], timeout: float
+    ) -> None:
         self.cluster, self.client, self.progress, self.options = cluster, cluster.client, progress, options
         self.out = Path(out).absolute()  # a worker's working directory is its own
         self.attempts, self.timeout = cluster.attempts, timeout
@@ -411,8 +449,7 @@ class _ClusterRun:
         r.key = f"{r.spec.run_name}#{uuid.uuid4().hex[:8]}"  # a fresh key: Dask remembers a failed one
         r.starts, r.handed_back = 0, False
         self.by_key[r.key] = r
-        r.future = self.client.submit(run_on_worker, r.spec.to_dict(), str(self.out), self.options, key=r.key,
-                                      pure=False)
+        r.future = self.client.submit(run_on_worker, r.spec.to_dict(), str(self.out), self.options, key=r.key, pure=False)
 
     def workers(self) -> set[str]:
         try:
@@ -446,20 +483,23 @@ class _ClusterRun:
         """A start of `r` was lost with its worker; whether it has attempts left."""
         r.deaths += 1
         if r.deaths >= self.attempts:
-            self.fail(r, f"its worker died under it {r.deaths} time(s) ({how}; last on {r.worker}): killed, "
-                         f"preempted, a segfault or out of memory; --max-attempts {self.attempts} spent; rerun the "
-                         "same command to try again")
+            self.fail(
+                r,
+                f"its worker died under it {r.deaths} time(s) ({how}; last on {r.worker}): killed, "
+                f"preempted, a segfault or out of memory; --max-attempts {self.attempts} spent; rerun the "
+                "same command to try again",
+            )
             return False
         at = self.checkpoint_at(r) if resumes_at is None else resumes_at
-        self.progress.say(f"{r.spec.run_name}: its worker {r.worker} died ({how}); starting it again, attempt "
-                          f"{r.deaths + 1} of {self.attempts}, from its checkpoint at {at:,} samples")
+        self.progress.say(
+            f"{r.spec.run_name}: its worker {r.worker} died ({how}); starting it again, attempt "
+            f"{r.deaths + 1} of {self.attempts}, from its checkpoint at {at:,} samples"
+        )
         return True
 
     def run(self) -> None:
         from distributed import TimeoutError as DaskTimeout
         from distributed import wait
-
-        from harness.executor import DiskFull
 
         self.client.subscribe_topic(TOPIC, self.on_event)
         for r in self.runs.values():
@@ -508,21 +548,23 @@ class _ClusterRun:
             r.handed_back = r.handed_back or bool(msg.get("after_hand_back"))
             at = msg.get("checkpoint", 0)
             if r.starts and r.handed_back:
-                self.progress.say(f"{r.spec.run_name}: handed back by {r.worker}, which is leaving the cluster; it "
-                                  f"resumes on {msg.get('worker')} from its checkpoint at {at:,} samples")
+                self.progress.say(
+                    f"{r.spec.run_name}: handed back by {r.worker}, which is leaving the cluster; it "
+                    f"resumes on {msg.get('worker')} from its checkpoint at {at:,} samples"
+                )
             elif r.starts and r.worker not in self.workers():  # the scheduler started it again: its worker died
                 if not self.died(r, "the scheduler started it again itself", at):
                     continue
             elif r.starts:  # moved by Dask from a worker that is still there: no death
-                self.progress.say(f"{r.spec.run_name}: started again on {msg.get('worker')} by Dask ({r.worker} is "
-                                  f"still there); it resumes from its checkpoint at {at:,} samples")
+                self.progress.say(
+                    f"{r.spec.run_name}: started again on {msg.get('worker')} by Dask ({r.worker} is "
+                    f"still there); it resumes from its checkpoint at {at:,} samples"
+                )
             r.starts, r.handed_back, r.worker = r.starts + 1, False, msg.get("worker", "?")
 
     def collect(self) -> None:
         """The runs whose task is done: recorded, or submitted again where their worker was lost."""
         from distributed.scheduler import KilledWorker
-
-        from harness.executor import DiskFull
 
         for r in [r for r in self.runs.values() if r.future.done()]:
             name = r.spec.run_name
@@ -582,19 +624,23 @@ class _ClusterRun:
                 continue
             del self.runs[r.spec.run_name]
             r.future.cancel()  # its worker is told to let go; a stopped one is left to the cluster
-            error = (f"stalled: no progress for {self.timeout:.0f}s (--stall-timeout); left to the Dask cluster; "
-                     "rerun the same command to resume it from its checkpoint")
+            error = (
+                f"stalled: no progress for {self.timeout:.0f}s (--stall-timeout); left to the Dask cluster; "
+                "rerun the same command to resume it from its checkpoint"
+            )
             with contextlib.suppress(OSError):
                 results.write_status(run_dir, results.State.STALLED, error=error)
             self.progress.record({"run": r.spec.run_name, "state": results.State.STALLED, "error": error})
 
     def interrupted(self, e: BaseException) -> None:
         """Ctrl-C, SIGTERM, a full disk or the scheduler lost: the runs in flight interrupted."""
-        from harness.executor import DiskFull
-
-        why = ("stopped: the disk is full" if isinstance(e, DiskFull)
-               else "interrupted: the Dask scheduler was lost" if isinstance(e, SchedulerLost)
-               else f"interrupted ({'SIGTERM' if type(e).__name__ == 'Terminated' else 'Ctrl-C'})")
+        why = (
+            "stopped: the disk is full"
+            if isinstance(e, DiskFull)
+            else "interrupted: the Dask scheduler was lost"
+            if isinstance(e, SchedulerLost)
+            else f"interrupted ({'SIGTERM' if type(e).__name__ == 'Terminated' else 'Ctrl-C'})"
+        )
         for r in self.runs.values():
             with contextlib.suppress(Exception):
                 r.future.cancel()

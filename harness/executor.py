@@ -33,15 +33,8 @@ from harness.identity import RunSpec
 from harness.plan import Plan, spec_seconds
 from harness.progress import Progress
 from harness.runner import disk_full
+from harness.stopping import STALL_TIMEOUT, DiskFull, Terminated
 from harness.threads import configure_process
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled as Ctrl-C (runs marked interrupted, workers stopped)."""
-
-
-class DiskFull(OSError):
-    """A run failed with ENOSPC: the driver stops the grid instead of failing run after run."""
 
 
 def _die_with_parent(parent: int) -> None:
@@ -78,12 +71,6 @@ def set_aside(run_dir: Path) -> Path:
     return results.set_aside(run_dir, "replaced")
 
 
-# Seconds a run may go without progress (no status update, no heartbeat: see runner._Heartbeat)
-# before it is reported stalled and its worker stopped. The longest legitimate pause is one SLBO
-# inner iteration or one evaluation: seconds to minutes on this machine, well under this.
-STALL_TIMEOUT = 1800.0
-
-
 class UnsafeRunDir(ValueError):
     """A run directory reached through a symbolic link (or holding one): nothing is run or written
     (CLI: one line, exit 2)."""
@@ -94,8 +81,13 @@ def run_serial(specs: list[RunSpec], out: Path, progress: Progress, options: dic
 
     for spec in specs:
         try:
-            summary = execute_run(spec.to_dict(), str(out), in_worker=False, **(options or {}),
-                                  echo_note=lambda text, run=spec.run_name: progress.note(run, text))
+            summary = execute_run(
+                spec.to_dict(),
+                str(out),
+                in_worker=False,
+                **(options or {}),
+                echo_note=lambda text, run=spec.run_name: progress.note(run, text),
+            )
         except Exception as e:  # noqa: BLE001 - one run's OS error (EACCES, EIO, ...) fails that run only
             error = f"{type(e).__name__}: {e}"
             with contextlib.suppress(OSError):
@@ -106,26 +98,39 @@ def run_serial(specs: list[RunSpec], out: Path, progress: Progress, options: dic
             raise DiskFull(summary["error"])
 
 
-def run_pool(specs: list[RunSpec], out: Path, workers: int, threads: int, progress: Progress,
-             options: dict[str, Any] | None = None, stall_timeout: float | None = None) -> None:
+def run_pool(
+    specs: list[RunSpec],
+    out: Path,
+    workers: int,
+    threads: int,
+    progress: Progress,
+    options: dict[str, Any] | None = None,
+    stall_timeout: float | None = None,
+) -> None:
     """Run the specs on a spawned process pool of `workers`, round after round: a round ends when
     its runs are done or a worker died hard, which breaks the pool; the runs it lost are
     resubmitted on a fresh pool (a Dask cluster's runs go through `harness.dask_cluster.run`)."""
-    _PoolRun(out, workers, threads, progress, options or {},
-             STALL_TIMEOUT if stall_timeout is None else stall_timeout).run(list(specs))
+    _PoolRun(out, workers, threads, progress, options or {}, STALL_TIMEOUT if stall_timeout is None else stall_timeout).run(
+        list(specs)
+    )
 
 
 class _PoolRun:
-    def __init__(self, out: Path, workers: int, threads: int, progress: Progress,
-                 options: dict[str, Any], timeout: float) -> None:
+    def __init__(
+        self, out: Path, workers: int, threads: int, progress: Progress, options: dict[str, Any], timeout: float
+    ) -> None:
         self.out, self.workers, self.threads, self.progress = out, workers, threads, progress
         self.options, self.timeout = options, timeout
         self.crashes: dict[str, int] = {}
         self.stalled: set[str] = set()
 
     def new_pool(self) -> cf.Executor:
-        return cf.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                      initializer=_worker_init, initargs=(self.threads, os.getpid()))
+        return cf.ProcessPoolExecutor(
+            self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_worker_init,
+            initargs=(self.threads, os.getpid()),
+        )
 
     def run(self, pending: list[RunSpec]) -> None:
         while pending:
@@ -143,8 +148,7 @@ class _PoolRun:
         # Which runs began on this pool: a start writes a new `started` into the run's status. Judged
         # by that change, and stalls timed on this process's monotonic clock, so that a jump of the
         # wall clock neither kills healthy runs nor hides a hung one.
-        self.started_before = {s.run_name: (results.read_status(self.out / s.run_name) or {}).get("started")
-                               for s in batch}
+        self.started_before = {s.run_name: (results.read_status(self.out / s.run_name) or {}).get("started") for s in batch}
         self.moved: dict[str, tuple[float, float]] = {}  # run -> (its last progress mark, when it changed)
         self.stopped_by_us = False  # a stalled run's worker, killed here: not a crash of the others'
         self.pool = pool = self.new_pool()
@@ -197,8 +201,10 @@ class _PoolRun:
             self.stopped_by_us = True
             for f in [f for f, s in futures.items() if s is spec]:
                 f.cancel()
-            error = (f"stalled: no progress for {self.timeout:.0f}s (--stall-timeout); its worker was stopped; "
-                     "rerun the same command to resume it from its checkpoint")
+            error = (
+                f"stalled: no progress for {self.timeout:.0f}s (--stall-timeout); its worker was stopped; "
+                "rerun the same command to resume it from its checkpoint"
+            )
             with contextlib.suppress(OSError):
                 results.write_status(self.out / spec.run_name, results.State.STALLED, error=error)
             self.progress.record({"run": spec.run_name, "state": results.State.STALLED, "error": error})
@@ -240,8 +246,11 @@ class _PoolRun:
         # Before stopping: once its workers are gone the pool marks every future done (broken).
         in_flight = [spec for f, spec in futures.items() if not f.done()]
         _stop(self.pool)
-        why = ("stopped: the disk is full" if isinstance(e, DiskFull)
-               else f"interrupted ({'SIGTERM' if isinstance(e, Terminated) else 'Ctrl-C'})")
+        why = (
+            "stopped: the disk is full"
+            if isinstance(e, DiskFull)
+            else f"interrupted ({'SIGTERM' if isinstance(e, Terminated) else 'Ctrl-C'})"
+        )
         for spec in in_flight:
             status = results.read_status(self.out / spec.run_name)
             if status and status.get("state") == results.State.RUNNING:
@@ -254,8 +263,12 @@ class _PoolRun:
         retry = []
         for spec in (s for s in lost if s.run_name not in self.stalled):
             status = results.read_status(self.out / spec.run_name)
-            if self.stopped_by_us or not status or status.get("state") != results.State.RUNNING \
-                    or not self.began_here(spec, status):
+            if (
+                self.stopped_by_us
+                or not status
+                or status.get("state") != results.State.RUNNING
+                or not self.began_here(spec, status)
+            ):
                 retry.append(spec)
                 continue
             self.crashes[spec.run_name] = self.crashes.get(spec.run_name, 0) + 1
@@ -360,8 +373,10 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
     for entry in todo:
         unsafe = results.unsafe_run_path(entry.out, entry.name)
         if unsafe:
-            raise UnsafeRunDir(f"{unsafe}: a run directory must not lead outside {entry.out}; nothing was run or "
-                               "written (remove the link, or use another --out)")
+            raise UnsafeRunDir(
+                f"{unsafe}: a run directory must not lead outside {entry.out}; nothing was run or "
+                "written (remove the link, or use another --out)"
+            )
     for entry in grid.finished:
         if entry.problem:
             echo(f"warning: finished run {entry.name}: {entry.problem}")
@@ -374,8 +389,13 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
     threads = max((e.spec.threads for e in todo), default=1)
     # Connect to Dask before anything is renamed or written: a wrong --address changes nothing.
     # A local cluster starts no more worker processes than there are runs to run.
-    cluster = dask_cluster.connect(how.backend, min(how.workers, len(todo)), threads, how.address, how.dashboard,
-                                   how.cluster, len(todo)) if how.backend in dask_cluster.BACKENDS and todo else None
+    cluster = (
+        dask_cluster.connect(
+            how.backend, min(how.workers, len(todo)), threads, how.address, how.dashboard, how.cluster, len(todo)
+        )
+        if how.backend in dask_cluster.BACKENDS and todo
+        else None
+    )
     close = cluster.close if cluster else lambda: None
     options = {"tensorboard": how.tensorboard, "keep_checkpoint": how.keep_checkpoint}
     progress = None

@@ -56,28 +56,44 @@ _TRPO_8M = Curve("trpo", name="TRPO (8x budget)")
 _PAPER_SAC = Curve("sac-v1", name="SAC (paper's: v1, value net, fixed temperature)")
 FIGURES: dict[str, FigureSpec] = {
     "figure1": FigureSpec(
-        "figure1", "Figure 1: SLBO vs baselines", tuple(PAPER_TASKS),
+        "figure1",
+        "Figure 1: SLBO vs baselines",
+        tuple(PAPER_TASKS),
         # random: the 0 of normalised scores (the aggregate figure), drawn in grey.
         (Curve("slbo"), Curve("slbo-mse"), Curve("mb-trpo"), Curve("trpo"), _PAPER_SAC, Curve("random")),
-        1_000_000, 10, dotted=_TRPO_8M,
+        1_000_000,
+        10,
+        dotted=_TRPO_8M,
     ),
     "multistep": FigureSpec(
-        "multistep", "Multi-step model loss ablation (H)", ("ant", "walker2d", "humanoid"),
+        "multistep",
+        "Multi-step model loss ablation (H)",
+        ("ant", "walker2d", "humanoid"),
         tuple(Curve("slbo", (("multi_step", h),), f"SLBO H={h}") for h in (1, 2, 4, 8)),
-        1_000_000, 10,
+        1_000_000,
+        10,
     ),
     "entropy": FigureSpec(
-        "entropy", "Entropy bonus ablation (λ)", ("ant", "walker2d"),
+        "entropy",
+        "Entropy bonus ablation (λ)",
+        ("ant", "walker2d"),
         tuple(Curve("slbo", (("entropy_coef", c),), f"SLBO λ={c}") for c in (0.0, 0.001, 0.003, 0.005)),
-        1_000_000, 10,
+        1_000_000,
+        10,
     ),
     "longrun": FigureSpec(
-        "longrun", "Long runs (4M samples)", tuple(PAPER_TASKS),
+        "longrun",
+        "Long runs (4M samples)",
+        tuple(PAPER_TASKS),
         # Beyond the paper: the later SAC (automatic temperature), the stronger baseline at 4M.
-        (Curve("slbo"), Curve("sac", name="SAC (v2: automatic temperature)"), Curve("trpo")), 4_000_000, 10,
-        dotted=_TRPO_8M, dotted_factor=2,
+        (Curve("slbo"), Curve("sac", name="SAC (v2: automatic temperature)"), Curve("trpo")),
+        4_000_000,
+        10,
+        dotted=_TRPO_8M,
+        dotted_factor=2,
     ),
 }
+
 
 # The README's main job (`make demo`): several algorithms incl. SLBO on two tasks, two seeds, in a
 # few minutes on two cores. SLBO and SAC run scaled-down settings (named in the legend); the figure
@@ -88,12 +104,21 @@ def _preset(algo: str, name: str) -> tuple[tuple[str, object], ...]:
 
 
 FIGURES["demo"] = FigureSpec(
-    "demo", "Demo (scaled-down SLBO and SAC settings: the 'demo' preset)", ("swimmer", "halfcheetah"),
-    (Curve("slbo", _preset("slbo", "demo"), "slbo (2 inner x 10 policy, 2k per stage)", "demo"), Curve("trpo"),
-     Curve("sac", _preset("sac", "demo"), "sac (64-64 Q, 1k random steps)", "demo"),
-     Curve("random")),
-    20_000, 2, eval_every=2_000, eval_episodes=5,
+    "demo",
+    "Demo (scaled-down SLBO and SAC settings: the 'demo' preset)",
+    ("swimmer", "halfcheetah"),
+    (
+        Curve("slbo", _preset("slbo", "demo"), "slbo (2 inner x 10 policy, 2k per stage)", "demo"),
+        Curve("trpo"),
+        Curve("sac", _preset("sac", "demo"), "sac (64-64 Q, 1k random steps)", "demo"),
+        Curve("random"),
+    ),
+    20_000,
+    2,
+    eval_every=2_000,
+    eval_episodes=5,
 )
+
 
 def runs_for(spec: FigureSpec, request) -> tuple[list[RunSpec], list[RunSpec], dict[str, str]]:
     """(the curves' runs, the dotted line's runs, {the label the curves' runs carry: the curve's
@@ -109,9 +134,19 @@ def runs_for(spec: FigureSpec, request) -> tuple[list[RunSpec], list[RunSpec], d
             for key, value in algos.preset(curve.algo, preset).items():
                 overrides[curve.algo].setdefault(key, [value])
             shown = {curve.algo: {k for k, _ in curve.overrides}}
-        return build_grid([curve.algo], list(request.tasks), list(request.seeds), steps, overrides, every,
-                          request.eval_episodes, request.device, request.threads, preset=preset or curve.preset or None,
-                          named=shown if preset else None)
+        return build_grid(
+            [curve.algo],
+            list(request.tasks),
+            list(request.seeds),
+            steps,
+            overrides,
+            every,
+            request.eval_episodes,
+            request.device,
+            request.threads,
+            preset=preset or curve.preset or None,
+            named=shown if preset else None,
+        )
 
     labels = {}
     curve_runs = []
@@ -137,8 +172,10 @@ def title(spec: FigureSpec, budget: int, seeds: int, tasks: tuple[str, ...]) -> 
     """The figure's title, saying where it departs from the paper's budget, seeds or tasks."""
     text = spec.title
     if budget != spec.budget or seeds != spec.seeds or tasks != spec.tasks:
-        text += (f" (scaled down: {budget:,} samples, {plural(seeds, 'seed')};"
-                 f" full figure: {spec.budget:,} samples, {plural(spec.seeds, 'seed')})")
+        text += (
+            f" (scaled down: {budget:,} samples, {plural(seeds, 'seed')};"
+            f" full figure: {spec.budget:,} samples, {plural(spec.seeds, 'seed')})"
+        )
     beyond = [t for t in tasks if t not in spec.tasks]
     if beyond:
         text += f"; {', '.join(beyond)} not in the paper's figure"
@@ -156,5 +193,3 @@ def data_label(curve: Curve) -> str:
 def curve_label(curve: Curve) -> str:
     """Its name in the legend."""
     return curve.name or data_label(curve)
-
-

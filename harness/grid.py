@@ -112,8 +112,9 @@ def _convert(text: str, hint: Any, where: str) -> Any:
     return text
 
 
-def parse_overrides(items: tuple[str, ...], algo_names: list[str],
-                    notes: list[str] | None = None) -> dict[str, dict[str, list[Any]]]:
+def parse_overrides(
+    items: tuple[str, ...], algo_names: list[str], notes: list[str] | None = None
+) -> dict[str, dict[str, list[Any]]]:
     """['slbo.multi_step=1,2'] -> {'slbo': {'multi_step': [1, 2]}}, checked against the settings.
     A value given twice (also as 2k and 2000) is swept once, with a line in `notes`."""
     out: dict[str, dict[str, list[Any]]] = {}
@@ -134,8 +135,7 @@ def parse_overrides(items: tuple[str, ...], algo_names: list[str],
         values = [_convert(v, hints[field_name], f"--set {algo}.{field_name}") for v in _split_values(raw)]
         unique = list(dict.fromkeys(values))
         if len(unique) < len(values) and notes is not None:
-            notes.append(f"--set {algo}.{field_name}: a value given twice is run once "
-                         f"({', '.join(_format(v) for v in unique)})")
+            notes.append(f"--set {algo}.{field_name}: a value given twice is run once ({', '.join(_format(v) for v in unique)})")
         out.setdefault(algo, {})[field_name] = unique
     return out
 
@@ -144,9 +144,16 @@ def parse_overrides(items: tuple[str, ...], algo_names: list[str],
 
 
 def build_grid(
-    algo_names: list[str], task_names: list[str], seeds: list[int], budget: int,
-    overrides: dict[str, dict[str, list[Any]]], eval_every: int, eval_episodes: int,
-    device: str = "cpu", threads: int = 1, preset: str | None = None,
+    algo_names: list[str],
+    task_names: list[str],
+    seeds: list[int],
+    budget: int,
+    overrides: dict[str, dict[str, list[Any]]],
+    eval_every: int,
+    eval_episodes: int,
+    device: str = "cpu",
+    threads: int = 1,
+    preset: str | None = None,
     named: dict[str, set[str]] | None = None,
 ) -> list[RunSpec]:
     """Check the request and expand it: algorithm × each override combination × task × seed.

@@ -40,7 +40,6 @@ def digest(data: Any) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-
 # The version of what settings mean. Bump it when a change makes results made before it
 # incomparable with the same settings (a default that changes what is computed, a task's physics);
 # adding a setting whose default keeps the old behaviour needs no bump. Runs made before the
@@ -110,9 +109,15 @@ class RunSpec:
         defaults = dataclasses.asdict(cls.Settings())
         changed = {k: v for k, v in dataclasses.asdict(settings).items() if k not in defaults or defaults[k] != v}
         key = {
-            "algo": self.algo, "task": self.task, "seed": self.seed, "budget": self.budget,
-            "settings": changed, "schema": SETTINGS_SCHEMA, "eval_every": self.eval_every,
-            "eval_episodes": self.eval_episodes, "device": self.device,
+            "algo": self.algo,
+            "task": self.task,
+            "seed": self.seed,
+            "budget": self.budget,
+            "settings": changed,
+            "schema": SETTINGS_SCHEMA,
+            "eval_every": self.eval_every,
+            "eval_episodes": self.eval_episodes,
+            "device": self.device,
         }
         version = tasks.get_task(self.task).version
         if version != 1:  # a task changed since its first version: only its runs are affected
@@ -154,7 +159,6 @@ def run_label(algo: str, variant: str) -> str:
 
 def _safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.=,\[\]+-]", "_", text)
-
 
 
 def extends(spec: RunSpec, run_dir: Path, status: dict[str, Any] | None = None) -> dict[str, Any] | None:
@@ -213,16 +217,25 @@ def superseded(run_dir: Path) -> str | None:
     version = key.pop("task_version", 1)
     algo_version = key.pop("algo_version", 1)
     for schema, old_version, old_algo in itertools.product(
-            range(SETTINGS_SCHEMA, 1, -1), range(version, 0, -1), range(algo_version, 0, -1)):
+        range(SETTINGS_SCHEMA, 1, -1), range(version, 0, -1), range(algo_version, 0, -1)
+    ):
         if (schema, old_version, old_algo) == (SETTINGS_SCHEMA, version, algo_version):
             continue
-        old = {**key, "schema": schema} | ({"task_version": old_version} if old_version != 1 else {}) | \
-              ({"algo_version": old_algo} if old_algo != 1 else {})
+        old = (
+            {**key, "schema": schema}
+            | ({"task_version": old_version} if old_version != 1 else {})
+            | ({"algo_version": old_algo} if old_algo != 1 else {})
+        )
         if digest(old) == recorded:
-            what = ([f"settings schema {schema} (today {SETTINGS_SCHEMA})"] if schema != SETTINGS_SCHEMA else []) + \
-                   ([f"{spec.task} version {old_version} (today {version})"] if old_version != version else []) + \
-                   ([f"{spec.algo}'s code version {old_algo} on {spec.task} (today {algo_version})"]
-                    if old_algo != algo_version else [])
+            what = (
+                ([f"settings schema {schema} (today {SETTINGS_SCHEMA})"] if schema != SETTINGS_SCHEMA else [])
+                + ([f"{spec.task} version {old_version} (today {version})"] if old_version != version else [])
+                + (
+                    [f"{spec.algo}'s code version {old_algo} on {spec.task} (today {algo_version})"]
+                    if old_algo != algo_version
+                    else []
+                )
+            )
             return "made by older code: " + ", ".join(what)
     return None
 
@@ -263,9 +276,14 @@ def judge(run_dir: Path) -> Identity:
     if spec.algo not in algos.names() or spec.task not in tasks.names():
         missing = spec.algo if spec.algo not in algos.names() else spec.task
         seedless = {k: v for k, v in spec_dict.items() if k not in ("seed", "threads", "tag")}
-        return Identity("unjudged", recorded, "u" + digest(seedless), _flatten(seedless),
-                        f"{missing} is not registered here (a plugin's runs need its module in HARNESS_PLUGINS): "
-                        "taken as recorded, not checked against today's code")
+        return Identity(
+            "unjudged",
+            recorded,
+            "u" + digest(seedless),
+            _flatten(seedless),
+            f"{missing} is not registered here (a plugin's runs need its module in HARNESS_PLUGINS): "
+            "taken as recorded, not checked against today's code",
+        )
     try:
         key = spec.result_key()
     except (TypeError, ValueError, KeyError) as e:
@@ -276,10 +294,15 @@ def judge(run_dir: Path) -> Identity:
     why = superseded(run_dir)
     if why:
         return Identity("superseded", recorded, "s" + digest({**key, "superseded": why}), _flatten(key), why)
-    return Identity("refused", recorded, why=(
-        "its recorded result hash is not what its recorded spec gives today under any version (a hash format "
-        "older than today's; scripts/migrate_results.py brings such runs to today's format where today's code "
-        "reproduces them)"))
+    return Identity(
+        "refused",
+        recorded,
+        why=(
+            "its recorded result hash is not what its recorded spec gives today under any version (a hash format "
+            "older than today's; scripts/migrate_results.py brings such runs to today's format where today's code "
+            "reproduces them)"
+        ),
+    )
 
 
 def difference(key: tuple[tuple[str, str], ...], base: tuple[tuple[str, str], ...]) -> str:
@@ -287,7 +310,8 @@ def difference(key: tuple[tuple[str, str], ...], base: tuple[tuple[str, str], ..
     other = dict(base)
     mine = dict(key)
     # total_samples follows the budget unless set: said once, as the budget
-    parts = [f"{k}={json.loads(v)}" for k, v in key if other.get(k) != v
-             and not (k == "total_samples" and v == mine.get("budget"))]
+    parts = [
+        f"{k}={json.loads(v)}" for k, v in key if other.get(k) != v and not (k == "total_samples" and v == mine.get("budget"))
+    ]
     parts += [f"{k} unset" for k in other if k not in mine]
     return ", ".join(parts) or "same settings, another hash"

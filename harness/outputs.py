@@ -29,8 +29,9 @@ def _fits(text: str, option: str) -> None:
         raise OutputError(f"{option} {_cut(text)}: the path is longer than this system takes ({limit} bytes)")
     long = [p for p in Path(text).parts if len(os.fsencode(p)) > name_limit]
     if long:
-        raise OutputError(f"{option} {_cut(text)}: the name {_cut(long[0])} is longer than this system takes "
-                          f"({name_limit} bytes)")
+        raise OutputError(
+            f"{option} {_cut(text)}: the name {_cut(long[0])} is longer than this system takes ({name_limit} bytes)"
+        )
 
 
 def writable_dir(text: str, option: str) -> Path:
@@ -75,8 +76,7 @@ def refuse_linked_dirs(paths: list[Path]) -> None:
     figure and its runs wherever the link points."""
     for path in paths:
         if os.path.islink(path):
-            raise OutputError(f"{path} is a symbolic link; refusing to write through it (remove it or choose "
-                              "another --out)")
+            raise OutputError(f"{path} is a symbolic link; refusing to write through it (remove it or choose another --out)")
         if os.path.lexists(path) and not path.is_dir():
             raise OutputError(f"{path} exists and is not a directory; choose another --out")
 
@@ -87,17 +87,14 @@ def refuse_unsafe(paths: list[Path]) -> None:
     never overwritten)."""
     for path in paths:
         if os.path.islink(path):
-            raise OutputError(f"{path} is a symbolic link; refusing to write through it (remove it or choose "
-                              "another output)")
+            raise OutputError(f"{path} is a symbolic link; refusing to write through it (remove it or choose another output)")
         if os.path.lexists(path) and not path.is_file():
             raise OutputError(f"{path} exists and is not a regular file; choose another output")
         if os.path.lexists(path) and os.lstat(path).st_nlink > 1:
-            raise OutputError(f"{path} has other hard links (writing it would change a file elsewhere); choose "
-                              "another output")
+            raise OutputError(f"{path} has other hard links (writing it would change a file elsewhere); choose another output")
         run = run_dir_holding(path)
         if run is not None:
-            raise OutputError(f"{path} is inside the run directory {run}; write reader outputs outside run "
-                              "directories")
+            raise OutputError(f"{path} is inside the run directory {run}; write reader outputs outside run directories")
 
 
 def run_dir_holding(path: Path) -> Path | None:

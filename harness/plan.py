@@ -99,13 +99,25 @@ class Request:
     notes: tuple[str, ...] = ()  # what was folded (a value given twice), for the user to hear
 
     @classmethod
-    def make(cls, algos_given: str | Iterable[str], tasks_given: str | Iterable[str] | None = None,
-             seeds: int | str | None = 1, seed_list: str | Iterable[int] | None = None,
-             steps: int | str | None = None, eval_every: int | str | None = None, eval_episodes: int | None = None,
-             sets: Iterable[str] = (), settings: dict[str, dict[str, Any]] | None = None, preset: str | None = None,
-             device: str = "cpu", threads: int = 1, default_budget: int = DEFAULT_BUDGET,
-             default_eval_every: Callable[[int], int] = lambda budget: DEFAULT_EVAL_EVERY,
-             default_eval_episodes: int = DEFAULT_EVAL_EPISODES, budget_flag: str = "--steps") -> "Request":
+    def make(
+        cls,
+        algos_given: str | Iterable[str],
+        tasks_given: str | Iterable[str] | None = None,
+        seeds: int | str | None = 1,
+        seed_list: str | Iterable[int] | None = None,
+        steps: int | str | None = None,
+        eval_every: int | str | None = None,
+        eval_episodes: int | None = None,
+        sets: Iterable[str] = (),
+        settings: dict[str, dict[str, Any]] | None = None,
+        preset: str | None = None,
+        device: str = "cpu",
+        threads: int = 1,
+        default_budget: int = DEFAULT_BUDGET,
+        default_eval_every: Callable[[int], int] = lambda budget: DEFAULT_EVAL_EVERY,
+        default_eval_episodes: int = DEFAULT_EVAL_EPISODES,
+        budget_flag: str = "--steps",
+    ) -> "Request":
         """A request from what the user gave; None (or nothing) means "not given": the preset's
         value where it has one, else the default. `sets` are `--set ALGO.FIELD=V[,V...]` strings,
         `settings` the same as data ({"slbo": {"multi_step": [1, 2]}}: a list sweeps). Raises
@@ -145,15 +157,37 @@ class Request:
                     for key, value in algos.preset(a, preset).items():
                         overrides.setdefault(a, {}).setdefault(key, [value])
         seed_list_values = _unique(seed_values(seeds, seed_list), "--seed-list", notes)
-        request = cls(tuple(algo_names), tuple(task_names), tuple(seed_list_values), budget, every, episodes,
-                      overrides, named, preset, device, threads, tuple(notes))
+        request = cls(
+            tuple(algo_names),
+            tuple(task_names),
+            tuple(seed_list_values),
+            budget,
+            every,
+            episodes,
+            overrides,
+            named,
+            preset,
+            device,
+            threads,
+            tuple(notes),
+        )
         request.specs()  # every check of the grid, now
         return request
 
     def specs(self) -> list[RunSpec]:
-        return build_grid(list(self.algos), list(self.tasks), list(self.seeds), self.budget, self.overrides,
-                          self.eval_every, self.eval_episodes, self.device, self.threads, preset=self.preset,
-                          named=self.named)
+        return build_grid(
+            list(self.algos),
+            list(self.tasks),
+            list(self.seeds),
+            self.budget,
+            self.overrides,
+            self.eval_every,
+            self.eval_episodes,
+            self.device,
+            self.threads,
+            preset=self.preset,
+            named=self.named,
+        )
 
 
 class Action(enum.Enum):
@@ -211,8 +245,15 @@ class Entry:
 # stage to 0.68x, measured side by side (benchmarks/bench_slbo.py), and MB-TRPO's to about 0.77x
 # (its model fit, which they do not change, is a larger share): the SLBO-family figures below are
 # the runs' times scaled by those ratios.
-SECONDS_PER_SAMPLE = {"random": 1e-4, "trpo": 2e-4, "sac": 8e-3, "sac-v1": 1e-2, "slbo": 6.1e-3,
-                      "slbo-mse": 6.1e-3, "mb-trpo": 2.7e-3}
+SECONDS_PER_SAMPLE = {
+    "random": 1e-4,
+    "trpo": 2e-4,
+    "sac": 8e-3,
+    "sac-v1": 1e-2,
+    "slbo": 6.1e-3,
+    "slbo-mse": 6.1e-3,
+    "mb-trpo": 2.7e-3,
+}
 
 
 def spec_seconds(spec: RunSpec, samples: int | None = None) -> float:
@@ -284,8 +325,7 @@ class Plan:
 
     def to_run(self, force: bool = False) -> list[Entry]:
         """The runs a worker executes: new, resumed, set aside, extended, and (with force) conflicting."""
-        return self.having(Action.RUN, Action.RESUME, Action.SET_ASIDE, Action.EXTEND,
-                           *((Action.CONFLICT,) if force else ()))
+        return self.having(Action.RUN, Action.RESUME, Action.SET_ASIDE, Action.EXTEND, *((Action.CONFLICT,) if force else ()))
 
     @property
     def finished(self) -> list[Entry]:
@@ -315,16 +355,20 @@ class Plan:
         est = self.estimate(workers, cores)
         if est is None or est.core_hours < 0.05:
             return None
-        return (f"{what}{len(self.to_run())} run(s) to run: estimated {est.core_hours:.1f} core-hours at the measured "
-                f"speeds, about {est.hours:.1f} h on {est.parallel} worker(s)")
+        return (
+            f"{what}{len(self.to_run())} run(s) to run: estimated {est.core_hours:.1f} core-hours at the measured "
+            f"speeds, about {est.hours:.1f} h on {est.parallel} worker(s)"
+        )
 
     def lines(self) -> list[str]:
         """The dry run: reused runs first (where they lie), then every other run in order."""
         return [e.line() for e in self.reused] + [e.line() for e in self.entries if e.action is not Action.REUSE]
 
     def summary(self) -> str:
-        return (f"{len(self.entries)} runs: {len(self.to_run())} to run, {len(self.finished)} finished, "
-                f"{len(self.conflicts)} conflicting")
+        return (
+            f"{len(self.entries)} runs: {len(self.to_run())} to run, {len(self.finished)} finished, "
+            f"{len(self.conflicts)} conflicting"
+        )
 
     def conflict_message(self, force_offered: bool = True) -> str | None:
         """Why the plan cannot run as it stands (finished runs of other settings), or None."""
@@ -333,9 +377,11 @@ class Plan:
         first = self.conflicts[0]
         if first.problem:  # a damaged finished run: said as `harness status` says it
             return f"finished run {first.name}: {first.problem}"
-        return (f"{len(self.conflicts)} finished run(s) in {first.out} were made with other settings or an older "
-                f"settings schema (e.g. {first.name}); use another --out"
-                + (", or --force to replace them (the old runs are kept aside)" if force_offered else ""))
+        return (
+            f"{len(self.conflicts)} finished run(s) in {first.out} were made with other settings or an older "
+            f"settings schema (e.g. {first.name}); use another --out"
+            + (", or --force to replace them (the old runs are kept aside)" if force_offered else "")
+        )
 
 
 def machine_cores() -> int:
@@ -343,8 +389,13 @@ def machine_cores() -> int:
 
 
 # How a setting that differs is given on the command line, for the line that names runs nearly reused.
-_FLAGS = {"eval_every": "--eval-every", "eval_episodes": "--eval-episodes", "budget": "--budget",
-          "threads": "--threads", "device": "--device"}
+_FLAGS = {
+    "eval_every": "--eval-every",
+    "eval_episodes": "--eval-episodes",
+    "budget": "--budget",
+    "threads": "--threads",
+    "device": "--device",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -367,8 +418,12 @@ class Reusable:
                 if ".replaced-" in run_dir.name:
                     continue
                 status, problem = results.load_status(run_dir)
-                if problem or not status or status.get("state") != results.State.FINISHED \
-                        or results.eval_problem(run_dir, status):
+                if (
+                    problem
+                    or not status
+                    or status.get("state") != results.State.FINISHED
+                    or results.eval_problem(run_dir, status)
+                ):
                     continue
                 ident = identity.judge(run_dir)
                 if ident.kind == "current" and status.get("hash") == ident.hash and ident.hash not in by_hash:
@@ -390,17 +445,20 @@ class Reusable:
                 mine = dict(seedless_key(spec))
                 for key in found:
                     theirs = dict(key)
-                    differ = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k)
-                                    and k != "total_samples")  # follows the budget
+                    differ = sorted(
+                        k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k) and k != "total_samples"
+                    )  # follows the budget
                     if differ and (len(differ) == 1 or set(differ) <= {"eval_every", "eval_episodes"}):
-                        what = ", ".join(f"{k} {theirs.get(k, 'unset')} there ({mine.get(k, 'unset')} wanted)"
-                                         for k in differ)
-                        flags = " ".join(f"{_FLAGS[k]} {_flag_value(k, theirs.get(k), scale)}" for k in differ
-                                         if k in _FLAGS and k in theirs)
+                        what = ", ".join(f"{k} {theirs.get(k, 'unset')} there ({mine.get(k, 'unset')} wanted)" for k in differ)
+                        flags = " ".join(
+                            f"{_FLAGS[k]} {_flag_value(k, theirs.get(k), scale)}" for k in differ if k in _FLAGS and k in theirs
+                        )
                         said.setdefault(flags or what, [0, what])[0] += 1
                         break
-        return [f"{n} wanted run(s) exist but with {what}" + (f": add {flags} to use them" if flags else "")
-                for flags, (n, what) in said.items()]
+        return [
+            f"{n} wanted run(s) exist but with {what}" + (f": add {flags} to use them" if flags else "")
+            for flags, (n, what) in said.items()
+        ]
 
 
 def _flag_value(setting: str, value: str | None, scale: int) -> str:

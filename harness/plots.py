@@ -25,16 +25,20 @@ from harness import analysis, results
 # One colour per algorithm across every figure; variants of an algorithm are shades and line
 # styles of its colour.
 ALGO_COLOURS = {
-    "slbo": "#d62728", "slbo-mse": "#ff7f0e", "mb-trpo": "#2ca02c",
-    "trpo": "#1f77b4", "sac": "#9467bd", "sac-v1": "#8c564b", "random": "#7f7f7f",
+    "slbo": "#d62728",
+    "slbo-mse": "#ff7f0e",
+    "mb-trpo": "#2ca02c",
+    "trpo": "#1f77b4",
+    "sac": "#9467bd",
+    "sac-v1": "#8c564b",
+    "random": "#7f7f7f",
 }
 BAND_NAMES = {"std": "±1 std", "se": "±1 standard error", "ci95": "95% bootstrap CI of the mean"}
 _LINE_STYLES = ["-", "--", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1))]
 # The paper's panel order (Figure 1: Swimmer, Half Cheetah, Ant, Walker, Humanoid), then the rest
 # alphabetically; `harness.tasks.PAPER_TASKS` holds the same five (a test checks).
 PAPER_ORDER = ("swimmer", "halfcheetah", "ant", "walker2d", "humanoid")
-TASK_TITLES = {"swimmer": "Swimmer", "halfcheetah": "Half Cheetah", "ant": "Ant", "walker2d": "Walker",
-               "humanoid": "Humanoid"}
+TASK_TITLES = {"swimmer": "Swimmer", "halfcheetah": "Half Cheetah", "ant": "Ant", "walker2d": "Walker", "humanoid": "Humanoid"}
 
 
 def paper_order(tasks: list[str]) -> list[str]:
@@ -94,8 +98,12 @@ def _themed(draw_figure):
 
     @functools.wraps(draw_figure)
     def themed(*args, **kwargs):
-        theme = {**sns.axes_style("whitegrid"), **sns.plotting_context("paper"), "font.family": ["sans-serif"],
-                 "axes.prop_cycle": cycler(color=sns.color_palette("deep"))}
+        theme = {
+            **sns.axes_style("whitegrid"),
+            **sns.plotting_context("paper"),
+            "font.family": ["sans-serif"],
+            "axes.prop_cycle": cycler(color=sns.color_palette("deep")),
+        }
         with matplotlib.rc_context(theme):
             return draw_figure(*args, **kwargs)
 
@@ -109,7 +117,7 @@ def _panels(fig, n: int, rows: int, cols: int) -> list:
     for i in range(n):
         r, c = divmod(i, cols)
         shift = cols - min(cols, n - r * cols)  # half-columns to the right: centres a short row
-        axes.append(fig.add_subplot(grid[r, 2 * c + shift:2 * c + shift + 2]))
+        axes.append(fig.add_subplot(grid[r, 2 * c + shift : 2 * c + shift + 2]))
     return axes
 
 
@@ -136,7 +144,8 @@ def describe(seeds: dict[str, int | tuple[int, int]], band_kind: str, mode: str,
         seeds_text = f"{n} seed{'s' if n != 1 else ''} per curve"
     else:
         seeds_text = "seeds per curve: " + ", ".join(
-            f"{lab} {lo}" if lo == hi else f"{lab} {lo}-{hi} (by task)" for lab, (lo, hi) in ranges.items())
+            f"{lab} {lo}" if lo == hi else f"{lab} {lo}-{hi} (by task)" for lab, (lo, hi) in ranges.items()
+        )
     if counts and max(counts) == 1:
         band_text = "one seed: its evaluations, no band"
     else:
@@ -149,9 +158,17 @@ def describe(seeds: dict[str, int | tuple[int, int]], band_kind: str, mode: str,
 
 
 @_themed
-def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], title: str, out_stem: Path,
-         band_kind: str = "std", mode: str = "stochastic", dotted: dict[str, float] | None = None,
-         dotted_label: str = "") -> list[Path]:
+def draw(
+    df: pd.DataFrame,
+    tasks: list[str],
+    curves: list[tuple[str, str]],
+    title: str,
+    out_stem: Path,
+    band_kind: str = "std",
+    mode: str = "stochastic",
+    dotted: dict[str, float] | None = None,
+    dotted_label: str = "",
+) -> list[Path]:
     """One panel per task (in the order given; `paper_order` gives the paper's), three to a row;
     one legend beneath; `dotted`: per task, a return drawn as a dotted line (e.g. TRPO after 8x
     the samples). Returns the PNG and PDF paths."""
@@ -197,8 +214,9 @@ def draw(df: pd.DataFrame, tasks: list[str], curves: list[tuple[str, str]], titl
     for ax in flat[::cols]:  # the first panel of each row
         ax.set_ylabel("average return")
     order = [lab for lab, _ in curves if lab in handles] + [k for k in handles if k not in dict(curves)]
-    fig.legend([handles[k] for k in order], order, loc="lower center", ncol=min(len(order), 4), frameon=False,
-               bbox_to_anchor=(0.5, 0.0))
+    fig.legend(
+        [handles[k] for k in order], order, loc="lower center", ncol=min(len(order), 4), frameon=False, bbox_to_anchor=(0.5, 0.0)
+    )
     episodes = [int(e) for e in df["episodes"].dropna().unique()] if "episodes" in df else []
     fig.suptitle(f"{title}\n{_wrap(describe(seeds, band_kind, mode, episodes), int(width * 14))}", fontsize=10)
     legend_rows = -(-len(order) // 4)
@@ -222,8 +240,7 @@ def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
 
 
 @_themed
-def draw_aggregate(scores: dict[str, list[np.ndarray]], curves: list[tuple[str, str]], title: str,
-                   out_stem: Path) -> list[Path]:
+def draw_aggregate(scores: dict[str, list[np.ndarray]], curves: list[tuple[str, str]], title: str, out_stem: Path) -> list[Path]:
     """Across tasks, as the statistics literature draws it: the IQM of normalised scores with a
     95% stratified-bootstrap CI per algorithm, and performance profiles. `scores`: per label, one
     array of run scores per task."""

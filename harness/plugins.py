@@ -41,8 +41,9 @@ def load() -> None:
             if e.name is not None and plugin != e.name and not plugin.startswith(e.name + "."):
                 _error = PluginError(f"plugin {plugin!r} (HARNESS_PLUGINS) raised on import: {one_line(e)}")
             else:
-                _error = PluginError(f"HARNESS_PLUGINS names {plugin!r}, which is not an importable module "
-                                     "(is its folder on PYTHONPATH?)")
+                _error = PluginError(
+                    f"HARNESS_PLUGINS names {plugin!r}, which is not an importable module (is its folder on PYTHONPATH?)"
+                )
         except BaseException as e:  # noqa: BLE001 - whatever a plugin raises (SystemExit too), one line
             if isinstance(e, KeyboardInterrupt):
                 raise

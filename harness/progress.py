@@ -18,8 +18,9 @@ class Progress:
     On a terminal (`live`, default: stderr is one) a single tqdm line redrawn every second, the
     run messages printed above it; otherwise (a log file) one line every `every` seconds (60)."""
 
-    def __init__(self, specs: list[RunSpec], out: Path, echo: Callable[[str], None], every: float | None = None,
-                 live: bool | None = None):
+    def __init__(
+        self, specs: list[RunSpec], out: Path, echo: Callable[[str], None], every: float | None = None, live: bool | None = None
+    ):
         self.specs, self.out, self.echo = specs, out, echo
         self.live = sys.stderr.isatty() if live is None else live
         self.every = every if every is not None else (1.0 if self.live else 60.0)
@@ -38,8 +39,16 @@ class Progress:
         if self.live and specs:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=self.total, initial=self.initial, unit="sample", unit_scale=True,
-                            dynamic_ncols=True, file=sys.stderr, smoothing=0.05, mininterval=self.every)
+            self.bar = tqdm(
+                total=self.total,
+                initial=self.initial,
+                unit="sample",
+                unit_scale=True,
+                dynamic_ncols=True,
+                file=sys.stderr,
+                smoothing=0.05,
+                mininterval=self.every,
+            )
 
     def say(self, text: str) -> None:
         if self.bar is None:
@@ -57,21 +66,23 @@ class Progress:
         """Say the new notes that running runs of this grid keep in their status.json."""
         for spec in specs:
             status = results.read_status(self.out / spec.run_name)
-            if not status or status.get("state") != results.State.RUNNING \
-                    or status.get("started") == self.started_before.get(spec.run_name):
+            if (
+                not status
+                or status.get("state") != results.State.RUNNING
+                or status.get("started") == self.started_before.get(spec.run_name)
+            ):
                 continue  # not begun by this grid: its notes are an older run's
-            for text in (status.get("notes") or [])[self.said.get(spec.run_name, 0):]:
+            for text in (status.get("notes") or [])[self.said.get(spec.run_name, 0) :]:
                 self.note(spec.run_name, str(text))
 
     def record(self, summary: dict[str, Any]) -> None:
         self.finished[summary["run"]] = summary
-        for note in (summary.get("notes") or [])[self.said.get(summary["run"], 0):]:
+        for note in (summary.get("notes") or [])[self.said.get(summary["run"], 0) :]:
             self.note(summary["run"], note)
         if summary["state"] == results.State.FINISHED and summary.get("already"):
             self.say(f"finished {summary['run']} (by another process)")
         elif summary["state"] == results.State.FINISHED:
-            self.say(f"finished {summary['run']}: return {summary['last_return']:.1f} "
-                      f"in {summary['wall_time']:.0f}s")
+            self.say(f"finished {summary['run']}: return {summary['last_return']:.1f} in {summary['wall_time']:.0f}s")
         elif summary["state"] == results.State.BUSY:
             self.say(f"skipped {summary['run']}: running in another process")
         else:

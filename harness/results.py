@@ -41,7 +41,6 @@ CHECKPOINT = "checkpoint.pt"
 LOCK = ".lock"
 
 
-
 class State(str, enum.Enum):
     """A run's state, one vocabulary for status.json, `harness status`, the readers and the plan.
     The first five are written in status.json; the others are what a reader sees."""
@@ -61,8 +60,17 @@ class State(str, enum.Enum):
 
 
 EVAL_COLUMNS = [
-    "algo", "task", "seed", "variant", "steps", "wall_time",
-    "return_mean", "return_std", "det_return_mean", "det_return_std", "episodes",
+    "algo",
+    "task",
+    "seed",
+    "variant",
+    "steps",
+    "wall_time",
+    "return_mean",
+    "return_std",
+    "det_return_mean",
+    "det_return_std",
+    "episodes",
 ]
 
 
@@ -113,8 +121,9 @@ def open_regular(path: Path, mode: str = "r", single_link: bool = False, **kwarg
             raise UnsafeFile(errno.EPERM, "is not a regular file (a FIFO, device or directory); refusing to open it", p)
         if single_link and info.st_nlink > 1:
             os.close(fd)
-            raise UnsafeFile(errno.EMLINK, "has other hard links (writing it would change a file elsewhere); "
-                             "refusing to write it", p)
+            raise UnsafeFile(
+                errno.EMLINK, "has other hard links (writing it would change a file elsewhere); refusing to write it", p
+            )
         os.set_blocking(fd, True)
         return fd
 
@@ -210,11 +219,22 @@ def read_json(path: Path) -> dict[str, Any] | None:
 _NUMBER = (int, float)
 _OPTIONAL_STR = (str, type(None))
 STATUS_TYPES: dict[str, tuple[type, ...]] = {
-    "state": (str,), "steps": (int,), "pid": (int, type(None)), "eval_rows": (int,),
-    "last_return": _NUMBER + (type(None),), "last_det_return": _NUMBER + (type(None),),
-    "wall_time": _NUMBER + (type(None),), "started": _NUMBER, "updated": _NUMBER,
-    "samples_per_second": _NUMBER + (type(None),), "hash": (str,), "host": _OPTIONAL_STR,
-    "error": _OPTIONAL_STR, "traceback": _OPTIONAL_STR, "eval_sha256": (str,), "checkpoint_steps": (int,),
+    "state": (str,),
+    "steps": (int,),
+    "pid": (int, type(None)),
+    "eval_rows": (int,),
+    "last_return": _NUMBER + (type(None),),
+    "last_det_return": _NUMBER + (type(None),),
+    "wall_time": _NUMBER + (type(None),),
+    "started": _NUMBER,
+    "updated": _NUMBER,
+    "samples_per_second": _NUMBER + (type(None),),
+    "hash": (str,),
+    "host": _OPTIONAL_STR,
+    "error": _OPTIONAL_STR,
+    "traceback": _OPTIONAL_STR,
+    "eval_sha256": (str,),
+    "checkpoint_steps": (int,),
     "notes": (list,),
 }
 
@@ -292,15 +312,18 @@ def eval_problem(run_dir: Path, status: dict[str, Any] | None) -> str | None:
     if not status or status.get("state") != "finished":
         return None
     if "eval_sha256" not in status:
-        return (f"its {STATUS} records no checksum of {EVAL_CSV} (a format older than today's; "
-                "scripts/migrate_results.py --statuses adds it)")
+        return (
+            f"its {STATUS} records no checksum of {EVAL_CSV} (a format older than today's; "
+            "scripts/migrate_results.py --statuses adds it)"
+        )
     try:
         rows, digest = file_digest(run_dir / EVAL_CSV)
     except OSError as e:
         return f"{EVAL_CSV} is unreadable ({e.strerror})"
     if digest != status["eval_sha256"]:
-        return (f"{EVAL_CSV} changed since the run finished (checksum differs; {status.get('eval_rows', '?')} "
-                f"rows then, {rows} now)")
+        return (
+            f"{EVAL_CSV} changed since the run finished (checksum differs; {status.get('eval_rows', '?')} rows then, {rows} now)"
+        )
     return None
 
 
@@ -356,8 +379,10 @@ class CsvAppender:
             aside = set_aside(self.path) if current is not None else None
             rows_now = max(current.count(b"\n") - 1, 0) if current is not None else 0
             have = "missing" if current is None else f"{rows_now} rows, not the checkpoint's first {snap['rows']}"
-            message = (f"{self.path.name} did not match its checkpoint ({have}); restored its {snap['rows']} rows from "
-                       "the checkpoint" + (f", the damaged file is kept as {aside.name}" if aside else ""))
+            message = (
+                f"{self.path.name} did not match its checkpoint ({have}); restored its {snap['rows']} rows from "
+                "the checkpoint" + (f", the damaged file is kept as {aside.name}" if aside else "")
+            )
         if current != text:
             with atomic_file(self.path, "wb") as f:
                 f.write(text)
@@ -411,14 +436,12 @@ class RunLock:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
         except OSError as e:
             if e.errno == errno.ELOOP:
-                raise UnsafeFile(errno.ELOOP, "is a symbolic link; refusing to follow it (remove it)",
-                                 str(self.path)) from None
+                raise UnsafeFile(errno.ELOOP, "is a symbolic link; refusing to follow it (remove it)", str(self.path)) from None
             raise
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:  # a hard link to someone's file
             os.close(fd)
-            raise UnsafeFile(errno.EPERM, "is not a plain file of its own; refusing to write to it (remove it)",
-                             str(self.path))
+            raise UnsafeFile(errno.EPERM, "is not a plain file of its own; refusing to write to it (remove it)", str(self.path))
         self.file = os.fdopen(fd, "r+")
         try:
             fcntl.flock(self.file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -53,14 +53,13 @@ def _directory_identity(run_dir: Path) -> tuple[int, int] | None:
     return (info.st_dev, info.st_ino) if stat.S_ISDIR(info.st_mode) else None
 
 
-
-
 def code_revision() -> str:
     root = Path(__file__).resolve().parent.parent
     try:
         rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, timeout=5
+        )
         return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "") if rev.returncode == 0 else "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -84,8 +83,10 @@ def _check_finite(rows: list[dict[str, Any]], algo) -> None:
     for row in rows:
         for k, v in row.items():
             if isinstance(v, (float, np.floating)) and not np.isfinite(v):
-                raise RunFailed(f"diagnostic {k!r} became {v} at {algo.samples} samples (read as divergence; "
-                                "an algorithm logs None for no data)")
+                raise RunFailed(
+                    f"diagnostic {k!r} became {v} at {algo.samples} samples (read as divergence; "
+                    "an algorithm logs None for no data)"
+                )
 
 
 @contextlib.contextmanager
@@ -134,7 +135,7 @@ def _disk_full_reason(e: OSError) -> str:
 class _Heartbeat:
     """While a run executes, a thread marks progress (`RunLock.touch`) each second in which its
     algorithm took samples or logged diagnostics. A worker that is stopped (SIGSTOP) or whose
-    `learn` hangs gives none, and the driver reports the run stalled (executor.STALL_TIMEOUT)."""
+    `learn` hangs gives none, and the driver reports the run stalled (harness.stopping.STALL_TIMEOUT)."""
 
     def __init__(self, lock: results.RunLock) -> None:
         self.lock, self.algo = lock, None
@@ -198,8 +199,14 @@ def _say(notes: list[str], text: str) -> None:
     notes.say(text) if isinstance(notes, _Notes) else notes.append(text)
 
 
-def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True, tensorboard: bool = False,
-                keep_checkpoint: bool = False, echo_note: Callable[[str], None] | None = None) -> dict[str, Any]:
+def execute_run(
+    spec_dict: dict[str, Any],
+    out: str,
+    in_worker: bool = True,
+    tensorboard: bool = False,
+    keep_checkpoint: bool = False,
+    echo_note: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Run one grid point to completion (or failure), resuming from its checkpoint if it has one;
     returns its summary. A run another process holds is left alone (state 'busy'). `tensorboard`:
     also write its evaluations and diagnostics as TensorBoard scalars in its directory, live;
@@ -226,14 +233,22 @@ def execute_run(spec_dict: dict[str, Any], out: str, in_worker: bool = True, ten
             notes.say(*_set_aside_unknown(run_dir, problem))
         if status and status.get("state") == "finished" and status.get("hash") == spec.result_hash():
             # Another `harness run` finished it between our plan and our lock.
-            return {"run": spec.run_name, "state": "finished", "last_return": status.get("last_return", float("nan")),
-                    "wall_time": status.get("wall_time", 0.0), "steps": status.get("steps"), "already": True}
+            return {
+                "run": spec.run_name,
+                "state": "finished",
+                "last_return": status.get("last_return", float("nan")),
+                "wall_time": status.get("wall_time", 0.0),
+                "steps": status.get("steps"),
+                "already": True,
+            }
         extended = None
         if status and status.get("hash") not in (None, spec.result_hash()):
             extended = extended_run(spec, run_dir)
             if extended:
-                notes.say(f"extending the finished run of {extended['budget']:,} samples (result hash "
-                          f"{extended['hash']}) from its kept checkpoint to {spec.budget:,}")
+                notes.say(
+                    f"extending the finished run of {extended['budget']:,} samples (result hash "
+                    f"{extended['hash']}) from its kept checkpoint to {spec.budget:,}"
+                )
             else:
                 notes.say(*_set_aside_other_settings(run_dir, status))
         return _execute_locked(spec, run_dir, in_worker, notes, tensorboard, keep_checkpoint, extended)
@@ -264,27 +279,44 @@ def _set_aside_unknown(run_dir: Path, problem: str) -> list[str]:
         for name in (results.EVAL_CSV, results.DIAGNOSTICS_CSV):
             if (run_dir / name).exists():
                 kept.append(results.set_aside(run_dir / name).name)
-    return [f"status.json was unusable ({problem}); treated as unknown and run again, keeping "
-            + ", ".join(kept)]
+    return [f"status.json was unusable ({problem}); treated as unknown and run again, keeping " + ", ".join(kept)]
 
 
 def _set_aside_other_settings(run_dir: Path, status: dict[str, Any]) -> list[str]:
     """An unfinished run begun with other settings or an older task version (another result hash)
     cannot be resumed: keep its files under other names, so that starting this one loses none of
     its partial results."""
-    names = (results.STATUS, results.CONFIG, results.CHECKPOINT, results.EVAL_CSV, results.DIAGNOSTICS_CSV,
-             results.LOG)
+    names = (results.STATUS, results.CONFIG, results.CHECKPOINT, results.EVAL_CSV, results.DIAGNOSTICS_CSV, results.LOG)
     tag = f"hash-{status.get('hash')}"
     kept = [results.set_aside(run_dir / name, tag).name for name in names if (run_dir / name).exists()]
-    return [f"an unfinished run with other settings (result hash {status.get('hash')}, "
-            f"{status.get('steps', '?')} samples) was here; the run starts over, keeping " + ", ".join(kept)]
+    return [
+        f"an unfinished run with other settings (result hash {status.get('hash')}, "
+        f"{status.get('steps', '?')} samples) was here; the run starts over, keeping " + ", ".join(kept)
+    ]
 
 
-def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[str], tensorboard: bool = False,
-                    keep_checkpoint: bool = False, extended: dict[str, Any] | None = None) -> dict[str, Any]:
+def _execute_locked(
+    spec: RunSpec,
+    run_dir: Path,
+    in_worker: bool,
+    notes: list[str],
+    tensorboard: bool = False,
+    keep_checkpoint: bool = False,
+    extended: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     start = time.time()
-    results.write_status(run_dir, "running", pid=os.getpid(), host=platform.node(), steps=0,
-                         started=start, hash=spec.result_hash(), error=None, traceback=None, notes=list(notes))
+    results.write_status(
+        run_dir,
+        "running",
+        pid=os.getpid(),
+        host=platform.node(),
+        steps=0,
+        started=start,
+        hash=spec.result_hash(),
+        error=None,
+        traceback=None,
+        notes=list(notes),
+    )
     if isinstance(notes, _Notes):
         notes.run_dir = run_dir  # from here on each note is also kept in status.json as it comes
     with _output_to(run_dir / results.LOG, capture_fds=in_worker) as log:
@@ -292,17 +324,23 @@ def _execute_locked(spec: RunSpec, run_dir: Path, in_worker: bool, notes: list[s
             summary = _train_and_evaluate(spec, run_dir, log, notes, tensorboard, keep_checkpoint, extended)
         except BaseException as e:  # noqa: BLE001 - every failure is recorded, then re-raised if fatal
             state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
-            reason = (str(e) if isinstance(e, RunFailed) else _disk_full_reason(e) if disk_full(e)
-                      else f"{type(e).__name__}: {e}")
+            reason = str(e) if isinstance(e, RunFailed) else _disk_full_reason(e) if disk_full(e) else f"{type(e).__name__}: {e}"
             with contextlib.suppress(OSError):  # the log may be on the disk that is full
                 traceback.print_exc(file=log)
             if not isinstance(e, DirectoryReplaced):  # else the status would land where the path now leads
-                results.write_status(run_dir, state, error=reason, traceback=traceback.format_exc(),
-                                     wall_time=time.time() - start)
+                results.write_status(
+                    run_dir, state, error=reason, traceback=traceback.format_exc(), wall_time=time.time() - start
+                )
             if isinstance(e, (KeyboardInterrupt, SystemExit)):
                 raise
-            return {"run": spec.run_name, "state": state, "error": reason, "wall_time": time.time() - start,
-                    "disk_full": disk_full(e), "notes": list(notes)}
+            return {
+                "run": spec.run_name,
+                "state": state,
+                "error": reason,
+                "wall_time": time.time() - start,
+                "disk_full": disk_full(e),
+                "notes": list(notes),
+            }
     return {**summary, "notes": list(notes)}
 
 
@@ -343,8 +381,15 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
 
 
 # The keys a checkpoint of `_train_and_evaluate` holds, and their types.
-CHECKPOINT_KEYS = {"hash": str, "algo": dict, "eval_rows": int, "diagnostics_rows": int, "wall_time": (int, float),
-                   "eval_csv": dict, "diagnostics_csv": dict}
+CHECKPOINT_KEYS = {
+    "hash": str,
+    "algo": dict,
+    "eval_rows": int,
+    "diagnostics_rows": int,
+    "wall_time": (int, float),
+    "eval_csv": dict,
+    "diagnostics_csv": dict,
+}
 
 
 def load_checkpoint(run_dir: Path, result_hash: str, extends: str | None = None) -> tuple[dict[str, Any] | None, str | None]:
@@ -360,8 +405,11 @@ def load_checkpoint(run_dir: Path, result_hash: str, extends: str | None = None)
         with results.open_regular(path, "rb") as f:  # never a FIFO or a link planted there
             ckpt = torch.load(f, weights_only=True)
     except Exception as e:  # noqa: BLE001 - corrupt, or code that weights_only refuses to run
-        why = "weights_only=True refused it (it holds pickled code or objects)" if "weights_only" in str(e) \
+        why = (
+            "weights_only=True refused it (it holds pickled code or objects)"
+            if "weights_only" in str(e)
             else f"unreadable: {one_line(e)}"
+        )
         aside = results.set_aside(path)
         return None, f"checkpoint.pt {why}; kept as {aside.name}; the run starts over"
     if not isinstance(ckpt, dict):
@@ -369,8 +417,10 @@ def load_checkpoint(run_dir: Path, result_hash: str, extends: str | None = None)
         return None, f"checkpoint.pt holds a {type(ckpt).__name__}, not a checkpoint; kept as {aside.name}; the run starts over"
     if ckpt.get("hash") not in (result_hash, extends):  # another run's (copied here): kept, never overwritten
         aside = results.set_aside(path, "hash-" + "".join(c for c in str(ckpt.get("hash")) if c.isalnum())[:40])
-        return None, (f"checkpoint.pt is of another run (result hash {ckpt.get('hash')!r:.40}, this run's is "
-                      f"{result_hash}); kept as {aside.name}; the run starts over")
+        return None, (
+            f"checkpoint.pt is of another run (result hash {ckpt.get('hash')!r:.40}, this run's is "
+            f"{result_hash}); kept as {aside.name}; the run starts over"
+        )
     return ckpt, None
 
 
@@ -383,8 +433,15 @@ def _check_checkpoint(ckpt: dict[str, Any]) -> None:
             raise ValueError(f"its {key!r} is {type(ckpt[key]).__name__}")
 
 
-def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], tensorboard: bool = False,
-                        keep_checkpoint: bool = False, extended: dict[str, Any] | None = None) -> dict[str, Any]:
+def _train_and_evaluate(
+    spec: RunSpec,
+    run_dir: Path,
+    log,
+    notes: list[str],
+    tensorboard: bool = False,
+    keep_checkpoint: bool = False,
+    extended: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """One run: its config, its algorithm built or resumed (or a finished run's `extended`), its
     budget learnt with evaluations, finished."""
     from harness.tasks import get_task
@@ -397,15 +454,21 @@ def _train_and_evaluate(spec: RunSpec, run_dir: Path, log, notes: list[str], ten
     evals = results.CsvAppender(run_dir / results.EVAL_CSV, results.EVAL_COLUMNS)
     diagnostics = results.CsvAppender(run_dir / results.DIAGNOSTICS_CSV, [*identity, "samples"])
     history = _extended_from(run_dir, extended)
-    algo, ckpt = _build_or_resume(spec, run_dir, notes, lambda: cls(task, settings, seed=spec.seed, device=spec.device),
-                                  evals, diagnostics, extended["hash"] if extended else None)
+    algo, ckpt = _build_or_resume(
+        spec,
+        run_dir,
+        notes,
+        lambda: cls(task, settings, seed=spec.seed, device=spec.device),
+        evals,
+        diagnostics,
+        extended["hash"] if extended else None,
+    )
     if extended and not ckpt:  # the kept checkpoint could not be used: the finished run is kept whole
         _say(notes, *_set_aside_other_settings(run_dir, {"hash": extended["hash"], "steps": extended["budget"]}))
         history = []
     _write_config(run_dir, spec, settings, history)
     start = _begin(spec, run_dir, log, notes, algo, ckpt, evals, diagnostics)
-    run = _Training(spec, run_dir, log, task, algo, identity, evals, diagnostics, start,
-                    opened=_directory_identity(run_dir))
+    run = _Training(spec, run_dir, log, task, algo, identity, evals, diagnostics, start, opened=_directory_identity(run_dir))
     if tensorboard:  # beside the CSVs (which stay the record); a resume hides the steps it redoes
         from harness.tensorboard import ScalarLog
 
@@ -441,16 +504,30 @@ def _write_config(run_dir: Path, spec: RunSpec, settings, extended_from: list[di
     and, for a run extended to a larger budget, the finished runs it continues."""
     import harness
 
-    results.write_json_atomic(run_dir / results.CONFIG, {
-        "spec": spec.to_dict(), "variant": spec.variant, "hash": spec.result_hash(),
-        "settings": dataclasses.asdict(settings), "versions": versions(), "code_revision": code_revision(),
-        "harness_version": harness.__version__, **({"extended_from": extended_from} if extended_from else {}),
-    })
+    results.write_json_atomic(
+        run_dir / results.CONFIG,
+        {
+            "spec": spec.to_dict(),
+            "variant": spec.variant,
+            "hash": spec.result_hash(),
+            "settings": dataclasses.asdict(settings),
+            "versions": versions(),
+            "code_revision": code_revision(),
+            "harness_version": harness.__version__,
+            **({"extended_from": extended_from} if extended_from else {}),
+        },
+    )
 
 
-def _build_or_resume(spec: RunSpec, run_dir: Path, notes: list[str], build: Callable[[], Any],
-                     evals: results.CsvAppender, diagnostics: results.CsvAppender,
-                     extends: str | None = None) -> tuple[Any, dict[str, Any] | None]:
+def _build_or_resume(
+    spec: RunSpec,
+    run_dir: Path,
+    notes: list[str],
+    build: Callable[[], Any],
+    evals: results.CsvAppender,
+    diagnostics: results.CsvAppender,
+    extends: str | None = None,
+) -> tuple[Any, dict[str, Any] | None]:
     """(the algorithm, its checkpoint): restored from the run's checkpoint (or that of the finished
     run of hash `extends`) with its CSVs as they were then, or (checkpoint None) built from its
     seed when there is no checkpoint it can use."""
@@ -465,8 +542,7 @@ def _build_or_resume(spec: RunSpec, run_dir: Path, notes: list[str], build: Call
         algo.load_state_dict(ckpt["algo"])
     except Exception as e:  # noqa: BLE001 - a checkpoint of the wrong structure would fail every retry
         aside = results.set_aside(run_dir / results.CHECKPOINT)
-        _say(notes, f"checkpoint.pt has the wrong structure ({one_line(e)}); kept as {aside.name}; "
-                     "the run starts over")
+        _say(notes, f"checkpoint.pt has the wrong structure ({one_line(e)}); kept as {aside.name}; the run starts over")
         # A half-restored algorithm is not trusted: build it again from the same seeds.
         _seed_globals(spec.seed)
         return build(), None
@@ -477,8 +553,16 @@ def _build_or_resume(spec: RunSpec, run_dir: Path, notes: list[str], build: Call
     return algo, ckpt
 
 
-def _begin(spec: RunSpec, run_dir: Path, log, notes: list[str], algo, ckpt: dict[str, Any] | None,
-           evals: results.CsvAppender, diagnostics: results.CsvAppender) -> float:
+def _begin(
+    spec: RunSpec,
+    run_dir: Path,
+    log,
+    notes: list[str],
+    algo,
+    ckpt: dict[str, Any] | None,
+    evals: results.CsvAppender,
+    diagnostics: results.CsvAppender,
+) -> float:
     """The run's start time (a resumed run's less its wall time so far); its status and log say where it starts."""
     if ckpt:
         start = time.time() - ckpt["wall_time"]
@@ -516,8 +600,10 @@ class _Training:
         """Raise DirectoryReplaced when the run directory is no longer the one the run opened: a
         directory swapped for a link (or another) mid-run would take its files elsewhere."""
         if self.opened is None or _directory_identity(self.run_dir) != self.opened:
-            raise DirectoryReplaced(f"{self.run_dir} is no longer the directory the run opened (replaced or "
-                                    "swapped for a link while it ran); it stopped and wrote nothing more there")
+            raise DirectoryReplaced(
+                f"{self.run_dir} is no longer the directory the run opened (replaced or "
+                "swapped for a link while it ran); it stopped and wrote nothing more there"
+            )
 
     def train(self, resumed: bool) -> float:
         """Learn the budget in chunks up to each evaluation; after each, its diagnostics, an evaluation, a checkpoint."""
@@ -551,18 +637,34 @@ class _Training:
         if not (np.isfinite(stochastic).all() and np.isfinite(deterministic).all()):
             raise RunFailed(f"evaluation return is not finite at {algo.samples} samples")
         self.still_here()
-        self.evals.append([{
-            **self.identity, "steps": algo.samples, "wall_time": round(time.time() - start, 3),
-            "return_mean": stochastic.mean(), "return_std": stochastic.std(),
-            "det_return_mean": deterministic.mean(), "det_return_std": deterministic.std(),
-            "episodes": spec.eval_episodes,
-        }])
+        self.evals.append(
+            [
+                {
+                    **self.identity,
+                    "steps": algo.samples,
+                    "wall_time": round(time.time() - start, 3),
+                    "return_mean": stochastic.mean(),
+                    "return_std": stochastic.std(),
+                    "det_return_mean": deterministic.mean(),
+                    "det_return_std": deterministic.std(),
+                    "episodes": spec.eval_episodes,
+                }
+            ]
+        )
         if self.scalars:
             self.scalars.evaluation(algo.samples, stochastic, deterministic)
-        results.write_status(self.run_dir, "running", steps=algo.samples, last_return=float(stochastic.mean()),
-                             last_det_return=float(deterministic.mean()))
-        print(f"  {algo.samples:>9d} samples  return {stochastic.mean():9.2f}  "
-              f"(mean action {deterministic.mean():9.2f})  {time.time() - start:7.1f}s", file=self.log)
+        results.write_status(
+            self.run_dir,
+            "running",
+            steps=algo.samples,
+            last_return=float(stochastic.mean()),
+            last_det_return=float(deterministic.mean()),
+        )
+        print(
+            f"  {algo.samples:>9d} samples  return {stochastic.mean():9.2f}  "
+            f"(mean action {deterministic.mean():9.2f})  {time.time() - start:7.1f}s",
+            file=self.log,
+        )
         return float(stochastic.mean())
 
     def checkpoint(self) -> None:
@@ -577,12 +679,22 @@ class _Training:
             raise RunFailed(f"parameter or state {bad!r} is NaN/inf at {algo.samples} samples")
         refused = weights_only_problem(state)
         if refused:  # it would be written, then refused at the resume (hours later): say it now
-            raise RunFailed(f"{spec.algo}.state_dict() {refused}, which torch.load(weights_only=True) refuses: "
-                            "the run could never resume from its checkpoint")
-        save_checkpoint(self.run_dir, {
-            "hash": spec.result_hash(), "algo": state, "eval_rows": self.evals.rows_written,
-            "diagnostics_rows": self.diagnostics.rows_written, "wall_time": time.time() - self.start,
-            "eval_csv": self.evals.snapshot(), "diagnostics_csv": self.diagnostics.snapshot()})
+            raise RunFailed(
+                f"{spec.algo}.state_dict() {refused}, which torch.load(weights_only=True) refuses: "
+                "the run could never resume from its checkpoint"
+            )
+        save_checkpoint(
+            self.run_dir,
+            {
+                "hash": spec.result_hash(),
+                "algo": state,
+                "eval_rows": self.evals.rows_written,
+                "diagnostics_rows": self.diagnostics.rows_written,
+                "wall_time": time.time() - self.start,
+                "eval_csv": self.evals.snapshot(),
+                "diagnostics_csv": self.diagnostics.snapshot(),
+            },
+        )
         results.write_status(self.run_dir, "running", checkpoint_steps=algo.samples)  # where a resume starts
 
     def finish(self, settings, last: float, keep_checkpoint: bool) -> dict[str, Any]:
@@ -593,18 +705,26 @@ class _Training:
         self.still_here()
         # A finished run keeps its agent (the acting part: small); the whole checkpoint (SAC's is GBs)
         # only when asked, for continuing training later.
-        agent_file.save(run_dir, spec, settings, self.final_agent if self.final_agent is not None
-                        else algo.agent_state(), algo.samples)
+        agent_file.save(
+            run_dir, spec, settings, self.final_agent if self.final_agent is not None else algo.agent_state(), algo.samples
+        )
         if keep_checkpoint:
             self.checkpoint()
         wall = time.time() - self.start
         # The checksum lets `status`, `compare`, `plot` and `collect` flag the file if it is damaged later.
         eval_rows, eval_sha = results.file_digest(self.evals.path)
-        results.write_status(run_dir, "finished", steps=algo.samples, last_return=last, wall_time=wall,
-                             samples_per_second=algo.samples / wall, eval_rows=eval_rows, eval_sha256=eval_sha)
+        results.write_status(
+            run_dir,
+            "finished",
+            steps=algo.samples,
+            last_return=last,
+            wall_time=wall,
+            samples_per_second=algo.samples / wall,
+            eval_rows=eval_rows,
+            eval_sha256=eval_sha,
+        )
         if not keep_checkpoint:
             (run_dir / results.CHECKPOINT).unlink(missing_ok=True)
         if self.scalars:
             self.scalars.close()
-        return {"run": spec.run_name, "state": "finished", "last_return": last, "wall_time": wall,
-                "steps": algo.samples}
+        return {"run": spec.run_name, "state": "finished", "last_return": last, "wall_time": wall, "steps": algo.samples}

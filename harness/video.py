@@ -37,17 +37,25 @@ class VideoError(RuntimeError):
     """The episode could not be filmed (a task without a MuJoCo model, a missing writer, ...)."""
 
 
-def record(agent_path: str | Path, out: str | Path, seed: int | None = None, deterministic: bool = True,
-           width: int = WIDTH, height: int = HEIGHT) -> dict[str, Any]:
+def record(
+    agent_path: str | Path,
+    out: str | Path,
+    seed: int | None = None,
+    deterministic: bool = True,
+    width: int = WIDTH,
+    height: int = HEIGHT,
+) -> dict[str, Any]:
     """Film one episode of the agent (a run directory or its agent.pt) into `out` (.mp4); returns
     {"return", "frames", "fps", "gl"}. Raises NoGL or VideoError with a one-line reason."""
     chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
     backends = [chosen] if chosen and chosen not in ("disable", "disabled", "off", "false", "0") else list(BACKENDS)
     tried = []
     for gl in backends:
-        args = [sys.executable, "-m", "harness.video", str(agent_path), str(out), "--width", str(width),
-                "--height", str(height)] + (["--seed", str(seed)] if seed is not None else []) + \
-               (["--deterministic"] if deterministic else [])
+        args = (
+            [sys.executable, "-m", "harness.video", str(agent_path), str(out), "--width", str(width), "--height", str(height)]
+            + (["--seed", str(seed)] if seed is not None else [])
+            + (["--deterministic"] if deterministic else [])
+        )
         proc = subprocess.run(args, env={**os.environ, "MUJOCO_GL": gl}, capture_output=True, text=True)
         last = (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[-1][:200]
         if proc.returncode == 0:
@@ -56,8 +64,10 @@ def record(agent_path: str | Path, out: str | Path, seed: int | None = None, det
             tried.append(f"MUJOCO_GL={gl}: {last}")
             continue
         raise VideoError(last)
-    raise NoGL("no OpenGL for MuJoCo's offscreen renderer here (" + "; ".join(tried) + "); install EGL "
-               "(Debian: libegl1) or OSMesa (libosmesa6), or set MUJOCO_GL to a platform that works")
+    raise NoGL(
+        "no OpenGL for MuJoCo's offscreen renderer here (" + "; ".join(tried) + "); install EGL "
+        "(Debian: libegl1) or OSMesa (libosmesa6), or set MUJOCO_GL to a platform that works"
+    )
 
 
 # --- the child process ------------------------------------------------------------------------
@@ -171,8 +181,9 @@ def _main() -> None:
         stride = max(1, round(1 / (dt * FPS)))
         frames: list[np.ndarray] = []
         seed = trained.info["seed"] if args.seed is None else args.seed
-        returns = evaluate(trained.algorithm, _Filmed(trained.task, frames, args.width, args.height, stride),
-                           seed, 1, args.deterministic)
+        returns = evaluate(
+            trained.algorithm, _Filmed(trained.task, frames, args.width, args.height, stride), seed, 1, args.deterministic
+        )
         fps = 1 / (dt * stride)
         _write(frames, Path(args.out), fps)
     except (agent_file.AgentError, VideoError) as e:

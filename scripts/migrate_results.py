@@ -54,9 +54,16 @@ COLUMNS = ["steps", "return_mean", "return_std", "det_return_mean", "det_return_
 def old_format_hash(config: dict) -> str:
     """The result hash as it was first recorded: every setting, no schema."""
     spec = config["spec"]
-    key = {"algo": spec["algo"], "task": spec["task"], "seed": spec["seed"], "budget": spec["budget"],
-           "settings": config["settings"], "eval_every": spec["eval_every"], "eval_episodes": spec["eval_episodes"],
-           "device": spec.get("device", "cpu")}
+    key = {
+        "algo": spec["algo"],
+        "task": spec["task"],
+        "seed": spec["seed"],
+        "budget": spec["budget"],
+        "settings": config["settings"],
+        "eval_every": spec["eval_every"],
+        "eval_episodes": spec["eval_episodes"],
+        "device": spec.get("device", "cpu"),
+    }
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -162,14 +169,16 @@ def main() -> int:
                     problems.append(f"{run_dir.name}'s first evaluation is {recorded!r}, today's code gives {now!r}")
             if not problems:
                 evidence.append(f"step-0 mean-action returns of {len(runs)} seeds agree to 1e-6")
-            for run_dir, config, spec in (runs if not problems else []):
+            for run_dir, config, spec in runs if not problems else []:
                 for rerun, rerun_dir in reruns:
                     if (rerun.seed, seedless(rerun)) == (spec.seed, seedless(spec)):
                         old, new = rows(run_dir), rows(rerun_dir)
                         common = sorted(set(old) & set(new))
                         differ = [s for s in common if old[s] != new[s]]
-                        evidence.append(f"the rerun {rerun_dir} equals {run_dir.name} bit for bit at "
-                                        f"{len(common) - len(differ)} of {len(common)} steps")
+                        evidence.append(
+                            f"the rerun {rerun_dir} equals {run_dir.name} bit for bit at "
+                            f"{len(common) - len(differ)} of {len(common)} steps"
+                        )
         evidence = "; ".join(evidence)
         if problems:
             report.append(f"not migrated  {name}: {'; '.join(problems)}")

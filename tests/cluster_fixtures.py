@@ -46,18 +46,47 @@ def descendants(pids: set[int]) -> set[int]:
 def make_certificates(directory: Path, name: str = "cluster") -> dict[str, str]:
     """A CA and one certificate it signs (for scheduler, workers and client alike), with openssl."""
     directory.mkdir(parents=True, exist_ok=True)
-    ca_key, ca, key, csr, cert = (str(directory / f"{name}-{part}") for part in
-                                  ("ca.key", "ca.pem", "key.pem", "req.csr", "cert.pem"))
+    ca_key, ca, key, csr, cert = (
+        str(directory / f"{name}-{part}") for part in ("ca.key", "ca.pem", "key.pem", "req.csr", "cert.pem")
+    )
 
     def openssl(*args: str) -> None:
         subprocess.run(["openssl", *args], check=True, capture_output=True, timeout=60)
 
-    openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", ca_key, "-out", ca, "-days", "2",
-            "-subj", f"/CN={name}-ca")
-    openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", key, "-out", csr, "-subj", f"/CN={name}",
-            "-addext", f"subjectAltName=IP:{LOOPBACK},DNS:localhost")
-    openssl("x509", "-req", "-in", csr, "-CA", ca, "-CAkey", ca_key, "-CAcreateserial", "-out", cert, "-days", "2",
-            "-copy_extensions", "copy")
+    openssl(
+        "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", ca_key, "-out", ca, "-days", "2", "-subj", f"/CN={name}-ca"
+    )
+    openssl(
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        key,
+        "-out",
+        csr,
+        "-subj",
+        f"/CN={name}",
+        "-addext",
+        f"subjectAltName=IP:{LOOPBACK},DNS:localhost",
+    )
+    openssl(
+        "x509",
+        "-req",
+        "-in",
+        csr,
+        "-CA",
+        ca,
+        "-CAkey",
+        ca_key,
+        "-CAcreateserial",
+        "-out",
+        cert,
+        "-days",
+        "2",
+        "-copy_extensions",
+        "copy",
+    )
     return {"ca": ca, "cert": cert, "key": key}
 
 
@@ -87,12 +116,24 @@ class DaskProcesses:
         return ["--tls-ca-file", self.tls["ca"], "--tls-cert", self.tls["cert"], "--tls-key", self.tls["key"]]
 
     def _start(self, args: list[str]) -> subprocess.Popen:
-        return subprocess.Popen([DASK, *args], cwd=self.cwd, env=self.env, stdout=self.logs, stderr=subprocess.STDOUT,
-                                start_new_session=True)
+        return subprocess.Popen(
+            [DASK, *args], cwd=self.cwd, env=self.env, stdout=self.logs, stderr=subprocess.STDOUT, start_new_session=True
+        )
 
     def start_scheduler(self) -> None:
-        self.scheduler = self._start(["scheduler", "--host", LOOPBACK, "--port", str(self.port), "--no-dashboard",
-                                      "--dashboard-address", f"{LOOPBACK}:0", *self._tls_args()])
+        self.scheduler = self._start(
+            [
+                "scheduler",
+                "--host",
+                LOOPBACK,
+                "--port",
+                str(self.port),
+                "--no-dashboard",
+                "--dashboard-address",
+                f"{LOOPBACK}:0",
+                *self._tls_args(),
+            ]
+        )
         deadline = time.time() + 60
         while time.time() < deadline:
             with contextlib.suppress(OSError), socket.create_connection((LOOPBACK, self.port), timeout=1):
@@ -102,9 +143,27 @@ class DaskProcesses:
         raise TimeoutError("the scheduler did not listen within 60 s")
 
     def start_workers(self, n: int) -> list[subprocess.Popen]:
-        new = [self._start(["worker", self.address, "--nworkers", "1", "--nthreads", "1", "--host", LOOPBACK,
-                            "--no-dashboard", "--dashboard-address", f"{LOOPBACK}:0",
-                            "--local-directory", str(self.cwd / "dask-scratch"), *self._tls_args()]) for _ in range(n)]
+        new = [
+            self._start(
+                [
+                    "worker",
+                    self.address,
+                    "--nworkers",
+                    "1",
+                    "--nthreads",
+                    "1",
+                    "--host",
+                    LOOPBACK,
+                    "--no-dashboard",
+                    "--dashboard-address",
+                    f"{LOOPBACK}:0",
+                    "--local-directory",
+                    str(self.cwd / "dask-scratch"),
+                    *self._tls_args(),
+                ]
+            )
+            for _ in range(n)
+        ]
         self.workers += new
         return new
 
@@ -114,8 +173,12 @@ class DaskProcesses:
 
         security = None
         if self.tls:
-            security = Security(tls_ca_file=self.tls["ca"], tls_client_cert=self.tls["cert"],
-                                tls_client_key=self.tls["key"], require_encryption=True)
+            security = Security(
+                tls_ca_file=self.tls["ca"],
+                tls_client_cert=self.tls["cert"],
+                tls_client_key=self.tls["key"],
+                require_encryption=True,
+            )
         return Client(self.address, timeout=30, security=security)
 
     def wait_for_workers(self, n: int, timeout: float = 60) -> dict[str, int]:
@@ -154,8 +217,9 @@ class DaskProcesses:
         self.stop()
 
 
-def start_cluster(cwd: Path, workers: int = 2, tls: dict[str, str] | None = None,
-                  env: dict[str, str] | None = None) -> DaskProcesses:
+def start_cluster(
+    cwd: Path, workers: int = 2, tls: dict[str, str] | None = None, env: dict[str, str] | None = None
+) -> DaskProcesses:
     cluster = DaskProcesses(cwd, tls, env)
     try:
         cluster.start_scheduler()

@@ -30,7 +30,6 @@ def harness_cli():
     """Run the real `harness` command in a subprocess; returns CompletedProcess."""
 
     def run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True, text=True,
-                              timeout=timeout)
+        return subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True, text=True, timeout=timeout)
 
     return run

@@ -17,9 +17,12 @@ from algos.random_policy import RandomPolicy, RandomSettings
 @dataclasses.dataclass
 class FailingSettings(RandomSettings):
     fail_at: int = field(500, "real samples after which the failure happens")
-    failure: str = field("raise", "raise | exit (os._exit, a hard worker death) | stop (SIGSTOP itself) | "
-                         "hang (learn never returns) | nan (a NaN diagnostic) | "
-                         "nanparam (a NaN parameter)")
+    failure: str = field(
+        "raise",
+        "raise | exit (os._exit, a hard worker death) | stop (SIGSTOP itself) | "
+        "hang (learn never returns) | nan (a NaN diagnostic) | "
+        "nanparam (a NaN parameter)",
+    )
 
 
 class FailingPolicy(RandomPolicy):
@@ -41,7 +44,6 @@ class FailingPolicy(RandomPolicy):
             if self.settings.failure == "nanparam":
                 return
             raise RuntimeError("injected failure")
-
 
     def state_dict(self):
         state = super().state_dict()

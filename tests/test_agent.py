@@ -120,8 +120,19 @@ def test_an_agent_file_with_code_in_it_is_refused(tmp_path, every_algorithm):
 def test_python_api_runs_a_grid_loads_results_and_an_agent(tmp_path):
     """Catches: api.run not running the grid it names (settings, preset), api.results not the tidy
     frame of its eval.csv rows, api.load_agent not acting in the task's action shape."""
-    outcome = api.run("trpo", "point", seeds=2, steps=500, out=tmp_path, preset="tiny", eval_every=250,
-                      eval_episodes=2, executor="serial", settings={"trpo": {"max_kl": 0.02}}, echo=lambda _: None)
+    outcome = api.run(
+        "trpo",
+        "point",
+        seeds=2,
+        steps=500,
+        out=tmp_path,
+        preset="tiny",
+        eval_every=250,
+        eval_episodes=2,
+        executor="serial",
+        settings={"trpo": {"max_kl": 0.02}},
+        echo=lambda _: None,
+    )
     assert outcome.ran == 2 and outcome.failed == []
     df = api.results(tmp_path)
     assert len(df) == 2 * 3 and set(df["seed"]) == {0, 1} and set(df["steps"]) == {0, 250, 500}

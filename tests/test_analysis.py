@@ -14,32 +14,58 @@ from harness.cli import main
 from harness.results import EVAL_COLUMNS, file_digest
 
 
-def write_run(root: Path, task: str, algo: str, seed: int, steps, returns, variant: str = "",
-              budget: int | None = None, eval_every: int = 1000, eval_episodes: int = 5) -> None:
+def write_run(
+    root: Path,
+    task: str,
+    algo: str,
+    seed: int,
+    steps,
+    returns,
+    variant: str = "",
+    budget: int | None = None,
+    eval_every: int = 1000,
+    eval_episodes: int = 5,
+) -> None:
     run = root / task / (algo + (f"@{variant}" if variant else "")) / f"seed{seed}"
     run.mkdir(parents=True)
-    rows = [{"algo": algo, "task": task, "seed": seed, "variant": variant, "steps": s, "wall_time": 1.0 + s / 100,
-             "return_mean": r, "return_std": 1.0, "det_return_mean": r + 1, "det_return_std": 1.0, "episodes": 5}
-            for s, r in zip(steps, returns)]
+    rows = [
+        {
+            "algo": algo,
+            "task": task,
+            "seed": seed,
+            "variant": variant,
+            "steps": s,
+            "wall_time": 1.0 + s / 100,
+            "return_mean": r,
+            "return_std": 1.0,
+            "det_return_mean": r + 1,
+            "det_return_std": 1.0,
+            "episodes": 5,
+        }
+        for s, r in zip(steps, returns)
+    ]
     pd.DataFrame(rows, columns=EVAL_COLUMNS).to_csv(run / "eval.csv", index=False)
     _record(run, algo, task, seed, budget or max(steps), variant, eval_every, eval_episodes)
 
 
-def _record(run: Path, algo: str, task: str, seed: int, budget: int, variant: str = "", eval_every: int = 1000,
-            eval_episodes: int = 5) -> None:
+def _record(
+    run: Path, algo: str, task: str, seed: int, budget: int, variant: str = "", eval_every: int = 1000, eval_episodes: int = 5
+) -> None:
     """The config.json and status.json a finished run writes: its spec and result hash (readers
     pool by it), its state."""
     import json
 
     from harness.identity import RunSpec
 
-    overrides = tuple(sorted((k, float(v) if "." in v else int(v)) for k, v in
-                             (kv.split("=") for kv in variant.split(",") if kv)))
+    overrides = tuple(
+        sorted((k, float(v) if "." in v else int(v)) for k, v in (kv.split("=") for kv in variant.split(",") if kv))
+    )
     spec = RunSpec(algo, task, seed, max(budget, 1), overrides, eval_every, eval_episodes)
     (run / "config.json").write_text(json.dumps({"spec": spec.to_dict(), "hash": spec.result_hash()}))
     rows, digest = file_digest(run / "eval.csv")
-    (run / "status.json").write_text(json.dumps({"state": "finished", "hash": spec.result_hash(),
-                                                 "eval_rows": rows, "eval_sha256": digest}))
+    (run / "status.json").write_text(
+        json.dumps({"state": "finished", "hash": spec.result_hash(), "eval_rows": rows, "eval_sha256": digest})
+    )
 
 
 @pytest.fixture
@@ -80,8 +106,16 @@ def test_draw_unequal_runs_makes_png_and_pdf(synthetic, tmp_path, monkeypatch):
     # ci95: the mean of 3 draws from {10, 11, 12} is 10 or 12 with probability 1/27 each (> 2.5%).
     expected = {"std": (11 - 0.816497, 11 + 0.816497), "se": (11 - 0.57735, 11 + 0.57735), "ci95": (10.0, 12.0)}
     for band in ("std", "se", "ci95"):
-        paths = plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "test",
-                           tmp_path / f"fig_{band}", band_kind=band, dotted={"swimmer": 40.0}, dotted_label="ref")
+        paths = plots.draw(
+            df,
+            ["swimmer", "halfcheetah"],
+            [("trpo", "trpo"), ("sac", "sac")],
+            "test",
+            tmp_path / f"fig_{band}",
+            band_kind=band,
+            dotted={"swimmer": 40.0},
+            dotted_label="ref",
+        )
         assert [p.suffix for p in paths] == [".png", ".pdf"]
         assert all(p.stat().st_size > 1000 for p in paths)
         axes = drawn[-1]
@@ -178,16 +212,19 @@ def test_stratified_bootstrap_keeps_each_tasks_own_size():
     (4 + 8k) / 5 with k ~ Binomial(4, 1/4) eights, whose 2.5th and 97.5th percentiles are k = 0
     and k = 3 (P(k <= 2) = 0.949): (0.8, 5.6). Planted bugs that fail it: every task resampled with
     the first task's size; the runs pooled across tasks before resampling."""
-    assert analysis.stratified_bootstrap_ci([np.array([4.0]), np.array([0.0, 0, 0, 8])], statistic=np.mean) \
-        == (pytest.approx(0.8), pytest.approx(5.6))
+    assert analysis.stratified_bootstrap_ci([np.array([4.0]), np.array([0.0, 0, 0, 8])], statistic=np.mean) == (
+        pytest.approx(0.8),
+        pytest.approx(5.6),
+    )
 
 
 def test_samples_to_reach_counts_a_return_exactly_at_the_threshold():
     """A run at exactly the threshold at 10 steps has reached it there (>=), not at 20; a run that
     never reaches it is NaN. Planted bugs that fail it: `>` for `>=`; the last step reaching it
     instead of the first."""
-    df = pd.DataFrame({"label": ["a"] * 3 + ["b"] * 3, "seed": [0] * 6, "steps": [0, 10, 20] * 2,
-                       "return_mean": [0, 5, 10, 0, 4, 4.9]})
+    df = pd.DataFrame(
+        {"label": ["a"] * 3 + ["b"] * 3, "seed": [0] * 6, "steps": [0, 10, 20] * 2, "return_mean": [0, 5, 10, 0, 4, 4.9]}
+    )
     reached = analysis.samples_to_reach(df, "return_mean", 5.0)
     assert reached[("a", 0)] == 10.0 and np.isnan(reached[("b", 0)])
     assert analysis.samples_to_reach(df, "return_mean", 4.0)[("b", 0)] == 10.0
@@ -222,16 +259,21 @@ def test_collect_writes_one_tidy_csv(synthetic, tmp_path, monkeypatch):
     assert set(df["state"]) == {"finished"} and df["hash"].str.fullmatch("[0-9a-f]{16}").all()
 
 
-@pytest.mark.parametrize("args,message", [
-    (["compare", "{empty}"], "no results in"),
-    (["compare", "{synthetic}", "--at", "1M"], "was not reached by any run"),
-    (["collect", "{empty}"], "no results in"),
-    (["plot", "{empty}", "--out", "{empty}/x"], "no results in"),
-    (["plot", "{synthetic}", "--out", "{empty}/x", "--envs", "ant"],
-     "--envs: ant not in the results; found: halfcheetah, swimmer"),
-    (["figure", "figure2"], "unknown figure 'figure2'; valid: figure1"),
-    (["figure", "multistep", "--envs", "cheetah"], "unknown task 'cheetah'; valid: point, swimmer"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["compare", "{empty}"], "no results in"),
+        (["compare", "{synthetic}", "--at", "1M"], "was not reached by any run"),
+        (["collect", "{empty}"], "no results in"),
+        (["plot", "{empty}", "--out", "{empty}/x"], "no results in"),
+        (
+            ["plot", "{synthetic}", "--out", "{empty}/x", "--envs", "ant"],
+            "--envs: ant not in the results; found: halfcheetah, swimmer",
+        ),
+        (["figure", "figure2"], "unknown figure 'figure2'; valid: figure1"),
+        (["figure", "multistep", "--envs", "cheetah"], "unknown task 'cheetah'; valid: point, swimmer"),
+    ],
+)
 def test_bad_input_exits_2(synthetic, tmp_path, args, message):
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -248,8 +290,12 @@ def drawn(monkeypatch):
     real_save = plots._save
 
     def save(fig, stem):
-        figures.append({ax.get_title(): {line.get_label(): dict(zip(line.get_xdata(), line.get_ydata()))
-                                         for line in ax.get_lines()} for ax in fig.axes})
+        figures.append(
+            {
+                ax.get_title(): {line.get_label(): dict(zip(line.get_xdata(), line.get_ydata())) for line in ax.get_lines()}
+                for ax in fig.axes
+            }
+        )
         return real_save(fig, stem)
 
     monkeypatch.setattr(plots, "_save", save)
@@ -274,10 +320,25 @@ def test_figure_draw_only_from_existing_runs(tmp_path, drawn):
     folder = tmp_path / "figure1"
     for seed in range(2):
         for algo in ("slbo", "trpo", "sac"):
-            write_run(folder, "swimmer", algo, seed, [0, 5000, 10000], [0, seed + 1, 3], eval_every=500,
-                      eval_episodes=10)
-    r = CliRunner().invoke(main, ["figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k",
-                                  "--eval-every", "500", "--seeds", "2", "--out", str(tmp_path)])
+            write_run(folder, "swimmer", algo, seed, [0, 5000, 10000], [0, seed + 1, 3], eval_every=500, eval_episodes=10)
+    r = CliRunner().invoke(
+        main,
+        [
+            "figure",
+            "figure1",
+            "--draw-only",
+            "--envs",
+            "swimmer",
+            "--budget",
+            "10k",
+            "--eval-every",
+            "500",
+            "--seeds",
+            "2",
+            "--out",
+            str(tmp_path),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert (folder / "figure1.png").stat().st_size > 1000 and (folder / "figure1.pdf").exists()
     # Planted bug that fails it: a curve drawn from one seed (seeds 0, 1 give 1 and 2 at 5000 samples).
@@ -290,10 +351,35 @@ def test_a_figure_on_a_task_outside_its_own(tmp_path, drawn):
     # e.g. the multi-step ablation (ant, walker2d, humanoid in the paper) tried on halfcheetah
     folder = tmp_path / "multistep"
     for h in (1, 2, 4, 8):
-        write_run(folder, "halfcheetah", "slbo", 0, [0, 5000, 10000], [0, h, 2 * h], variant=f"multi_step={h}",
-                  eval_every=500, eval_episodes=10)
-    r = CliRunner().invoke(main, ["figure", "multistep", "--draw-only", "--envs", "halfcheetah", "--budget", "10k",
-                                  "--eval-every", "500", "--seeds", "1", "--out", str(tmp_path)])
+        write_run(
+            folder,
+            "halfcheetah",
+            "slbo",
+            0,
+            [0, 5000, 10000],
+            [0, h, 2 * h],
+            variant=f"multi_step={h}",
+            eval_every=500,
+            eval_episodes=10,
+        )
+    r = CliRunner().invoke(
+        main,
+        [
+            "figure",
+            "multistep",
+            "--draw-only",
+            "--envs",
+            "halfcheetah",
+            "--budget",
+            "10k",
+            "--eval-every",
+            "500",
+            "--seeds",
+            "1",
+            "--out",
+            str(tmp_path),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert (folder / "multistep.png").stat().st_size > 1000
     # Planted bug that fails it: the variants pooled into one curve (each H is its own: 2h at 10k).
@@ -301,13 +387,16 @@ def test_a_figure_on_a_task_outside_its_own(tmp_path, drawn):
     assert sorted(line[10000] for line in curves.values() if 10000 in line) == [2, 4, 8, 16], curves
 
 
-@pytest.mark.parametrize("args,message", [
-    (["compare", "{root}", "--at", "nan"], "--at 'nan' is not a finite number"),
-    (["compare", "{root}", "--at", "-5"], "--at -5: budgets are sample counts >= 0"),
-    (["compare", "{root}", "--out", "{file}"], "exists and is not a directory"),
-    (["collect", "{root}", "--output", "{root}"], "is a directory; give a file path"),
-    (["plot", "{root}", "--out", "{file}/curves"], "is a file, not a directory"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["compare", "{root}", "--at", "nan"], "--at 'nan' is not a finite number"),
+        (["compare", "{root}", "--at", "-5"], "--at -5: budgets are sample counts >= 0"),
+        (["compare", "{root}", "--out", "{file}"], "exists and is not a directory"),
+        (["collect", "{root}", "--output", "{root}"], "is a directory; give a file path"),
+        (["plot", "{root}", "--out", "{file}/curves"], "is a file, not a directory"),
+    ],
+)
 def test_bad_compare_plot_collect_input_is_one_line(synthetic, tmp_path, args, message):
     """Bad input to compare, plot or collect is one `harness: error:` line, not a traceback, and
     leaves the results as they were."""
@@ -355,8 +444,11 @@ def test_runs_of_an_older_task_version_are_labelled_superseded_not_pooled(tmp_pa
     assert superseded(root / "humanoid/trpo/seed1") is None
     _config(root / "humanoid/trpo/seed1", RunSpec("trpo", "humanoid", 1, 5000, (), 5000, 5), "0123456789abcdef")
     assert superseded(root / "humanoid/trpo/seed1") is None  # a hash it cannot explain: not judged
-    _config(root / "humanoid/trpo/seed1", RunSpec("trpo", "humanoid", 1, 5000, (), 5000, 5),
-            RunSpec("trpo", "humanoid", 1, 5000, (), 5000, 5).result_hash())
+    _config(
+        root / "humanoid/trpo/seed1",
+        RunSpec("trpo", "humanoid", 1, 5000, (), 5000, 5),
+        RunSpec("trpo", "humanoid", 1, 5000, (), 5000, 5).result_hash(),
+    )
 
     r = CliRunner().invoke(main, ["compare", str(root), "--out", str(tmp_path / "cmp")])
     assert r.exit_code == 0, r.output
@@ -395,8 +487,7 @@ def test_a_curve_with_fewer_seeds_on_some_panels_says_so_in_the_title(synthetic,
     df = df[~((df["task"] == "halfcheetah") & (df["algo"] == "trpo") & (df["seed"] != df["seed"].min()))]
     titles = []
     real_save = plots._save
-    monkeypatch.setattr(plots, "_save", lambda fig, stem: (titles.append(fig._suptitle.get_text()),
-                                                           real_save(fig, stem))[1])
+    monkeypatch.setattr(plots, "_save", lambda fig, stem: (titles.append(fig._suptitle.get_text()), real_save(fig, stem))[1])
     plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "test", tmp_path / "fig")
     assert "trpo 1-3 (by task)" in titles[-1] and "curves of one seed: no band" in titles[-1], titles[-1]
 

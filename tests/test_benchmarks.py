@@ -43,22 +43,34 @@ def test_bench_sac_builds_and_steps_each_of_ours():
 
 
 def test_bench_slbo_prints_a_stage():
-    r = subprocess.run([sys.executable, str(BENCH / "bench_slbo.py"), "--task", "point", "--n-inner", "1"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, str(BENCH / "bench_slbo.py"), "--task", "point", "--n-inner", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     assert "seconds per stage" in r.stdout
 
 
 def test_bench_imagine_checks_the_blocks_against_the_per_step_look():
-    r = subprocess.run([sys.executable, str(BENCH / "bench_imagine.py"), "--tasks", "hopper", "--repeats", "1"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, str(BENCH / "bench_imagine.py"), "--tasks", "hopper", "--repeats", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr + r.stdout  # it exits non-zero when the batches differ
     assert r.stdout.splitlines()[1].startswith("hopper")
 
 
 def test_bench_kernels_compares_both_paths():
     """Planted bug that fails it: the path switch not reaching the fitters (the script refuses two alike)."""
-    r = subprocess.run([sys.executable, str(BENCH / "bench_kernels.py"), "--task", "point", "--repeats", "1"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, str(BENCH / "bench_kernels.py"), "--task", "point", "--repeats", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     assert "value fit" in r.stdout and "imagined batch" in r.stdout and "SAC step" in r.stdout

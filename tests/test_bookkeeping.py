@@ -22,8 +22,24 @@ from harness.grid import build_grid
 TB = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator", reason="the tensorboard extra")
 
 # tiny TRPO on the toy point: an update every 250 samples, so diagnostics rows come between evaluations
-TRPO_GRID = ["run", "--algos", "trpo", "--envs", "point", "--preset", "tiny", "--steps", "1000", "--eval-every",
-             "250", "--eval-episodes", "2", "--executor", "serial", "--tensorboard"]
+TRPO_GRID = [
+    "run",
+    "--algos",
+    "trpo",
+    "--envs",
+    "point",
+    "--preset",
+    "tiny",
+    "--steps",
+    "1000",
+    "--eval-every",
+    "250",
+    "--eval-episodes",
+    "2",
+    "--executor",
+    "serial",
+    "--tensorboard",
+]
 
 
 def _timeless(rows: list[dict[str, str]]) -> list[dict[str, str]]:
@@ -83,8 +99,8 @@ def test_a_resumed_run_leaves_every_file_as_the_uninterrupted_run_does(tmp_path,
     assert (status["eval_rows"], status["eval_sha256"]) == (rows, digest) == (5, status["eval_sha256"])
     assert status["last_return"] == ref_status["last_return"] and not (run_dir / results.CHECKPOINT).exists()
     log = (run_dir / results.LOG).read_text()
-    assert log.startswith(first_attempt) and "resumed from its checkpoint at 500 samples" in log[len(first_attempt):]
-    after = _log_evaluations(log[len(first_attempt):])
+    assert log.startswith(first_attempt) and "resumed from its checkpoint at 500 samples" in log[len(first_attempt) :]
+    after = _log_evaluations(log[len(first_attempt) :])
     assert after == _log_evaluations((ref_dir / results.LOG).read_text())[-2:]  # 750 and 1000, once each
 
 
@@ -103,8 +119,19 @@ def _set_status(run_dir, **fields) -> None:
     (run_dir / results.STATUS).write_text(json.dumps(data))
 
 
-@pytest.mark.parametrize("damage", ["none", "no checksum", "eval.csv changed", "status damaged", "interrupted",
-                                    "status of another hash", "config of an older hash format", "replaced"])
+@pytest.mark.parametrize(
+    "damage",
+    [
+        "none",
+        "no checksum",
+        "eval.csv changed",
+        "status damaged",
+        "interrupted",
+        "status of another hash",
+        "config of an older hash format",
+        "replaced",
+    ],
+)
 def test_a_figure_reuses_only_finished_intact_runs_of_today_s_hash(tmp_path, damage):
     """`plan.Reusable.below` (what `harness figure --from` reuses) on every branch: an intact
     finished run is reused (by its hash); none of the others is. Planted bugs that fail it: the
@@ -117,7 +144,7 @@ def test_a_figure_reuses_only_finished_intact_runs_of_today_s_hash(tmp_path, dam
     elif damage == "eval.csv changed":
         (run_dir / results.EVAL_CSV).write_bytes((run_dir / results.EVAL_CSV).read_bytes().replace(b",41", b",44"))
     elif damage == "status damaged":
-        (run_dir / results.STATUS).write_bytes(b"{\"state\": \"finished\", ")
+        (run_dir / results.STATUS).write_bytes(b'{"state": "finished", ')
     elif damage == "interrupted":
         _set_status(run_dir, state="interrupted")
     elif damage == "status of another hash":
@@ -186,8 +213,9 @@ def test_a_run_of_another_hash_keeps_every_file_it_wrote(tmp_path, state):
     before = _digests(run_dir)
     assert runner.execute_run(SPEC.to_dict(), str(tmp_path), in_worker=False)["state"] == "finished"
     tag = f"hash-{other.result_hash()}"
-    kept = {re.sub(rf"\.{tag}-.*", "", p.name): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in run_dir.iterdir() if tag in p.name}
+    kept = {
+        re.sub(rf"\.{tag}-.*", "", p.name): hashlib.sha256(p.read_bytes()).hexdigest() for p in run_dir.iterdir() if tag in p.name
+    }
     assert kept == {name: before[name] for name in FILES if name in before}
     assert set(kept) >= {results.STATUS, results.CONFIG, results.CHECKPOINT, results.EVAL_CSV, results.LOG}
     assert _status(run_dir)["hash"] == SPEC.result_hash() and _status(run_dir)["steps"] == 1000

@@ -27,10 +27,11 @@ def _plain_exact_test(x, y) -> tuple[float, float]:
         return sum((u > v) + 0.5 * (u == v) for u in a for v in b) / (len(a) * len(b))
 
     observed = p(x, y)
-    splits = [p([pooled[i] for i in idx], [pooled[i] for i in range(len(pooled)) if i not in idx])
-              for idx in itertools.combinations(range(len(pooled)), len(x))]
-    return (sum(s >= observed - 1e-12 for s in splits) / len(splits),
-            sum(s <= observed + 1e-12 for s in splits) / len(splits))
+    splits = [
+        p([pooled[i] for i in idx], [pooled[i] for i in range(len(pooled)) if i not in idx])
+        for idx in itertools.combinations(range(len(pooled)), len(x))
+    ]
+    return (sum(s >= observed - 1e-12 for s in splits) / len(splits), sum(s <= observed + 1e-12 for s in splits) / len(splits))
 
 
 def test_exact_test_by_hand_at_its_smallest_p_and_on_lopsided_samples():
@@ -92,8 +93,7 @@ def test_the_interval_of_p_resamples_each_method_with_its_own_size():
     assert analysis.probability_of_improvement_ci([np.array([5.0, 6])], [np.array([0.0, 1, 2])]) == (1.0, 1.0)
     low, high = analysis.probability_of_improvement_ci([np.array([2.0, 4, 5])], [np.array([0.0, 1, 3])])
     assert (low, high) == (5 / 9, 1.0)
-    assert analysis.probability_of_improvement_ci([np.array([2.0, 4, 5])], [np.array([0.0, 1, 3])],
-                                                  level=0.8) == (7 / 9, 1.0)
+    assert analysis.probability_of_improvement_ci([np.array([2.0, 4, 5])], [np.array([0.0, 1, 3])], level=0.8) == (7 / 9, 1.0)
 
 
 def _claims_frame(finals: dict[str, list[float]], task: str = "swimmer", steps: int = 100_000) -> pd.DataFrame:
@@ -102,8 +102,7 @@ def _claims_frame(finals: dict[str, list[float]], task: str = "swimmer", steps: 
     for lab, values in finals.items():
         for seed, final in enumerate(values):
             for frac in (0.0, 0.5, 1.0):
-                rows.append({"task": task, "label": lab, "seed": seed, "steps": int(steps * frac),
-                             "return_mean": final * frac})
+                rows.append({"task": task, "label": lab, "seed": seed, "steps": int(steps * frac), "return_mean": final * frac})
     return pd.DataFrame(rows)
 
 
@@ -112,8 +111,17 @@ BEHIND = {"sac-v1": [10, 20, 30], "trpo": [5, 6, 7], "mb-trpo": [50, 60, 70]}
 
 def _verdicts(df, budget=100_000, dotted=None, tasks=("swimmer",)):
     table, overall = claims.judge(df, "return_mean", budget, dotted, list(tasks))
-    return {(row.claim.split(":")[0] + (" faster" if "faster" in row.claim else " trpo" if "TRPO at 8M" in row.claim
-             else ""), row.task): row.verdict for row in table.itertuples()}, overall, table
+    return (
+        {
+            (
+                row.claim.split(":")[0] + (" faster" if "faster" in row.claim else " trpo" if "TRPO at 8M" in row.claim else ""),
+                row.task,
+            ): row.verdict
+            for row in table.itertuples()
+        },
+        overall,
+        table,
+    )
 
 
 def test_claim_1_verdicts_at_the_level_and_on_lopsided_samples():
@@ -157,15 +165,23 @@ def test_a_headline_is_never_stronger_than_its_rows():
     2 inconclusive)", and at 100k it says "scaled to 100,000 samples"; all supported: one word.
     Planted bugs that fail it: the old rule (contradicted where one task is); "supported" where
     most tasks are; the scaled note left out below the claim's budget (or written at 1M)."""
-    shapes = {"swimmer": BEHIND, "halfcheetah": BEHIND, "ant": {**BEHIND, "mb-trpo": [200, 210, 220]},
-              "walker2d": {**BEHIND, "mb-trpo": [50, 60, 105]}, "humanoid": {**BEHIND, "trpo": [50, 60, 105]}}
+    shapes = {
+        "swimmer": BEHIND,
+        "halfcheetah": BEHIND,
+        "ant": {**BEHIND, "mb-trpo": [200, 210, 220]},
+        "walker2d": {**BEHIND, "mb-trpo": [50, 60, 105]},
+        "humanoid": {**BEHIND, "trpo": [50, 60, 105]},
+    }
     df = pd.concat([_claims_frame({"slbo": [100, 110, 120], **others}, task) for task, others in shapes.items()])
     _, overall, _ = _verdicts(df, tasks=shapes)
-    assert overall["1 (faster)"] == ("mixed (2 supported, 1 contradicted, 2 inconclusive); scaled to 100,000 "
-                                     "samples (the claim is at 1,000,000)")
+    assert overall["1 (faster)"] == (
+        "mixed (2 supported, 1 contradicted, 2 inconclusive); scaled to 100,000 samples (the claim is at 1,000,000)"
+    )
     assert claims.headline(["supported"] * 3) == "supported (3 of 3 tasks)"
-    assert claims.headline(["supported", "supported", "inconclusive (about 7 seeds per method would decide it)"]) \
+    assert (
+        claims.headline(["supported", "supported", "inconclusive (about 7 seeds per method would decide it)"])
         == "mixed (2 supported, 1 inconclusive)"
+    )
     assert claims.headline(["not testable", "not testable"]) == "not testable"
     assert claims.headline(["supported", "not testable"]) == "mixed (1 supported, 1 not testable)"
     full = pd.concat([_claims_frame({"slbo": [100, 110, 120], **BEHIND}, t, steps=1_000_000) for t in shapes])
@@ -181,8 +197,7 @@ def test_slbo_at_1m_against_nine_tenths_of_trpo_at_8m():
     contradicted); the ratio of means against 0.9 without the test (the 1-run case supported)."""
     df = _claims_frame({"slbo": [11.7, 11.7, 11.7]}, steps=1_000_000)
     verdicts, _, _ = _verdicts(df, 1_000_000, {"swimmer": np.array([13.0, 13, 13])})
-    assert verdicts[("1 trpo", "swimmer")] == ("inconclusive (P(SLBO>0.9 TRPO) at P = 0.50: no number of seeds "
-                                               "decides it)")
+    assert verdicts[("1 trpo", "swimmer")] == ("inconclusive (P(SLBO>0.9 TRPO) at P = 0.50: no number of seeds decides it)")
     df = _claims_frame({"slbo": [95, 96, 97]}, steps=1_000_000)
     verdicts, overall, _ = _verdicts(df, 1_000_000, {"swimmer": np.array([100.0, 102, 104])})
     assert verdicts[("1 trpo", "swimmer")] == "supported"
@@ -193,7 +208,8 @@ def test_slbo_at_1m_against_nine_tenths_of_trpo_at_8m():
     assert verdicts[("1 trpo", "swimmer")] == "inconclusive (about 3 seeds per method would decide it)"
     verdicts, overall, _ = _verdicts(_claims_frame({"slbo": [95, 96, 97]}), 100_000, {"swimmer": np.array([100.0])})
     assert overall["1 (SLBO at 1M ≈ TRPO at 8M)"].endswith(
-        "; scaled to 100,000 samples against TRPO at 800,000 (the claim is at 1,000,000)")
+        "; scaled to 100,000 samples against TRPO at 800,000 (the claim is at 1,000,000)"
+    )
     verdicts, _, _ = _verdicts(df, 1_000_000, None)
     assert verdicts[("1 trpo", "swimmer")] == "not testable"
 
@@ -212,8 +228,10 @@ def test_claim_2_counts_exactly_four_of_five():
     df = pd.concat([_claims_frame({"slbo": [100, 110, 120], "slbo-mse": mse[t]}, t) for t in tasks])
     verdicts, overall, _ = _verdicts(df, tasks=tasks)
     assert verdicts[("2", "humanoid")] == "undecided (about 7 seeds per method would decide it)"
-    assert overall["2"] == ("supported (worse on 4 of 5 tasks, better on 0, undecided on 1; the claim needs 4); "
-                            "scaled to 100,000 samples (the claim is at 1,000,000)")
+    assert overall["2"] == (
+        "supported (worse on 4 of 5 tasks, better on 0, undecided on 1; the claim needs 4); "
+        "scaled to 100,000 samples (the claim is at 1,000,000)"
+    )
     mse |= {"ant": [10, 20, 105]}
     df = pd.concat([_claims_frame({"slbo": [100, 110, 120], "slbo-mse": mse[t]}, t) for t in tasks])
     assert _verdicts(df, tasks=tasks)[1]["2"].startswith("inconclusive (worse on 3 of 5 tasks")
@@ -231,8 +249,16 @@ def test_the_dotted_normaliser_and_a_task_without_dotted_runs():
     has no dotted runs: left out of the dotted aggregate, by name, never given the same-budget 1.
     Planted bugs that fail it: the same-budget TRPO as the 1 where the dotted one is missing (the
     task kept); the normaliser's 0 at 0 instead of random's mean; scores clipped at 0."""
-    at = _at({("swimmer", "random"): [8, 12], ("swimmer", "trpo"): [30], ("swimmer", "slbo"): [60, 0],
-              ("halfcheetah", "random"): [0], ("halfcheetah", "trpo"): [50], ("halfcheetah", "slbo"): [100]})
+    at = _at(
+        {
+            ("swimmer", "random"): [8, 12],
+            ("swimmer", "trpo"): [30],
+            ("swimmer", "slbo"): [60, 0],
+            ("halfcheetah", "random"): [0],
+            ("halfcheetah", "trpo"): [50],
+            ("halfcheetah", "slbo"): [100],
+        }
+    )
     tables = assemble.aggregate_tables(at, {"swimmer": 110.0}, 800_000, 100_000)
     scores, left_out, what = tables["dotted"]
     np.testing.assert_allclose(scores["slbo"][0], [0.5, -0.1])
@@ -254,11 +280,11 @@ def _figure_runs(root, dotted_tasks):
     for task in ("swimmer", "halfcheetah"):
         for seed in range(2):
             for algo, final in (("slbo", 100), ("trpo", 50), ("random", 0)):
-                write_run(root, task, algo, seed, [0, 5000, 10000], [0, final / 2, final + seed],
-                          eval_every=500, eval_episodes=10)
+                write_run(
+                    root, task, algo, seed, [0, 5000, 10000], [0, final / 2, final + seed], eval_every=500, eval_episodes=10
+                )
     for task in dotted_tasks:
-        write_run(root / "dotted", task, "trpo", 0, [0, 40000, 80000], [0, 100, 200], eval_every=4000,
-                  eval_episodes=10)
+        write_run(root / "dotted", task, "trpo", 0, [0, 40000, 80000], [0, 100, 200], eval_every=4000, eval_episodes=10)
 
 
 @pytest.mark.heavy  # two figures drawn each (about 1.5 s)
@@ -270,8 +296,21 @@ def test_the_figure_names_its_normaliser_and_what_it_leaves_out(tmp_path, dotted
     by it. Planted bugs that fail it: the option ignored; the fallback drawn without a word; the
     same-budget 1 used for a task without dotted runs."""
     _figure_runs(tmp_path / "r", dotted_tasks)
-    args = ["figure", "figure1", "--draw-only", "--envs", "swimmer,halfcheetah", "--budget", "10k", "--seeds", "2",
-            "--eval-every", "500", "--from", str(tmp_path / "r")]
+    args = [
+        "figure",
+        "figure1",
+        "--draw-only",
+        "--envs",
+        "swimmer,halfcheetah",
+        "--budget",
+        "10k",
+        "--seeds",
+        "2",
+        "--eval-every",
+        "500",
+        "--from",
+        str(tmp_path / "r"),
+    ]
     r = CliRunner().invoke(main, args + ["--out", str(tmp_path / "a")])
     assert r.exit_code == 0, r.output
     table = pd.read_csv(tmp_path / "a/figure1/figure1_aggregate.csv").set_index(["normaliser", "algorithm"])
@@ -309,7 +348,9 @@ def test_the_numbers_beside_a_verdict_and_an_untested_task():
     assert analysis.probability_of_improvement_ci([np.array([1.0, 1])], [np.array([1.0, 1, 1])]) == (0.5, 0.5)
     tasks = ["swimmer", "halfcheetah", "ant", "walker2d", "humanoid"]
     mse = {"swimmer": [10, 20, 30], "halfcheetah": [10, 20, 30], "ant": [10, 20, 30], "walker2d": [200, 210, 220]}
-    df = pd.concat([_claims_frame({"slbo": [100, 110, 120], "slbo-mse": v}, t) for t, v in mse.items()]
-                   + [_claims_frame({"slbo": [100, 110, 120]}, "humanoid")])  # humanoid: no SLBO-MSE runs
+    df = pd.concat(
+        [_claims_frame({"slbo": [100, 110, 120], "slbo-mse": v}, t) for t, v in mse.items()]
+        + [_claims_frame({"slbo": [100, 110, 120]}, "humanoid")]
+    )  # humanoid: no SLBO-MSE runs
     _, overall, _ = _verdicts(df, tasks=tasks)
     assert overall["2"].startswith("inconclusive (worse on 3 of 4 tasks, better on 1, undecided on 0")

@@ -36,13 +36,13 @@ PACED_RUN = "point/paced@pause=0.3/seed0"
 
 
 def harness(*args: str, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=timeout)
 
 
 def start_harness(*args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "harness.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, cwd=cwd)
+    return subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd
+    )
 
 
 def status(out: Path, run: str) -> dict:
@@ -73,8 +73,11 @@ def evals(out: Path) -> dict[str, list[dict[str, str]]]:
 def kill_when_past_checkpoint(out: Path, run: str, samples: int, sig: int = signal.SIGKILL, after: float = 0.0) -> int:
     """Signal the process running `run` once a start of it later than `after` has its checkpoint at
     `samples` or more (the next is a pause away); returns its pid."""
-    wait_for(lambda: status(out, run).get("checkpoint_steps", 0) >= samples and status(out, run).get("started", 0) > after,
-             60, f"{run} checkpointed {samples}")
+    wait_for(
+        lambda: status(out, run).get("checkpoint_steps", 0) >= samples and status(out, run).get("started", 0) > after,
+        60,
+        f"{run} checkpointed {samples}",
+    )
     pid = status(out, run)["pid"]
     if sig:
         os.kill(pid, sig)
@@ -86,8 +89,9 @@ def cluster(tmp_path_factory):
     """Two single-threaded workers whose working directory is not the driver's, and a scheduler with
     a configuration of its own the driver cannot change: it restarts a task after one worker death
     itself, and answers the second with KilledWorker (allowed-failures 1; Dask's default is 3)."""
-    c = start_cluster(tmp_path_factory.mktemp("cluster") / "worker-cwd",
-                      env={"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"})
+    c = start_cluster(
+        tmp_path_factory.mktemp("cluster") / "worker-cwd", env={"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"}
+    )
     yield c
     c.stop()
 
@@ -96,8 +100,7 @@ def cluster(tmp_path_factory):
 def serial_paced(tmp_path_factory) -> bytes:
     """The paced run's eval.csv, uninterrupted."""
     driver = tmp_path_factory.mktemp("serial-paced")
-    r = CliRunner().invoke(main, [*PACED[:4], "paced.pause=0", *PACED[5:], "--out", str(driver / "out"),
-                                  "--executor", "serial"])
+    r = CliRunner().invoke(main, [*PACED[:4], "paced.pause=0", *PACED[5:], "--out", str(driver / "out"), "--executor", "serial"])
     assert r.exit_code == 0, r.output
     return (driver / "out/point/paced@pause=0.0/seed0/eval.csv").read_bytes()
 
@@ -131,8 +134,20 @@ def test_preempted_run_resumes_and_a_run_that_kills_its_workers_fails(cluster, s
     Planted bugs that fail it: a worker death failing the run at once; a restart that starts over (its
     rows come twice, no "resumed" in run.log); attempts not counted on a scheduler that restarts the
     task itself (the failing run is started more than three times)."""
-    driver = start_harness(*PACED, "--algos", "paced,failing", "--set", "failing.failure=exit",
-                           "--out", "out", "--executor", "dask", "--address", cluster.address, cwd=tmp_path)
+    driver = start_harness(
+        *PACED,
+        "--algos",
+        "paced,failing",
+        "--set",
+        "failing.failure=exit",
+        "--out",
+        "out",
+        "--executor",
+        "dask",
+        "--address",
+        cluster.address,
+        cwd=tmp_path,
+    )
     try:
         killed = kill_when_past_checkpoint(tmp_path / "out", PACED_RUN, 500)
         output, _ = driver.communicate(timeout=120)
@@ -188,8 +203,9 @@ def test_a_killed_driver_leaves_no_run_marked_running(cluster, serial_paced, tmp
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
     assert (out / PACED_RUN / "run.log").read_text().count("resumed from its checkpoint at ") == 2
-    assert rows((out / PACED_RUN / "eval.csv").read_bytes(), ("wall_time", "variant")) == \
-        rows(serial_paced, ("wall_time", "variant"))
+    assert rows((out / PACED_RUN / "eval.csv").read_bytes(), ("wall_time", "variant")) == rows(
+        serial_paced, ("wall_time", "variant")
+    )
 
 
 @heavy
@@ -204,8 +220,22 @@ def test_a_late_worker_gets_work_and_a_retired_one_hands_its_run_back(cluster, t
     out = tmp_path / "out"
     # runs of 4 s: the third waits for a worker, and the late one starts within that
     names = [f"point/paced@pause=1.0/seed{i}" for i in range(3)]
-    driver = start_harness(*PACED, "--set", "paced.pause=1.0", "--seeds", "3", "--max-attempts", "1", "--out", str(out),
-                           "--executor", "dask", "--address", cluster.address, cwd=tmp_path)
+    driver = start_harness(
+        *PACED,
+        "--set",
+        "paced.pause=1.0",
+        "--seeds",
+        "3",
+        "--max-attempts",
+        "1",
+        "--out",
+        str(out),
+        "--executor",
+        "dask",
+        "--address",
+        cluster.address,
+        cwd=tmp_path,
+    )
     try:
         wait_for(lambda: sum(status(out, run).get("state") == "running" for run in names) >= 2, 60, "two runs running")
         before = set(cluster.wait_for_workers(2))
@@ -245,22 +275,41 @@ def test_grid_over_mutual_tls_and_a_client_without_certificates_is_refused(tmp_p
     with start_cluster(tmp_path / "worker-cwd", workers=1, tls=certs) as tls:
         assert tls.address.startswith("tls://")
         args = [*GRID[:2], "random", *GRID[3:], "--executor", "dask", "--address", tls.address]
-        r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "out"), "--tls-ca-file", certs["ca"],
-                                      "--tls-cert", certs["cert"], "--tls-key", certs["key"]])
+        r = CliRunner().invoke(
+            main,
+            [
+                *args,
+                "--out",
+                str(tmp_path / "out"),
+                "--tls-ca-file",
+                certs["ca"],
+                "--tls-cert",
+                certs["cert"],
+                "--tls-key",
+                certs["key"],
+            ],
+        )
         assert r.exit_code == 0, r.output
         assert status(tmp_path / "out", "point/random/seed0")["state"] == "finished"
         import dask
 
-        tls_config = {"distributed.comm.tls.ca-file": certs["ca"], "distributed.comm.tls.client.cert": certs["cert"],
-                      "distributed.comm.tls.client.key": certs["key"], "distributed.comm.require-encryption": True}
+        tls_config = {
+            "distributed.comm.tls.ca-file": certs["ca"],
+            "distributed.comm.tls.client.cert": certs["cert"],
+            "distributed.comm.tls.client.key": certs["key"],
+            "distributed.comm.require-encryption": True,
+        }
         with dask.config.set(tls_config):  # the certificates from Dask's configuration instead
             r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "out-config"), "--seed-list", "1"])
         assert r.exit_code == 0, r.output
         assert status(tmp_path / "out-config", "point/random/seed1")["state"] == "finished"
         for name, extra, says in [
             ("none", [], "--address tls:// needs certificates: --tls-ca-file, --tls-cert, --tls-key, or Dask's"),
-            ("rogue", ["--tls-ca-file", rogue["ca"], "--tls-cert", rogue["cert"], "--tls-key", rogue["key"]],
-             f"the Dask scheduler at {tls.address} refused the TLS connection"),
+            (
+                "rogue",
+                ["--tls-ca-file", rogue["ca"], "--tls-cert", rogue["cert"], "--tls-key", rogue["key"]],
+                f"the Dask scheduler at {tls.address} refused the TLS connection",
+            ),
         ]:
             started = time.time()
             r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / f"out-{name}"), *extra])
@@ -301,8 +350,9 @@ def test_scheduler_killed_mid_grid_is_one_line_and_a_new_one_resumes(cluster, se
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
     assert "resumed from its checkpoint at " in (out / PACED_RUN / "run.log").read_text()
-    assert rows((out / PACED_RUN / "eval.csv").read_bytes(), ("wall_time", "variant")) == \
-        rows(serial_paced, ("wall_time", "variant"))
+    assert rows((out / PACED_RUN / "eval.csv").read_bytes(), ("wall_time", "variant")) == rows(
+        serial_paced, ("wall_time", "variant")
+    )
 
 
 def test_slurm_job_script_runs_single_threaded_workers_on_our_python(monkeypatch):
@@ -317,31 +367,42 @@ def test_slurm_job_script_runs_single_threaded_workers_on_our_python(monkeypatch
 
     from harness import dask_cluster
 
-    opts = dask_cluster.ClusterOptions(slurm_partition="short", slurm_account="rl-lab", slurm_walltime="04:00:00",
-                                       slurm_cores=4)
+    opts = dask_cluster.ClusterOptions(slurm_partition="short", slurm_account="rl-lab", slurm_walltime="04:00:00", slurm_cores=4)
     with dask.config.set({"jobqueue.slurm.scheduler-options": {"host": "127.0.0.1"}}):
         cluster = dask_cluster.slurm_cluster(1, opts)
     try:
         script = cluster.job_script()
     finally:
         cluster.close()
-    for line in ("#SBATCH -p short", "#SBATCH -A rl-lab", "#SBATCH -t 04:00:00", "#SBATCH --cpus-per-task=4",
-                 "export OMP_NUM_THREADS=1", "export MKL_NUM_THREADS=1", "export OPENBLAS_NUM_THREADS=1",
-                 f"export HARNESS_PLUGINS={os.environ['HARNESS_PLUGINS']!r}"):
+    for line in (
+        "#SBATCH -p short",
+        "#SBATCH -A rl-lab",
+        "#SBATCH -t 04:00:00",
+        "#SBATCH --cpus-per-task=4",
+        "export OMP_NUM_THREADS=1",
+        "export MKL_NUM_THREADS=1",
+        "export OPENBLAS_NUM_THREADS=1",
+        f"export HARNESS_PLUGINS={os.environ['HARNESS_PLUGINS']!r}",
+    ):
         assert line in script.splitlines(), script
     worker = next(line for line in script.splitlines() if "dask_worker" in line)
     assert worker.startswith(f"{sys.executable} -m distributed.cli.dask_worker tcp://127.0.0.1:")
     assert "--nthreads 1" in worker and "--nworkers 4" in worker, worker
 
 
-@pytest.mark.parametrize("args, says", [
-    (["--executor", "slurm", "--slurm-cores", "0"], "--slurm-cores must be at least 1, got 0"),
-    (["--slurm-partition", "short"], "--slurm-* options need --executor slurm"),
-    (["--executor", "dask", "--max-attempts", "0"], "--max-attempts must be at least 1, got 0"),
-    (["--executor", "dask", "--tls-cert", "c.pem"], "need --executor dask --address tls://HOST:PORT"),
-    (["--executor", "dask", "--address", "tls://127.0.0.1:1", "--tls-ca-file", "/nonexistent", "--tls-cert", "/x"],
-     "--tls-ca-file /nonexistent: not a readable file"),
-])
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (["--executor", "slurm", "--slurm-cores", "0"], "--slurm-cores must be at least 1, got 0"),
+        (["--slurm-partition", "short"], "--slurm-* options need --executor slurm"),
+        (["--executor", "dask", "--max-attempts", "0"], "--max-attempts must be at least 1, got 0"),
+        (["--executor", "dask", "--tls-cert", "c.pem"], "need --executor dask --address tls://HOST:PORT"),
+        (
+            ["--executor", "dask", "--address", "tls://127.0.0.1:1", "--tls-ca-file", "/nonexistent", "--tls-cert", "/x"],
+            "--tls-ca-file /nonexistent: not a readable file",
+        ),
+    ],
+)
 def test_cluster_options_that_cannot_work_are_one_line(tmp_path, args, says):
     r = CliRunner().invoke(main, ["run", "--algos", "random", *TOY, "--out", str(tmp_path / "out"), *args])
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and says in r.output, r.output

@@ -74,12 +74,15 @@ def test_evaluate_with_other_episodes_and_seed(grid):
     assert row["return_mean"] != pytest.approx(row["run_return_mean"])
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--episodes", "0"], "--episodes must be positive"),
-    (["--seed", "-1"], "--seed -1 is out of range"),
-    (["--video", "x.avi"], "ending in .mp4"),
-    (["NOWHERE"], "does not exist"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--episodes", "0"], "--episodes must be positive"),
+        (["--seed", "-1"], "--seed -1 is out of range"),
+        (["--video", "x.avi"], "ending in .mp4"),
+        (["NOWHERE"], "does not exist"),
+    ],
+)
 def test_bad_input_gets_one_line(grid, tmp_path, args, message):
     """Catches: a traceback or a multi-line error for bad options or a missing run directory."""
     _, runs = grid

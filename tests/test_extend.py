@@ -35,8 +35,22 @@ def test_an_algorithm_that_learns_by_its_budget_is_not_extended(tmp_path):
     import dataclasses
 
     assert not cls.learns_regardless_of_budget(dataclasses.replace(settings, entropy_off="fraction"))
-    args = ["run", "--algos", "trpo", "--envs", "point", "--preset", "tiny", "--set", "trpo.entropy_coef=0.01",
-            "--executor", "serial", "--out", str(tmp_path), "--keep-checkpoint"]
+    args = [
+        "run",
+        "--algos",
+        "trpo",
+        "--envs",
+        "point",
+        "--preset",
+        "tiny",
+        "--set",
+        "trpo.entropy_coef=0.01",
+        "--executor",
+        "serial",
+        "--out",
+        str(tmp_path),
+        "--keep-checkpoint",
+    ]
     assert CliRunner().invoke(main, args).exit_code == 0
     r = CliRunner().invoke(main, [*args, "--steps", "2k", "--dry-run"])
     assert "CONFLICT (finished with other settings)" in r.output, r.output
@@ -45,8 +59,7 @@ def test_an_algorithm_that_learns_by_its_budget_is_not_extended(tmp_path):
 def test_a_run_is_extended_through_the_cli_and_says_from_what(tmp_path):
     """Planted bug that fails it: extension without --keep-checkpoint (no checkpoint: it would
     start over, so it must stay a conflict)."""
-    base = ["run", "--algos", "trpo", "--envs", "point", "--preset", "tiny", "--executor", "serial",
-            "--out", str(tmp_path)]
+    base = ["run", "--algos", "trpo", "--envs", "point", "--preset", "tiny", "--executor", "serial", "--out", str(tmp_path)]
     assert CliRunner().invoke(main, [*base, "--keep-checkpoint"]).exit_code == 0
     r = CliRunner().invoke(main, [*base, "--steps", "2k", "--dry-run"])
     assert "extend (finished at 1,000, to 2,000)" in r.output, r.output

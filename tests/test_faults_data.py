@@ -18,8 +18,21 @@ from harness.cli import main
 from harness.grid import build_grid
 
 RUN = "point/random/seed0"
-GRID = ["run", "--algos", "random", "--envs", "point", "--steps", "2000", "--eval-every", "500",
-        "--eval-episodes", "2", "--executor", "serial"]
+GRID = [
+    "run",
+    "--algos",
+    "random",
+    "--envs",
+    "point",
+    "--steps",
+    "2000",
+    "--eval-every",
+    "500",
+    "--eval-episodes",
+    "2",
+    "--executor",
+    "serial",
+]
 
 
 def _cli(*args: str):
@@ -167,8 +180,10 @@ class NotAllowed:
 def test_checkpoint_of_the_wrong_structure_is_set_aside_and_the_run_restarts(tmp_path, monkeypatch, reference):
     run_dir = _interrupted_run(tmp_path / "out", monkeypatch)
     (spec,) = build_grid(["random"], ["point"], [0], 2000, {}, 500, 2)
-    torch.save({"hash": spec.result_hash(), "algo": {"nonsense": 1}, "eval_rows": 2, "diagnostics_rows": 0,
-                "wall_time": 1.0}, run_dir / "checkpoint.pt")
+    torch.save(
+        {"hash": spec.result_hash(), "algo": {"nonsense": 1}, "eval_rows": 2, "diagnostics_rows": 0, "wall_time": 1.0},
+        run_dir / "checkpoint.pt",
+    )
     r = _cli(*GRID, "--out", str(tmp_path / "out"))
     assert r.exit_code == 0, r.output
     assert "wrong structure" in r.output and "checkpoint.pt.bad-" in r.output

@@ -12,8 +12,21 @@ from click.testing import CliRunner
 
 from harness.cli import main
 
-GRID = ["run", "--algos", "random", "--envs", "point", "--steps", "1000", "--eval-every", "500",
-        "--eval-episodes", "2", "--executor", "serial"]
+GRID = [
+    "run",
+    "--algos",
+    "random",
+    "--envs",
+    "point",
+    "--steps",
+    "1000",
+    "--eval-every",
+    "500",
+    "--eval-episodes",
+    "2",
+    "--executor",
+    "serial",
+]
 SECRET = "someone else's file\n"
 
 
@@ -44,8 +57,13 @@ def test_temp_files_of_atomic_writes_do_not_follow_planted_links(tmp_path, monke
     monkeypatch.setattr(results, "unsafe_run_path", lambda out, run_name: None)
     run_dir = tmp_path / "out/point/random/seed0"
     run_dir.mkdir(parents=True)
-    names = [f".status.json.{os.getpid()}.tmp", f".config.json.{os.getpid()}.tmp", ".checkpoint.pt.tmp",
-             ".eval.csv.tmp", ".diagnostics.csv.tmp"]
+    names = [
+        f".status.json.{os.getpid()}.tmp",
+        f".config.json.{os.getpid()}.tmp",
+        ".checkpoint.pt.tmp",
+        ".eval.csv.tmp",
+        ".diagnostics.csv.tmp",
+    ]
     victims = []
     for name in names:
         victims.append(_victim(tmp_path, name))

@@ -19,8 +19,23 @@ from harness.cli import main
 pytestmark = pytest.mark.heavy
 
 # Long enough (about 2 x 200 s of swimmer steps) that both workers are still busy when the driver dies.
-LONG_GRID = ["run", "--algos", "random", "--envs", "swimmer", "--seeds", "2", "--steps", "1M", "--eval-every", "100k",
-             "--eval-episodes", "1", "--workers", "2"]
+LONG_GRID = [
+    "run",
+    "--algos",
+    "random",
+    "--envs",
+    "swimmer",
+    "--seeds",
+    "2",
+    "--steps",
+    "1M",
+    "--eval-every",
+    "100k",
+    "--eval-episodes",
+    "1",
+    "--workers",
+    "2",
+]
 
 
 def _alive(pid: int) -> bool:
@@ -33,9 +48,13 @@ def _alive(pid: int) -> bool:
 
 def _start_grid(out: Path) -> tuple[subprocess.Popen, list[int]]:
     """The driver and the pids of its two workers, once both have started a run."""
-    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", *LONG_GRID, "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", *LONG_GRID, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.time() + 120
     while time.time() < deadline:
         pids = []
@@ -94,9 +113,26 @@ def test_local_dask_cluster_serves_no_dashboard_unless_asked():
 def test_unreachable_dask_scheduler_is_one_line_fast(tmp_path):
     pytest.importorskip("distributed")
     started = time.time()
-    r = CliRunner().invoke(main, ["run", "--algos", "random", "--envs", "point", "--steps", "1000", "--eval-every",
-                                  "500", "--executor", "dask", "--address", "tcp://127.0.0.1:1",
-                                  "--out", str(tmp_path / "out")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "run",
+            "--algos",
+            "random",
+            "--envs",
+            "point",
+            "--steps",
+            "1000",
+            "--eval-every",
+            "500",
+            "--executor",
+            "dask",
+            "--address",
+            "tcp://127.0.0.1:1",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+    )
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
     assert "cannot reach the Dask scheduler" in r.output and time.time() - started < 20
     assert not (tmp_path / "out").exists()

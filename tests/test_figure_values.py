@@ -21,15 +21,27 @@ from harness.cli import main
 from harness.results import EVAL_COLUMNS
 
 
-def _run(root, task, algo, seed, steps, returns, walls=None, budget=None, eval_every=1000, eval_episodes=5,
-         state="finished"):
+def _run(root, task, algo, seed, steps, returns, walls=None, budget=None, eval_every=1000, eval_episodes=5, state="finished"):
     """A run as `harness run` leaves it: eval.csv (with the wall times given), config.json, status.json."""
     run = root / task / algo / f"seed{seed}"
     run.mkdir(parents=True)
     walls = walls or [1.0 + s / 100 for s in steps]
-    rows = [{"algo": algo, "task": task, "seed": seed, "variant": "", "steps": s, "wall_time": w, "return_mean": r,
-             "return_std": 1.0, "det_return_mean": r + 1, "det_return_std": 1.0, "episodes": eval_episodes}
-            for s, r, w in zip(steps, returns, walls)]
+    rows = [
+        {
+            "algo": algo,
+            "task": task,
+            "seed": seed,
+            "variant": "",
+            "steps": s,
+            "wall_time": w,
+            "return_mean": r,
+            "return_std": 1.0,
+            "det_return_mean": r + 1,
+            "det_return_std": 1.0,
+            "episodes": eval_episodes,
+        }
+        for s, r, w in zip(steps, returns, walls)
+    ]
     pd.DataFrame(rows, columns=EVAL_COLUMNS).to_csv(run / "eval.csv", index=False)
     _record(run, algo, task, seed, budget or max(steps), "", eval_every, eval_episodes)
     if state != "finished":
@@ -77,8 +89,15 @@ def test_a_learning_curve_is_the_mean_of_its_seeds_and_its_band_their_spread(lop
     values drawn at every step; no band below three seeds; the first panel's dotted value on every
     panel."""
     df = analysis.load_evals([lopsided])
-    plots.draw(df, ["swimmer", "halfcheetah"], [("trpo", "trpo"), ("sac", "sac")], "t", lopsided / "fig",
-               dotted={"swimmer": 40.0, "halfcheetah": 70.0}, dotted_label="ref")
+    plots.draw(
+        df,
+        ["swimmer", "halfcheetah"],
+        [("trpo", "trpo"), ("sac", "sac")],
+        "t",
+        lopsided / "fig",
+        dotted={"swimmer": 40.0, "halfcheetah": 70.0},
+        dotted_label="ref",
+    )
     (panels,) = axes
     assert [ax.get_title() for ax in panels] == ["Swimmer", "Half Cheetah"]
     for ax, k in zip(panels, (1, 10)):
@@ -88,8 +107,9 @@ def test_a_learning_curve_is_the_mean_of_its_seeds_and_its_band_their_spread(lop
         trpo = next(line for line in ax.get_lines() if line.get_label() == "trpo")
         std = np.std([0, 1, 8]) * k
         assert _band_at(ax, trpo, 1000) == pytest.approx((3 * k - std, 3 * k + std), rel=1e-6)
-        assert _band_at(ax, trpo, 2000) == pytest.approx((22 / 3 * k - np.std([3, 3, 16]) * k,
-                                                          22 / 3 * k + np.std([3, 3, 16]) * k), rel=1e-6)
+        assert _band_at(ax, trpo, 2000) == pytest.approx(
+            (22 / 3 * k - np.std([3, 3, 16]) * k, 22 / 3 * k + np.std([3, 3, 16]) * k), rel=1e-6
+        )
         sac = next(line for line in ax.get_lines() if line.get_label() == "sac")
         assert _band_at(ax, sac, 1000) == pytest.approx((10.0 * k, 30.0 * k), rel=1e-6)
     assert [set(_lines(ax)["ref"].values()) for ax in panels] == [{40.0}, {70.0}]
@@ -102,8 +122,9 @@ def test_plot_draws_the_dotted_line_at_the_mean_final_return_of_its_runs(lopside
     dotted = tmp_path / "long"
     _run(dotted, "swimmer", "trpo", 0, [0, 4000, 8000], [0, 900, 100])
     _run(dotted, "swimmer", "trpo", 1, [0, 4000, 8000], [0, 50, 300])
-    r = CliRunner().invoke(main, ["plot", str(lopsided), "--out", str(tmp_path / "c"), "--dotted", str(dotted),
-                                  "--dotted-label", "ref"])
+    r = CliRunner().invoke(
+        main, ["plot", str(lopsided), "--out", str(tmp_path / "c"), "--dotted", str(dotted), "--dotted-label", "ref"]
+    )
     assert r.exit_code == 0, r.output
     (panels,) = axes
     by_title = {ax.get_title(): _lines(ax) for ax in panels}
@@ -121,14 +142,38 @@ def test_a_figure_draws_its_runs_dotted_line_and_lists_them_by_their_values(tmp_
     for seed, mid in ((0, 1), (1, 4)):
         _run(root, "swimmer", "slbo", seed, [0, 5000, 10000], [0, mid, 10], eval_every=500, eval_episodes=10)
     _run(root, "swimmer", "trpo", 0, [0, 5000, 10000], [0, 2, 6], eval_every=500, eval_episodes=10)
-    _run(root, "swimmer", "trpo", 1, [0, 5000], [0, 8], budget=10000, eval_every=500, eval_episodes=10,
-         state="interrupted")
+    _run(root, "swimmer", "trpo", 1, [0, 5000], [0, 8], budget=10000, eval_every=500, eval_episodes=10, state="interrupted")
     for seed, final in ((0, 100), (1, 300)):
-        _run(root / "dotted", "swimmer", "trpo", seed, [0, 40000, 80000], [0, 900 - final, final], eval_every=4000,
-             eval_episodes=10)
-    r = CliRunner().invoke(main, ["figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k",
-                                  "--eval-every", "500", "--seeds", "2", "--out", str(tmp_path / "figs"),
-                                  "--from", str(root)])
+        _run(
+            root / "dotted",
+            "swimmer",
+            "trpo",
+            seed,
+            [0, 40000, 80000],
+            [0, 900 - final, final],
+            eval_every=4000,
+            eval_episodes=10,
+        )
+    r = CliRunner().invoke(
+        main,
+        [
+            "figure",
+            "figure1",
+            "--draw-only",
+            "--envs",
+            "swimmer",
+            "--budget",
+            "10k",
+            "--eval-every",
+            "500",
+            "--seeds",
+            "2",
+            "--out",
+            str(tmp_path / "figs"),
+            "--from",
+            str(root),
+        ],
+    )
     assert r.exit_code == 0, r.output
     lines = _lines(axes[0][0])
     assert lines["slbo"] == pytest.approx({0: 0.0, 5000: 2.5, 10000: 10.0})
@@ -136,8 +181,14 @@ def test_a_figure_draws_its_runs_dotted_line_and_lists_them_by_their_values(tmp_
     assert set(lines["TRPO (8x budget): mean final return of 2 runs"].values()) == {200.0}
     used = pd.read_csv(tmp_path / "figs/figure1/runs.csv")
     steps = {(row.role, row.algo, row.seed): row.steps for row in used.itertuples()}
-    assert steps == {("curve", "slbo", 0): 10000, ("curve", "slbo", 1): 10000, ("curve", "trpo", 0): 10000,
-                     ("curve", "trpo", 1): 5000, ("dotted line", "trpo", 0): 80000, ("dotted line", "trpo", 1): 80000}
+    assert steps == {
+        ("curve", "slbo", 0): 10000,
+        ("curve", "slbo", 1): 10000,
+        ("curve", "trpo", 0): 10000,
+        ("curve", "trpo", 1): 5000,
+        ("dotted line", "trpo", 0): 80000,
+        ("dotted line", "trpo", 1): 80000,
+    }
 
 
 def test_compare_tables_are_the_statistics_of_runs_that_disagree(tmp_path):
@@ -153,8 +204,7 @@ def test_compare_tables_are_the_statistics_of_runs_that_disagree(tmp_path):
         _run(root, task, "trpo", 2, [0, 1000, 2000], [0, 8, 16], walls=[0, 30, 60])
         for seed in range(2):
             _run(root, task, "random", seed, [0, 1000, 2000], [0, 0.5 * seed, 0], walls=[0, 1, 2])
-    r = CliRunner().invoke(main, ["compare", str(root), "--at", "1000", "--reach", "swimmer=1", "--out",
-                                  str(tmp_path / "cmp")])
+    r = CliRunner().invoke(main, ["compare", str(root), "--at", "1000", "--reach", "swimmer=1", "--out", str(tmp_path / "cmp")])
     assert r.exit_code == 0, r.output
     returns = pd.read_csv(tmp_path / "cmp/compare_returns.csv")
     row = returns[(returns["task"] == "swimmer") & (returns["algorithm"] == "trpo")].iloc[0]
@@ -184,6 +234,8 @@ def test_collect_writes_every_row_of_every_run_and_the_longer_copy_of_a_run_foun
     assert r.exit_code == 0, r.output
     got = pd.read_csv(out)
     assert got["run_dir"].nunique() == 3 and str(full) in set(got["run_dir"])
-    series = {(row.algo, row.seed): list(g["return_mean"]) for row, g in
-              ((g.iloc[0], g) for _, g in got.sort_values("steps").groupby("run_dir"))}
+    series = {
+        (row.algo, row.seed): list(g["return_mean"])
+        for row, g in ((g.iloc[0], g) for _, g in got.sort_values("steps").groupby("run_dir"))
+    }
     assert series == {("trpo", 0): [0, 7, 9], ("trpo", 1): [0, -3, 1], ("sac", 0): [0, 40, 80]}

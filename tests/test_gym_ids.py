@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # Each id made by gymnasium in a process without the harness: its spaces, time limit, and its
 # first two observations under a fixed seed and action.
-MAKE_BY_ID = textwrap.dedent('''
+MAKE_BY_ID = textwrap.dedent("""
     import json, sys
     import gymnasium as gym
     import numpy as np
@@ -41,7 +41,7 @@ MAKE_BY_ID = textwrap.dedent('''
                        "horizon": env.spec.max_episode_steps, "first": first.tolist(), "second": second.tolist()}
         env.close()
     print(json.dumps(out))
-''')
+""")
 
 
 @pytest.mark.heavy
@@ -51,8 +51,7 @@ def test_every_task_id_makes_the_task_in_a_process_without_the_harness():
     harness.tasks then registers nothing); an id registered with another horizon than its task's;
     an id whose entry point is another task's env (swimmer's id making hopper)."""
     ids = [get_task(n).env_id for n in names()]
-    proc = subprocess.run([sys.executable, "-c", MAKE_BY_ID, json.dumps(ids)], capture_output=True, text=True,
-                          timeout=300)
+    proc = subprocess.run([sys.executable, "-c", MAKE_BY_ID, json.dumps(ids)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     made = json.loads(proc.stdout.strip().splitlines()[-1])
     for name in names():
@@ -90,15 +89,20 @@ def test_docs_name_every_tasks_gymnasium_id():
 def _working_gl() -> str | None:
     probe = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
     for gl in ("egl", "osmesa"):
-        if subprocess.run([sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": gl},
-                          capture_output=True, timeout=60).returncode == 0:
+        if (
+            subprocess.run(
+                [sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": gl}, capture_output=True, timeout=60
+            ).returncode
+            == 0
+        ):
             return gl
     return None
 
 
 @pytest.mark.heavy
-@pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
-                    reason="stable-baselines3 is not installed (the test extra has it)")
+@pytest.mark.skipif(
+    importlib.util.find_spec("stable_baselines3") is None, reason="stable-baselines3 is not installed (the test extra has it)"
+)
 def test_the_stable_baselines3_example_trains_and_renders(tmp_path):
     """examples/sb3_halfcheetah.py for a few steps: SAC takes the task from gymnasium's id, trains,
     is evaluated, and (where an offscreen OpenGL works) renders a frame of the trained policy.

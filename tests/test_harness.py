@@ -28,8 +28,9 @@ def _status(out: Path, run: str) -> dict:
 @pytest.mark.parametrize("backend", ["process", "serial"])
 @pytest.mark.heavy
 def test_toy_grid_end_to_end(harness_cli, tmp_path, backend):
-    r = harness_cli("run", "--algos", "random", *TOY, "--seeds", "2", "--workers", "2", "--executor", backend,
-                    "--out", str(tmp_path))
+    r = harness_cli(
+        "run", "--algos", "random", *TOY, "--seeds", "2", "--workers", "2", "--executor", backend, "--out", str(tmp_path)
+    )
     assert r.returncode == 0, r.stderr
     for seed in (0, 1):
         run = tmp_path / f"point/random/seed{seed}"
@@ -99,8 +100,20 @@ def test_same_seed_gives_identical_csv_and_resume_skips(harness_cli, tmp_path):
 
 @pytest.mark.heavy
 def test_failures_are_isolated(harness_cli, tmp_path):
-    r = harness_cli("run", "--algos", "random,failing", *TOY, "--seeds", "1", "--workers", "2",
-                    "--set", "failing.failure=raise,exit,nan", "--out", str(tmp_path))
+    r = harness_cli(
+        "run",
+        "--algos",
+        "random,failing",
+        *TOY,
+        "--seeds",
+        "1",
+        "--workers",
+        "2",
+        "--set",
+        "failing.failure=raise,exit,nan",
+        "--out",
+        str(tmp_path),
+    )
     assert r.returncode == 1
     assert _status(tmp_path, "point/random/seed0")["state"] == "finished"
     raised = _status(tmp_path, "point/failing@failure=raise/seed0")
@@ -110,8 +123,20 @@ def test_failures_are_isolated(harness_cli, tmp_path):
     nan = _status(tmp_path, "point/failing@failure=nan/seed0")
     assert nan["state"] == "failed" and "'loss' became nan" in nan["error"]
     # Rerunning retries the failed runs only.
-    again = harness_cli("run", "--algos", "random,failing", *TOY, "--seeds", "1", "--workers", "2",
-                        "--set", "failing.failure=raise,exit,nan", "--out", str(tmp_path))
+    again = harness_cli(
+        "run",
+        "--algos",
+        "random,failing",
+        *TOY,
+        "--seeds",
+        "1",
+        "--workers",
+        "2",
+        "--set",
+        "failing.failure=raise,exit,nan",
+        "--out",
+        str(tmp_path),
+    )
     assert "skipping 1 finished" in again.stdout and "running 3 run" in again.stdout
 
 
@@ -151,12 +176,16 @@ BAD_INPUTS = [
     (["--algos", "random", "--envs", "point", "--steps", "1k", "--eval-every", "nan"], "--eval-every 'nan' is not a finite"),
     (["--algos", "trpo", "--envs", "point", "--set", "trpo.cg_iters=nan", *BOUNDED], "trpo.cg_iters: 'nan' is not a valid int"),
     (["--algos", "trpo", "--envs", "point", "--set", "trpo.max_kl=nan", *BOUNDED], "trpo.max_kl: 'nan' is not a finite number"),
-    (["--algos", "trpo", "--envs", "point", "--set", "trpo.policy_hidden=[-5,32]", *BOUNDED],
-     "layer sizes are positive integers"),
+    (
+        ["--algos", "trpo", "--envs", "point", "--set", "trpo.policy_hidden=[-5,32]", *BOUNDED],
+        "layer sizes are positive integers",
+    ),
     (["--algos", "random", "--envs", ""], "--envs is empty; valid: point"),
     (["--algos", "random", "--envs", "point", "--seed-list", "4294967296", *BOUNDED], "seed 4294967296 is out of range"),
-    (["--algos", "random", "--envs", "point", "--executor", "dask", "--address", "notaurl"],
-     "--address 'notaurl' is not a Dask scheduler address; accepted: tcp://HOST:PORT"),
+    (
+        ["--algos", "random", "--envs", "point", "--executor", "dask", "--address", "notaurl"],
+        "--address 'notaurl' is not a Dask scheduler address; accepted: tcp://HOST:PORT",
+    ),
     (["--envs", "point"], "Missing option '--algos'"),  # click's own usage errors
     (["--algos", "random", "--workers", "abc"], "'abc' is not a valid integer"),
 ]
@@ -190,12 +219,25 @@ def test_bad_out_is_one_line_exit_2_and_writes_nothing(tmp_path, where):
 def test_figure_budget_nan_is_one_line():
     r = CliRunner().invoke(main, ["figure", "demo", "--budget", "nan", "--yes"])
     assert r.exit_code == 2 and r.output.strip() == (
-        "harness: error: --budget 'nan' is not a finite number (accepted: 4000, 200k, 1M, 1e5)"), r.output
+        "harness: error: --budget 'nan' is not a finite number (accepted: 4000, 200k, 1M, 1e5)"
+    ), r.output
 
 
 def test_duplicate_algorithms_and_sweep_values_run_once_with_a_note(tmp_path):
-    r = CliRunner().invoke(main, ["run", "--algos", "random,failing,random", *TOY, "--set", "failing.fail_at=1k,1000",
-                                  "--dry-run", "--out", str(tmp_path / "o")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "run",
+            "--algos",
+            "random,failing,random",
+            *TOY,
+            "--set",
+            "failing.fail_at=1k,1000",
+            "--dry-run",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "2 runs: 2 to run" in r.output
     assert "note: --algos: a value given twice is run once" in r.output
@@ -221,8 +263,23 @@ def test_dry_run_runs_nothing(tmp_path):
 
 
 def test_ablation_sweep_from_the_cli(tmp_path):
-    r = CliRunner().invoke(main, ["run", "--algos", "slbo", "--envs", "ant", "--seeds", "2", "--set",
-                                  "slbo.multi_step=1,2,4,8", "--dry-run", "--out", str(tmp_path)])
+    r = CliRunner().invoke(
+        main,
+        [
+            "run",
+            "--algos",
+            "slbo",
+            "--envs",
+            "ant",
+            "--seeds",
+            "2",
+            "--set",
+            "slbo.multi_step=1,2,4,8",
+            "--dry-run",
+            "--out",
+            str(tmp_path),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "8 runs: 8 to run" in r.output
     for h in (1, 2, 4, 8):

@@ -50,8 +50,9 @@ def _watch(tmp_path, monkeypatch, worker, timeout=100.0):
 
 
 def _status(tmp_path, spec, updated, pid):
-    (tmp_path / spec.run_name / "status.json").write_text(json.dumps(
-        {"state": "running", "started": 1.0, "updated": updated, "hash": spec.result_hash(), "pid": pid}))
+    (tmp_path / spec.run_name / "status.json").write_text(
+        json.dumps({"state": "running", "started": 1.0, "updated": updated, "hash": spec.result_hash(), "pid": pid})
+    )
 
 
 def test_a_wall_clock_jump_forward_does_not_stall_a_healthy_run(tmp_path, monkeypatch, worker):
@@ -80,8 +81,16 @@ def test_a_wall_clock_jump_backward_does_not_hide_a_hung_run(tmp_path, monkeypat
     assert worker.wait(10) == -9  # and its worker stopped
 
 
-@pytest.mark.parametrize("text, value", [("123456789012345", 123456789012345), ("9007199254740993", None),
-                                         ("2.5k", 2500), ("1e5", 100000), ("1.000000000000000000001k", None)])
+@pytest.mark.parametrize(
+    "text, value",
+    [
+        ("123456789012345", 123456789012345),
+        ("9007199254740993", None),
+        ("2.5k", 2500),
+        ("1e5", 100000),
+        ("1.000000000000000000001k", None),
+    ],
+)
 def test_sample_counts_are_read_exactly(text, value):
     """Planted bug that fails it: the count read through a float (9007199254740993 becomes ...992,
     a fraction below float precision becomes whole)."""
@@ -97,9 +106,14 @@ def test_a_huge_exponent_is_refused_at_once():
         parse_count("1e999999999")
 
 
-@pytest.mark.parametrize("reach, message", [("halfcheetah=nan", "must be a finite number"),
-                                            ("halfcheetah=inf", "must be a finite number"),
-                                            ("cheetah=100", "unknown task 'cheetah'")])
+@pytest.mark.parametrize(
+    "reach, message",
+    [
+        ("halfcheetah=nan", "must be a finite number"),
+        ("halfcheetah=inf", "must be a finite number"),
+        ("cheetah=100", "unknown task 'cheetah'"),
+    ],
+)
 def test_compare_reach_takes_a_known_task_and_a_finite_return(tmp_path, reach, message):
     r = CliRunner().invoke(main, ["compare", str(tmp_path), "--reach", reach, "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and message in r.output and r.output.count("\n") == 1, r.output
@@ -112,8 +126,9 @@ def test_an_explicit_budget_wins_over_the_figure_s_preset(tmp_path, monkeypatch)
     planned = []
     real = figures.runs_for
     monkeypatch.setattr(figures, "runs_for", lambda spec, request: planned.append(request) or real(spec, request))
-    r = CliRunner().invoke(main, ["figure", "demo", "--preset", "tiny", "--budget", "3k", "--envs", "point",
-                                  "--dry-run", "--out", str(tmp_path)])
+    r = CliRunner().invoke(
+        main, ["figure", "demo", "--preset", "tiny", "--budget", "3k", "--envs", "point", "--dry-run", "--out", str(tmp_path)]
+    )
     assert r.exit_code == 0, r.output
     (request,) = planned
     assert (request.budget, request.eval_every, request.eval_episodes) == (3_000, 500, 2)  # the preset's evaluation

@@ -142,12 +142,19 @@ LONG_PATH = "/".join(["p" * 200] * 25)
 
 
 @pytest.mark.parametrize("path", [LONG_NAME, LONG_PATH], ids=["name too long", "path too long"])
-@pytest.mark.parametrize("command", [
-    ["run", "--algos", "random", "--envs", "point", "--steps", "500", "--eval-every", "250", "--out", "{p}"],
-    ["figure", "demo", "--envs", "point", "--dry-run", "--out", "{p}"],
-    ["compare", "{root}", "--out", "{p}"], ["collect", "{root}", "--output", "{p}"], ["plot", "{root}", "--out", "{p}"],
-    ["evaluate", "{run}", "--out", "{p}"], ["status", "{p}"], ["compare", "{p}"],
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["run", "--algos", "random", "--envs", "point", "--steps", "500", "--eval-every", "250", "--out", "{p}"],
+        ["figure", "demo", "--envs", "point", "--dry-run", "--out", "{p}"],
+        ["compare", "{root}", "--out", "{p}"],
+        ["collect", "{root}", "--output", "{p}"],
+        ["plot", "{root}", "--out", "{p}"],
+        ["evaluate", "{run}", "--out", "{p}"],
+        ["status", "{p}"],
+        ["compare", "{p}"],
+    ],
+)
 def test_a_path_longer_than_the_system_takes_is_one_line(finished, tmp_path, monkeypatch, path, command):
     """Planted bug that fails it: the OSError of a too-long path left to Python (a 30-40-line
     traceback), or a partial directory made before it."""
@@ -185,16 +192,19 @@ def test_run_force_with_its_output_closed_does_its_work(tmp_path):
     import subprocess
     import sys
 
-    args = ["run", "--algos", "random", "--envs", "point", "--eval-every", "250", "--out", str(tmp_path),
-            "--workers", "1"]
+    args = ["run", "--algos", "random", "--envs", "point", "--eval-every", "250", "--out", str(tmp_path), "--workers", "1"]
     assert CliRunner().invoke(main, [*args, "--steps", "500"]).exit_code == 0
 
     def close_output():
         os.close(1)
         os.close(2)
 
-    r = subprocess.run([sys.executable, "-c", "from harness.entry import main; main()", *args, "--steps", "1000",
-                        "--force"], preexec_fn=close_output, timeout=300, check=False)
+    r = subprocess.run(
+        [sys.executable, "-c", "from harness.entry import main; main()", *args, "--steps", "1000", "--force"],
+        preexec_fn=close_output,
+        timeout=300,
+        check=False,
+    )
     assert r.returncode == 0
     status = json.loads((tmp_path / "point/random/seed0/status.json").read_text())
     assert status["state"] == "finished" and status["steps"] == 1000

@@ -29,8 +29,12 @@ def _canonical(name: str) -> str:
 
 def _resolve(pip: Path, report: Path, *requirements: str) -> dict[str, str]:
     """What `pip install REQUIREMENTS` would install into pip's environment: {name: version}."""
-    proc = subprocess.run([str(pip), "install", "--dry-run", "--quiet", "--report", str(report), *requirements],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [str(pip), "install", "--dry-run", "--quiet", "--report", str(report), *requirements],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, f"pip install --dry-run {' '.join(requirements)}:\n{proc.stderr[-3000:]}"
     installs = json.loads(report.read_text())["install"]
     return {_canonical(i["metadata"]["name"]): i["metadata"]["version"] for i in installs}
@@ -49,8 +53,11 @@ def test_installs_into_a_fresh_environment_beside_stable_baselines3(tmp_path):
     alone = _resolve(pip, tmp_path / "alone.json", "stable-baselines3")
     both = _resolve(pip, tmp_path / "both.json", "-e", str(ROOT), "stable-baselines3")
     assert "slbo-bench" in both and "stable-baselines3" in both
-    moved = {name: f"{version} alone, {both.get(name)} beside slbo-bench" for name, version in alone.items()
-             if both.get(name) != version}
+    moved = {
+        name: f"{version} alone, {both.get(name)} beside slbo-bench"
+        for name, version in alone.items()
+        if both.get(name) != version
+    }
     assert not moved, moved
 
 

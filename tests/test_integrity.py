@@ -107,8 +107,10 @@ def test_harness_check_and_a_run_catch_a_state_weights_only_refuses(tmp_path, mo
     assert "\n" not in outcome["learn takes exactly n samples"]
     summary = runner.execute_run(_spec("late-numpy").to_dict(), str(tmp_path), in_worker=False)
     assert summary["state"] == "failed" and "could never resume" in summary["error"], summary
-    assert conformance.weights_only_problem({"a": [torch.zeros(2), 1.0, np.float64(2.0)]}) == \
-        "holds a numpy.float64 at state['a'][2]"
+    assert (
+        conformance.weights_only_problem({"a": [torch.zeros(2), 1.0, np.float64(2.0)]})
+        == "holds a numpy.float64 at state['a'][2]"
+    )
 
 
 # --- symbolic links --------------------------------------------------------------------------
@@ -198,20 +200,30 @@ def test_a_stopped_worker_is_reported_stalled_and_the_grid_goes_on(tmp_path):
 PLUGINS = {
     "raising": "raise RuntimeError('broken plugin\\nsecond line')\n",
     "taking_slbo": "import algos\nalgos.register('slbo', __name__, 'X')\n",
-    "replacing_random": ("import algos\nfrom algos.random_policy import RandomPolicy as X\n"
-                         "algos.register('random', __name__, 'X', override=True)\n"),
+    "replacing_random": (
+        "import algos\nfrom algos.random_policy import RandomPolicy as X\n"
+        "algos.register('random', __name__, 'X', override=True)\n"
+    ),
 }
 
 
-@pytest.mark.parametrize("value, message", [
-    ("no_such_plugin", "HARNESS_PLUGINS names 'no_such_plugin', which is not an importable module"),
-    ("plugin_algos, ,no_such.sub", "HARNESS_PLUGINS names 'no_such.sub', which is not an importable module"),
-    ("raising", "plugin 'raising' (HARNESS_PLUGINS) raised on import: RuntimeError: broken plugin"),
-    ("taking_slbo", ("plugin 'taking_slbo' (HARNESS_PLUGINS): algorithm 'slbo' is already registered "
-                     "(algos.slbo.SLBO); taking_slbo.X may replace it only with register(..., override=True)")),
-    ("plugin_algos,", None),  # a trailing comma is nothing to import
-    ("replacing_random", None),  # asked for explicitly
-])
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("no_such_plugin", "HARNESS_PLUGINS names 'no_such_plugin', which is not an importable module"),
+        ("plugin_algos, ,no_such.sub", "HARNESS_PLUGINS names 'no_such.sub', which is not an importable module"),
+        ("raising", "plugin 'raising' (HARNESS_PLUGINS) raised on import: RuntimeError: broken plugin"),
+        (
+            "taking_slbo",
+            (
+                "plugin 'taking_slbo' (HARNESS_PLUGINS): algorithm 'slbo' is already registered "
+                "(algos.slbo.SLBO); taking_slbo.X may replace it only with register(..., override=True)"
+            ),
+        ),
+        ("plugin_algos,", None),  # a trailing comma is nothing to import
+        ("replacing_random", None),  # asked for explicitly
+    ],
+)
 def test_a_plugin_that_cannot_load_is_one_line_for_every_command(tmp_path, monkeypatch, value, message):
     """Bug: a missing or raising plugin gave a 13-15-line traceback for every command; a plugin
     registering 'slbo' silently took over its run directories and hashes."""
@@ -239,8 +251,14 @@ def test_a_plugin_that_cannot_load_is_one_line_for_every_command(tmp_path, monke
 def test_a_missing_plugin_is_one_line_from_the_installed_command(tmp_path):
     """Bug: the plugins were imported when harness.cli was, so no handler could catch it."""
     env = {**os.environ, "HARNESS_PLUGINS": "no_such_plugin"}
-    r = subprocess.run([sys.executable, "-m", "harness.cli", "status", str(tmp_path)], capture_output=True,
-                       text=True, env=env, timeout=120, check=False)
+    r = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "status", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "no_such_plugin" in r.stderr, r.stderr
 
 
@@ -310,8 +328,9 @@ def test_the_driver_says_a_workers_notes_from_its_status_once(tmp_path):
     results.write_status(tmp_path / spec.run_name, "running", started=time.time(), notes=["eval.csv restored"])
     progress.poll_notes([spec])
     progress.poll_notes([spec])
-    progress.record({"run": spec.run_name, "state": "finished", "last_return": 0.0, "wall_time": 1.0,
-                     "notes": ["eval.csv restored"]})
+    progress.record(
+        {"run": spec.run_name, "state": "finished", "last_return": 0.0, "wall_time": 1.0, "notes": ["eval.csv restored"]}
+    )
     assert [line for line in said if line.startswith("note:")] == [f"note: {spec.run_name}: eval.csv restored"]
 
 
@@ -342,8 +361,9 @@ def test_tiny_trpo_on_swimmer_runs_and_no_data_is_not_divergence(tmp_path):
     budget = algos.preset_run("tiny")
     assert budget["steps"] <= 2000 and budget["eval_episodes"] <= 2
     overrides = {"trpo": {k: [v] for k, v in algos.preset("trpo", "tiny").items()}}
-    specs = build_grid(["trpo"], ["swimmer"], [0, 1], budget["steps"], overrides, budget["eval_every"],
-                       budget["eval_episodes"], preset="tiny")
+    specs = build_grid(
+        ["trpo"], ["swimmer"], [0, 1], budget["steps"], overrides, budget["eval_every"], budget["eval_episodes"], preset="tiny"
+    )
     outcome = executor.run_grid(specs, tmp_path, backend="serial", echo=_quiet)
     assert outcome.failed == [] and outcome.ran == 2
     rows = results.read_csv(tmp_path / "swimmer/trpo@tiny/seed0/diagnostics.csv")
@@ -370,8 +390,9 @@ def _pairs() -> list[tuple[str, str]]:
 def _first_updates(name: str) -> int:
     """Samples for the tiny preset's first updates (and a diagnostics row) on any task."""
     values = algos.preset(name, "tiny")
-    return max(values.get("samples_per_stage", 0) + 50, values.get("samples_per_update", 0) + 50,
-               values.get("log_every", 0) + 50, 300)
+    return max(
+        values.get("samples_per_stage", 0) + 50, values.get("samples_per_update", 0) + 50, values.get("log_every", 0) + 50, 300
+    )
 
 
 @pytest.mark.parametrize("name, task", _pairs())

@@ -72,8 +72,14 @@ def test_hand_written_policy_step_equals_autograd_policy_step():
     twin = copy.deepcopy(policy)
     for kind in ("plain", "limited"):
         fast = policy_step(policy, obs_n, actions, advantages, TRPOSettings(entropy_kind=kind), entropy_coef=0.01)
-        plain = policy_step(twin, twin.normaliser(torch.from_numpy(obs[:500])), actions, advantages,
-                            TRPOSettings(entropy_kind=kind, kernels="plain"), entropy_coef=0.01)
+        plain = policy_step(
+            twin,
+            twin.normaliser(torch.from_numpy(obs[:500])),
+            actions,
+            advantages,
+            TRPOSettings(entropy_kind=kind, kernels="plain"),
+            entropy_coef=0.01,
+        )
         assert fast["step_accepted"] == plain["step_accepted"] == 1.0
         for a, b in zip(policy_params(policy), policy_params(twin)):
             torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
@@ -105,8 +111,9 @@ def test_numpy_actor_equals_the_policy():
     _, policy, _, obs = _setting("halfcheetah")
     fast, plain = NumpyActor(policy), TorchActor(policy)
     np.testing.assert_allclose(fast.mean(obs[:20]), plain.mean(obs[:20]), atol=1e-5)
-    np.testing.assert_allclose(fast.sample(obs[:20], np.random.default_rng(1)),
-                               plain.sample(obs[:20], np.random.default_rng(1)), atol=1e-5)
+    np.testing.assert_allclose(
+        fast.sample(obs[:20], np.random.default_rng(1)), plain.sample(obs[:20], np.random.default_rng(1)), atol=1e-5
+    )
 
 
 class _ReluPolicy(GaussianPolicy):
@@ -122,8 +129,17 @@ def test_fast_paths_refuse_other_architectures_and_the_plain_twins_run_them(monk
 
     monkeypatch.setattr(algos.slbo, "GaussianPolicy", _ReluPolicy)
     cls, settings = algos.get("slbo")
-    small = dataclasses.replace(settings, samples_per_stage=200, n_inner=1, n_model=2, n_policy=1,
-                                imagined_rollouts=2, imagined_horizon=50, model_hidden=[16], total_samples=200)
+    small = dataclasses.replace(
+        settings,
+        samples_per_stage=200,
+        n_inner=1,
+        n_model=2,
+        n_policy=1,
+        imagined_rollouts=2,
+        imagined_horizon=50,
+        model_hidden=[16],
+        total_samples=200,
+    )
     with pytest.raises(TypeError, match="kernels=plain"):
         cls(get_task("point"), small, seed=0)
     algo = cls(get_task("point"), dataclasses.replace(small, kernels="plain"), seed=0)
@@ -256,12 +272,10 @@ def test_tanh_mlp_in_float32_at_batch_size_matches_autograd():
     grad = torch.empty(layout.size)
     tanh_mlp.vjp(blocks, saved, u, layout.blocks(grad))
     expected = torch.autograd.grad((policy.mean_net(x) * u).sum(), params)
-    torch.testing.assert_close(layout.to_params(grad), torch.cat([g.reshape(-1) for g in expected]), atol=1e-3,
-                               rtol=1e-4)
+    torch.testing.assert_close(layout.to_params(grad), torch.cat([g.reshape(-1) for g in expected]), atol=1e-3, rtol=1e-4)
     tangent = torch.randn(layout.size)
     names = [n for n, _ in policy.mean_net.named_parameters()]
     primals = {n: p.detach() for n, p in policy.mean_net.named_parameters()}
     tangents = dict(zip(names, [t.view_as(p) for t, p in zip(torch.split(tangent, [p.numel() for p in params]), params)]))
     _, jv = torch.func.jvp(lambda p: torch.func.functional_call(policy.mean_net, p, (x,)), (primals,), (tangents,))
-    torch.testing.assert_close(tanh_mlp.jvp(blocks, saved, layout.blocks(layout.from_params(tangent))), jv,
-                               atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(tanh_mlp.jvp(blocks, saved, layout.blocks(layout.from_params(tangent))), jv, atol=1e-4, rtol=1e-4)

@@ -44,7 +44,7 @@ def cycle(graph: dict[str, set[str]]) -> list[str] | None:
             if n not in graph or n == m:
                 continue
             if state.get(n) == 1:
-                return path[path.index(n):] + [n]
+                return path[path.index(n) :] + [n]
             if n not in state and (found := visit(n)):
                 return found
         path.pop()

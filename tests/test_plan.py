@@ -45,18 +45,21 @@ def test_three_doors_give_the_same_specs_plan_and_files(tmp_path, monkeypatch):
     said = []
     cli = invoke("run", *GRID, "--out", str(tmp_path / "cli"), "--dry-run")
     assert cli.exit_code == 0, cli.output
-    grid = api.run("random,trpo", "point", seeds=2, preset="tiny", out=tmp_path / "cli", dry_run=True,
-                   echo=said.append)
+    grid = api.run("random,trpo", "point", seeds=2, preset="tiny", out=tmp_path / "cli", dry_run=True, echo=said.append)
     assert isinstance(grid, plan.Plan)
     assert said == cli.output.splitlines()
     # the runs: the same files through each door
     r = invoke("run", *GRID, "--out", str(tmp_path / "cli"), "--executor", "serial")
     assert r.exit_code == 0, r.output
-    outcome = api.run(["random", "trpo"], ["point"], seeds=2, preset="tiny", out=tmp_path / "api", executor="serial",
-                      echo=lambda _: None)
+    outcome = api.run(
+        ["random", "trpo"], ["point"], seeds=2, preset="tiny", out=tmp_path / "api", executor="serial", echo=lambda _: None
+    )
     assert outcome.ran == 4 and outcome.failed == []
-    monkeypatch.setitem(figures.FIGURES, "doors", figures.FigureSpec(
-        "doors", "three doors", ("point",), (figures.Curve("random"), figures.Curve("trpo")), 1_000_000, 2))
+    monkeypatch.setitem(
+        figures.FIGURES,
+        "doors",
+        figures.FigureSpec("doors", "three doors", ("point",), (figures.Curve("random"), figures.Curve("trpo")), 1_000_000, 2),
+    )
     r = invoke("figure", "doors", "--preset", "tiny", "--out", str(tmp_path / "fig"), "--executor", "serial")
     assert r.exit_code == 0, r.output
     cli_files, api_files = _files(tmp_path / "cli"), _files(tmp_path / "api")
@@ -74,29 +77,49 @@ def test_the_preset_gives_what_the_user_did_not_and_the_user_wins(tmp_path):
     assert (mine.budget, mine.eval_every, mine.eval_episodes) == (2_000, 500, 3)
     plain = plan.Request.make("trpo")
     assert (plain.budget, plain.eval_every, plain.eval_episodes, plain.tasks) == (
-        1_000_000, 10_000, 10, ("swimmer", "halfcheetah", "ant", "walker2d", "humanoid"))
+        1_000_000,
+        10_000,
+        10,
+        ("swimmer", "halfcheetah", "ant", "walker2d", "humanoid"),
+    )
     said = []
     api.run("trpo", dry_run=True, out=tmp_path, echo=said.append)
     assert said[-1] == "5 runs: 5 to run, 0 finished, 0 conflicting"
     assert f"on {min(plan.machine_cores(), 5)} worker(s)" in said[0]  # one worker per CPU, as the CLI
-    r = invoke("figure", "demo", "--preset", "tiny", "--budget", "2k", "--envs", "point", "--dry-run",
-               "--out", str(tmp_path))
+    r = invoke("figure", "demo", "--preset", "tiny", "--budget", "2k", "--envs", "point", "--dry-run", "--out", str(tmp_path))
     assert r.exit_code == 0, r.output
     assert "point/trpo@tiny/seed0" in r.output
     config = dict(RunSpec("trpo", "point", 0, 2_000, (), 500, 2).result_key())
     assert config["budget"] == 2_000
-    r = invoke("run", "--algos", "trpo", "--envs", "point", "--preset", "tiny", "--steps", "2k",
-               "--eval-episodes", "3", "--out", str(tmp_path / "r"), "--executor", "serial")
+    r = invoke(
+        "run",
+        "--algos",
+        "trpo",
+        "--envs",
+        "point",
+        "--preset",
+        "tiny",
+        "--steps",
+        "2k",
+        "--eval-episodes",
+        "3",
+        "--out",
+        str(tmp_path / "r"),
+        "--executor",
+        "serial",
+    )
     assert r.exit_code == 0, r.output
     spec = json.loads((tmp_path / "r/point/trpo@tiny/seed0/config.json").read_text())["spec"]
     assert (spec["budget"], spec["eval_every"], spec["eval_episodes"]) == (2_000, 500, 3)
 
 
 def test_the_api_refuses_what_the_cli_refuses_in_one_line(tmp_path):
-    for kwargs, message in [({"algos": "nope"}, "unknown algorithm 'nope'"),
-                            ({"algos": "trpo", "preset": "huge"}, "unknown preset 'huge'"),
-                            ({"algos": "trpo", "workers": 0}, "--workers must be positive"),
-                            ({"algos": "trpo", "steps": "nan"}, "is not a finite number")]:
+    for kwargs, message in [
+        ({"algos": "nope"}, "unknown algorithm 'nope'"),
+        ({"algos": "trpo", "preset": "huge"}, "unknown preset 'huge'"),
+        ({"algos": "trpo", "workers": 0}, "--workers must be positive"),
+        ({"algos": "trpo", "steps": "nan"}, "is not a finite number"),
+    ]:
         with pytest.raises(GridError, match=message) as e:
             api.run(envs="point", out=tmp_path, echo=lambda _: None, **kwargs)
         assert "\n" not in str(e.value)
@@ -161,20 +184,61 @@ def test_runs_that_differ_in_one_setting_are_named_with_the_flag_that_uses_them(
     root = tmp_path / "r"
     for algo in ("slbo", "slbo-mse", "mb-trpo", "trpo", "sac-v1", "random"):
         write_run(root, "swimmer", algo, 0, [0, 5000, 10000], [0, 5, 9], eval_every=500, eval_episodes=10)
-    write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 20, 40], eval_every=4000,
-              eval_episodes=10)
-    r = invoke("figure", "figure1", "--dry-run", "--envs", "swimmer", "--budget", "10k", "--seeds", "1",
-               "--from", str(root), "--out", str(tmp_path / "res"))
+    write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 20, 40], eval_every=4000, eval_episodes=10)
+    r = invoke(
+        "figure",
+        "figure1",
+        "--dry-run",
+        "--envs",
+        "swimmer",
+        "--budget",
+        "10k",
+        "--seeds",
+        "1",
+        "--from",
+        str(root),
+        "--out",
+        str(tmp_path / "res"),
+    )
     assert r.exit_code == 0, r.output
     lines = [line for line in r.output.splitlines() if "wanted run(s)" in line]
-    assert lines == ["harness: warning: 7 wanted run(s) exist but with eval_every 500 there (1000 wanted): "
-                     "add --eval-every 500 to use them"], r.output
+    assert lines == [
+        "harness: warning: 7 wanted run(s) exist but with eval_every 500 there (1000 wanted): add --eval-every 500 to use them"
+    ], r.output
     assert "0 reused from --from, 7 to run" in r.output
-    r = invoke("figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k", "--seeds", "1",
-               "--from", str(root), "--out", str(tmp_path / "res"))
+    r = invoke(
+        "figure",
+        "figure1",
+        "--draw-only",
+        "--envs",
+        "swimmer",
+        "--budget",
+        "10k",
+        "--seeds",
+        "1",
+        "--from",
+        str(root),
+        "--out",
+        str(tmp_path / "res"),
+    )
     assert r.exit_code == 2 and "add --eval-every 500 to use them" in r.output.splitlines()[-1], r.output
-    r = invoke("figure", "figure1", "--dry-run", "--envs", "swimmer", "--budget", "10k", "--seeds", "1",
-               "--eval-every", "500", "--from", str(root), "--out", str(tmp_path / "res"))
+    r = invoke(
+        "figure",
+        "figure1",
+        "--dry-run",
+        "--envs",
+        "swimmer",
+        "--budget",
+        "10k",
+        "--seeds",
+        "1",
+        "--eval-every",
+        "500",
+        "--from",
+        str(root),
+        "--out",
+        str(tmp_path / "res"),
+    )
     assert "7 reused from --from, 0 to run" in r.output and "wanted run(s)" not in r.output
 
 

@@ -59,10 +59,14 @@ def caught(test, *args, **kwargs) -> None:
 def test_resume_that_compares_row_counts_only(tmp_path, monkeypatch):
     reference = tmp_path / "ref"
     assert test_faults_data._cli(*test_faults_data.GRID, "--out", str(reference)).exit_code == 0
-    plant(monkeypatch, results.CsvAppender, "restore", "not current.startswith(text)",
-          'current.count(b"\\n") - 1 < snap["rows"]')
-    caught(test_faults_data.test_resume_restores_eval_rows_the_checkpoint_wrote, tmp_path / "t", monkeypatch,
-           reference / test_faults_data.RUN, "row changed")
+    plant(monkeypatch, results.CsvAppender, "restore", "not current.startswith(text)", 'current.count(b"\\n") - 1 < snap["rows"]')
+    caught(
+        test_faults_data.test_resume_restores_eval_rows_the_checkpoint_wrote,
+        tmp_path / "t",
+        monkeypatch,
+        reference / test_faults_data.RUN,
+        "row changed",
+    )
 
 
 @pytest.mark.parametrize("module", [test_sac, test_sac_v1])
@@ -73,8 +77,7 @@ def test_sac_restore_that_restarts_the_episode(monkeypatch, module):
 
 
 def test_trpo_restore_that_leaves_the_collection_rng_alone(monkeypatch):
-    plant(monkeypatch, trpo.TRPO, "load_state_dict", 'self.collect_rng.bit_generator.state = state["collect_rng"]',
-          "pass")
+    plant(monkeypatch, trpo.TRPO, "load_state_dict", 'self.collect_rng.bit_generator.state = state["collect_rng"]', "pass")
     caught(test_trpo_parts.test_trpo_state_dict_round_trip_continues_identically)
 
 
@@ -97,12 +100,15 @@ def test_evaluation(monkeypatch, bug):
 @pytest.mark.parametrize("bug", ["CI is (min, max)", "level ignored", "pooled resampling"])
 def test_bootstrap(monkeypatch, bug):
     old, new = {
-        "CI is (min, max)": ("return float(np.percentile(stats, alpha)), float(np.percentile(stats, 100 - alpha))",
-                             "return float(stats.min()), float(stats.max())"),
+        "CI is (min, max)": (
+            "return float(np.percentile(stats, alpha)), float(np.percentile(stats, 100 - alpha))",
+            "return float(stats.min()), float(stats.max())",
+        ),
         "level ignored": ("alpha = (1 - level) / 2 * 100", "alpha = 2.5"),
-        "pooled resampling": ("sample = [s[rng.integers(len(s), size=len(s))] for s in scores_by_task]",
-                              ("pool = np.concatenate(scores_by_task); "
-                               "sample = [pool[rng.integers(len(pool), size=len(pool))]]")),
+        "pooled resampling": (
+            "sample = [s[rng.integers(len(s), size=len(s))] for s in scores_by_task]",
+            ("pool = np.concatenate(scores_by_task); sample = [pool[rng.integers(len(pool), size=len(pool))]]"),
+        ),
     }[bug]
     plant(monkeypatch, analysis, "stratified_bootstrap_ci", old, new)
     caught(test_analysis.test_iqm_and_bootstrap_by_hand)
@@ -125,20 +131,29 @@ def test_one_conjugate_gradient_iteration(monkeypatch):
 
 
 def test_a_quarter_of_the_kl_limit(monkeypatch):
-    plant(monkeypatch, trpo_step, "policy_step", "step_size = math.sqrt(2 * config.max_kl / shs)",
-          "step_size = math.sqrt(2 * config.max_kl / 4 / shs)")
+    plant(
+        monkeypatch,
+        trpo_step,
+        "policy_step",
+        "step_size = math.sqrt(2 * config.max_kl / shs)",
+        "step_size = math.sqrt(2 * config.max_kl / 4 / shs)",
+    )
     caught(test_trpo_parts.test_policy_step_is_the_natural_gradient_step_to_the_trust_region_boundary)
 
 
 def test_gae_bootstrapping_at_terminals(monkeypatch):
-    plant(monkeypatch, gae, "gae_advantages", "rewards + gamma * not_terminal * np.asarray",
-          "rewards + gamma * np.asarray")
+    plant(monkeypatch, gae, "gae_advantages", "rewards + gamma * not_terminal * np.asarray", "rewards + gamma * np.asarray")
     caught(test_trpo_parts.test_gae_time_out_bootstraps_and_terminal_does_not)
 
 
 def test_policy_step_on_raw_observations(monkeypatch):
-    plant(monkeypatch, trpo_step, "trpo_update", "diagnostics = policy_step(policy, obs_n,",
-          "diagnostics = policy_step(policy, batch.obs.float(),")
+    plant(
+        monkeypatch,
+        trpo_step,
+        "trpo_update",
+        "diagnostics = policy_step(policy, obs_n,",
+        "diagnostics = policy_step(policy, batch.obs.float(),",
+    )
     caught(test_trpo_parts.test_trpo_update_diagnostics_and_shared_normaliser)
 
 
@@ -146,8 +161,7 @@ def test_policy_step_on_raw_observations(monkeypatch):
 @pytest.mark.parametrize("bug", ["terminals bootstrapped", "online Qs in the target", "max of the twins"])
 def test_sac_critic_step(monkeypatch, bug):
     old, new = {
-        "terminals bootstrapped": ("y = td_target(b.reward, b.terminated,",
-                                   "y = td_target(b.reward, 0 * b.terminated,"),
+        "terminals bootstrapped": ("y = td_target(b.reward, b.terminated,", "y = td_target(b.reward, 0 * b.terminated,"),
         "online Qs in the target": ("next_q = self.q_target(", "next_q = self.q("),
         "max of the twins": ("next_action], dim=1)).min(0)", "next_action], dim=1)).max(0)"),
     }[bug]
@@ -156,8 +170,13 @@ def test_sac_critic_step(monkeypatch, bug):
 
 
 def test_sac_temperature_gradient_of_the_wrong_sign(monkeypatch):
-    plant(monkeypatch, sac.SAC, "_actor_step", "self.log_alpha * (entropy - self.target_entropy)",
-          "self.log_alpha * (self.target_entropy - entropy)")
+    plant(
+        monkeypatch,
+        sac.SAC,
+        "_actor_step",
+        "self.log_alpha * (entropy - self.target_entropy)",
+        "self.log_alpha * (self.target_entropy - entropy)",
+    )
     caught(test_sac.test_temperature_moves_toward_target_entropy, -10.0, -1)
 
 
@@ -179,6 +198,5 @@ def test_multi_step_model_loss(monkeypatch, bug):
 
 
 def test_l2_model_loss_squared(monkeypatch):
-    plant(monkeypatch, dynamics, "criterion_of", "return error.pow(2).mean(-1).add(1e-12).sqrt()",
-          "return error.pow(2).mean(-1)")
+    plant(monkeypatch, dynamics, "criterion_of", "return error.pow(2).mean(-1).add(1e-12).sqrt()", "return error.pow(2).mean(-1)")
     caught(test_slbo.test_criteria_on_a_known_error)

@@ -12,9 +12,27 @@ from harness import figures
 
 @pytest.mark.heavy
 def test_tiny_preset_runs_a_grid_in_seconds(tmp_path, harness_cli):
-    r = harness_cli("run", "--algos", "slbo,trpo", "--envs", "point", "--steps", "1000", "--eval-every", "500",
-                    "--eval-episodes", "2", "--workers", "1", "--preset", "tiny", "--set", "trpo.max_kl=0.02",
-                    "--out", str(tmp_path))
+    r = harness_cli(
+        "run",
+        "--algos",
+        "slbo,trpo",
+        "--envs",
+        "point",
+        "--steps",
+        "1000",
+        "--eval-every",
+        "500",
+        "--eval-episodes",
+        "2",
+        "--workers",
+        "1",
+        "--preset",
+        "tiny",
+        "--set",
+        "trpo.max_kl=0.02",
+        "--out",
+        str(tmp_path),
+    )
     assert r.returncode == 0, r.stderr
     statuses = [json.loads(p.read_text()) for p in tmp_path.glob("point/*/seed0/status.json")]
     assert sorted(s["state"] for s in statuses) == ["finished", "finished"]
@@ -37,16 +55,39 @@ def test_the_demo_figure_uses_the_demo_preset():
 
 @pytest.mark.heavy
 def test_run_names_show_the_preset_and_what_the_user_set(tmp_path, harness_cli):
-    r = harness_cli("run", "--algos", "slbo,trpo", "--envs", "point", "--steps", "1000", "--eval-every", "500",
-                    "--eval-episodes", "2", "--workers", "1", "--preset", "tiny", "--set", "trpo.max_kl=0.02,0.05",
-                    "--out", str(tmp_path), "--dry-run")
+    r = harness_cli(
+        "run",
+        "--algos",
+        "slbo,trpo",
+        "--envs",
+        "point",
+        "--steps",
+        "1000",
+        "--eval-every",
+        "500",
+        "--eval-episodes",
+        "2",
+        "--workers",
+        "1",
+        "--preset",
+        "tiny",
+        "--set",
+        "trpo.max_kl=0.02,0.05",
+        "--out",
+        str(tmp_path),
+        "--dry-run",
+    )
     assert r.returncode == 0, r.stderr
     # the preset's own values live in config.json, not in the name
     assert {p.split("/")[-2] for p in r.stdout.split() if str(tmp_path) in p} == {
-        "slbo@tiny", "trpo@tiny,max_kl=0.02", "trpo@tiny,max_kl=0.05"}
+        "slbo@tiny",
+        "trpo@tiny,max_kl=0.02",
+        "trpo@tiny,max_kl=0.05",
+    }
     # a preset with nothing for an algorithm leaves its name alone (the same run as without it)
-    r = harness_cli("run", "--algos", "random", "--envs", "point", "--steps", "10k", "--preset", "tiny",
-                    "--out", str(tmp_path), "--dry-run")
+    r = harness_cli(
+        "run", "--algos", "random", "--envs", "point", "--steps", "10k", "--preset", "tiny", "--out", str(tmp_path), "--dry-run"
+    )
     assert r.returncode == 0 and f"{tmp_path}/point/random/seed0" in r.stdout, r.stdout
 
 

@@ -18,7 +18,7 @@ import textwrap
 import pytest
 
 # What a process's settings are: compared before and after importing every module of the package.
-SNAPSHOT = textwrap.dedent('''
+SNAPSHOT = textwrap.dedent("""
     import faulthandler, multiprocessing, os, signal, sys, warnings
 
     def snapshot():
@@ -57,18 +57,18 @@ SNAPSHOT = textwrap.dedent('''
             for info in pkgutil.walk_packages(importlib.import_module(top).__path__, top + "."):
                 names.append(info.name)
         return names
-''')
+""")
 
 # First process: every module of the package; prints the other modules that importing them loaded.
-LIST_IMPORTS = SNAPSHOT + textwrap.dedent('''
+LIST_IMPORTS = SNAPSHOT + textwrap.dedent("""
     import importlib, json
     for name in package_modules():
         importlib.import_module(name)
     print(json.dumps([m for m in sys.modules if not ours(m) and m != "__main__"]))
-''')
+""")
 
 # Second process: those other modules first (what they set at import is theirs), then the package's.
-COMPARE = SNAPSHOT + textwrap.dedent('''
+COMPARE = SNAPSHOT + textwrap.dedent("""
     import importlib, json
     for name in json.loads(sys.argv[1]):
         try:
@@ -93,12 +93,11 @@ COMPARE = SNAPSHOT + textwrap.dedent('''
         if diff:
             changed[key] = diff
     print(json.dumps({"modules": modules, "changed": changed}, default=str))
-''')
+""")
 
 
 def _python(code: str, *args: str, env: dict[str, str] | None = None, timeout: float = 300) -> str:
-    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=timeout,
-                          env=env)
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=timeout, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc.stdout.strip().splitlines()[-1]
 
@@ -125,7 +124,7 @@ def test_importing_every_module_changes_no_process_setting():
     assert report["changed"] == {}, report["changed"]
 
 
-RENDER = textwrap.dedent('''
+RENDER = textwrap.dedent("""
     import json, os, sys
     import gymnasium as gym
 
@@ -146,15 +145,20 @@ RENDER = textwrap.dedent('''
         print(json.dumps({"gl": gl, "error": f"{type(e).__name__}: {e}"}))
     else:
         print(json.dumps({"gl": gl, "shape": list(frame.shape), "std": float(frame.std())}))
-''')
+""")
 
 
 def _working_gl() -> list[str]:
     """The offscreen OpenGL platforms that MuJoCo can use on this machine."""
     probe = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
-    return [gl for gl in ("egl", "osmesa")
-            if subprocess.run([sys.executable, "-c", probe], env={**_clean_env(), "MUJOCO_GL": gl},
-                              capture_output=True, timeout=60).returncode == 0]
+    return [
+        gl
+        for gl in ("egl", "osmesa")
+        if subprocess.run(
+            [sys.executable, "-c", probe], env={**_clean_env(), "MUJOCO_GL": gl}, capture_output=True, timeout=60
+        ).returncode
+        == 0
+    ]
 
 
 @pytest.mark.heavy
@@ -178,7 +182,7 @@ def test_a_task_renders_a_frame_in_a_process_that_imported_the_tasks():
         assert shot["gl"] == gl
 
 
-WORKER = textwrap.dedent('''
+WORKER = textwrap.dedent("""
     import concurrent.futures as cf, json, multiprocessing, sys
     from harness import executor, threads
 
@@ -195,7 +199,7 @@ WORKER = textwrap.dedent('''
             worker = pool.submit(settings).result()
         threads.configure_process(threads.command_threads())  # as the `harness` command does
         print(json.dumps({"worker": worker, "command": settings()}))
-''')
+""")
 
 
 @pytest.mark.heavy
@@ -213,8 +217,16 @@ def test_a_pool_worker_and_the_command_set_their_threads(tmp_path, user_omp):
     proc = subprocess.run([sys.executable, str(script), "3"], capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     got = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert got["worker"] == {"torch": 3, "interop": 1, "blas": [3],
-                             "environ": {v: "3" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
+    assert got["worker"] == {
+        "torch": 3,
+        "interop": 1,
+        "blas": [3],
+        "environ": {v: "3" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
+    }
     n = int(user_omp or 1)
-    assert got["command"] == {"torch": n, "interop": 1, "blas": [n],
-                              "environ": {v: str(n) for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
+    assert got["command"] == {
+        "torch": n,
+        "interop": 1,
+        "blas": [n],
+        "environ": {v: str(n) for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
+    }

@@ -109,8 +109,24 @@ def test_reader_outputs_planted_as_links_are_refused(tmp_path, command):
         "compare": (out / "compare.md", ["compare", str(root), "--out", str(out)]),
         "plot": (out / "c.png", ["plot", str(root), "--out", str(out / "c")]),
         "collect": (out / "e.csv", ["collect", str(root), "--output", str(out / "e.csv")]),
-        "figure": (root / "figure1.png", ["figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k",
-                                          "--seeds", "1", "--out", str(tmp_path), "--from", str(root)]),
+        "figure": (
+            root / "figure1.png",
+            [
+                "figure",
+                "figure1",
+                "--draw-only",
+                "--envs",
+                "swimmer",
+                "--budget",
+                "10k",
+                "--seeds",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--from",
+                str(root),
+            ],
+        ),
     }[command]
     if command == "figure":
         link = tmp_path / "figure1" / "figure1.png"
@@ -157,13 +173,29 @@ def test_a_figure_from_two_directories_never_mixes_hashes(tmp_path):
     (longer, higher) into the figure's trpo curve."""
     mine, other = tmp_path / "mine", tmp_path / "other"
     for seed in range(2):  # the figure's protocol at 10k: eval every 500, 10 episodes
-        write_run(mine, "swimmer", "trpo", seed, [0, 5000, 10000], [0, 20, 30 + seed], eval_every=500,
-                  eval_episodes=10)
+        write_run(mine, "swimmer", "trpo", seed, [0, 5000, 10000], [0, 20, 30 + seed], eval_every=500, eval_episodes=10)
         write_run(mine, "swimmer", "random", seed, [0, 5000, 10000], [0, 1, 2], eval_every=500, eval_episodes=10)
     for seed in range(3):  # same coordinates, another protocol (so another hash)
         write_run(other, "swimmer", "trpo", seed, [0, 5000, 10000, 20000], [0, 90, 100, 110])
-    r = invoke("figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k", "--seeds", "3",
-               "--eval-every", "500", "--out", str(tmp_path / "figs"), "--from", str(other), "--from", str(mine))
+    r = invoke(
+        "figure",
+        "figure1",
+        "--draw-only",
+        "--envs",
+        "swimmer",
+        "--budget",
+        "10k",
+        "--seeds",
+        "3",
+        "--eval-every",
+        "500",
+        "--out",
+        str(tmp_path / "figs"),
+        "--from",
+        str(other),
+        "--from",
+        str(mine),
+    )
     assert r.exit_code == 0, r.output
     assert "left out 3 run(s) of another result hash than the one asked for" in r.output
     returns = pd.read_csv(tmp_path / "figs/figure1/compare_returns.csv")
@@ -178,8 +210,9 @@ def test_figure_dry_run_prints_the_plan_and_writes_nothing(tmp_path):
     assert r.exit_code == 0, r.output
     assert "demo: 16 runs" in r.output and "nothing was run or written" in r.output
     assert not (tmp_path / "res").exists()
-    r = invoke("figure", "figure1", "--dry-run", "--executor", "dask", "--address", "tcp://127.0.0.1:1",
-               "--out", str(tmp_path / "res"))
+    r = invoke(
+        "figure", "figure1", "--dry-run", "--executor", "dask", "--address", "tcp://127.0.0.1:1", "--out", str(tmp_path / "res")
+    )
     assert r.exit_code == 0, r.output
     assert "figure1: 350 runs (300 curve runs, 50 for the dotted line)" in r.output
     assert "executor: dask, as many runs at once as the cluster at tcp://127.0.0.1:1 has workers" in r.output
@@ -191,24 +224,41 @@ def test_a_figure_whose_runs_all_exist_plans_no_run(tmp_path):
     root = tmp_path / "r"
     for algo in ("slbo", "slbo-mse", "mb-trpo", "trpo", "sac-v1", "random"):
         write_run(root, "swimmer", algo, 0, [0, 5000, 10000], [0, 5, 9], eval_every=500, eval_episodes=10)
-    write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 20, 40], eval_every=4000,
-              eval_episodes=10)
-    r = invoke("figure", "figure1", "--dry-run", "--envs", "swimmer", "--budget", "10k", "--seeds", "1",
-               "--eval-every", "500", "--from", str(root), "--out", str(tmp_path / "res"))
+    write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 20, 40], eval_every=4000, eval_episodes=10)
+    r = invoke(
+        "figure",
+        "figure1",
+        "--dry-run",
+        "--envs",
+        "swimmer",
+        "--budget",
+        "10k",
+        "--seeds",
+        "1",
+        "--eval-every",
+        "500",
+        "--from",
+        str(root),
+        "--out",
+        str(tmp_path / "res"),
+    )
     assert r.exit_code == 0, r.output
     assert "figure1: 7 runs (6 curve runs, 1 for the dotted line); 7 reused from --from, 0 to run" in r.output
     assert "executor: process, no run to start; nothing was run or written" in r.output
     assert not (tmp_path / "res").exists()
 
 
-@pytest.mark.parametrize("args,message", [
-    (["--workers", "0"], "--workers must be positive"),
-    (["--threads", "0"], "--threads must be positive"),
-    (["--address", "tcp://h:1"], "--address needs --executor dask"),
-    (["--preset", "huge"], "unknown preset 'huge'"),
-    (["--device", "tpu"], "--device 'tpu' is not valid"),
-    (["--eval-episodes", "0"], "--eval-episodes must be positive"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--workers", "0"], "--workers must be positive"),
+        (["--threads", "0"], "--threads must be positive"),
+        (["--address", "tcp://h:1"], "--address needs --executor dask"),
+        (["--preset", "huge"], "unknown preset 'huge'"),
+        (["--device", "tpu"], "--device 'tpu' is not valid"),
+        (["--eval-episodes", "0"], "--eval-episodes must be positive"),
+    ],
+)
 def test_figure_checks_the_grid_options_as_run_does(tmp_path, args, message):
     """Planted bug: figure accepting an option run refuses (one check each, shared)."""
     for command in (["figure", "demo"], ["run", "--algos", "trpo"]):
@@ -219,8 +269,9 @@ def test_figure_checks_the_grid_options_as_run_does(tmp_path, args, message):
 def test_a_long_grid_without_a_terminal_is_not_started(tmp_path):
     """Planted bugs: the estimate divided by --workers when fewer runs exist; 'start? [y/N]:
     aborted' with exit 1 when no terminal can answer."""
-    r = invoke("run", "--algos", "slbo", "--envs", "halfcheetah", "--steps", "1M", "--workers", "10000",
-               "--out", str(tmp_path / "res"))
+    r = invoke(
+        "run", "--algos", "slbo", "--envs", "halfcheetah", "--steps", "1M", "--workers", "10000", "--out", str(tmp_path / "res")
+    )
     assert r.exit_code == 2, r.output
     assert "on 1 worker(s)" in r.output and "not started" in r.output and "pass --yes" in r.output
     assert not (tmp_path / "res").exists()
@@ -235,9 +286,9 @@ def test_panels_in_the_papers_order_and_colours_by_algorithm():
     styles = plots.styles_for([("slbo", "slbo"), ("slbo H=2", "slbo"), ("trpo", "trpo")])
     assert styles["trpo"] == (plots.ALGO_COLOURS["trpo"], "-")
     assert styles["slbo"][1] != styles["slbo H=2"][1]  # variants: other line styles
-    red = np.array([int(plots.ALGO_COLOURS["slbo"][i:i + 2], 16) for i in (1, 3, 5)])
+    red = np.array([int(plots.ALGO_COLOURS["slbo"][i : i + 2], 16) for i in (1, 3, 5)])
     for lab in ("slbo", "slbo H=2"):  # shades of the algorithm's colour: the same hue
-        rgb = np.array([int(styles[lab][0][i:i + 2], 16) for i in (1, 3, 5)])
+        rgb = np.array([int(styles[lab][0][i : i + 2], 16) for i in (1, 3, 5)])
         assert np.argmax(rgb) == np.argmax(red)
     assert plots._grid_shape(5) == (2, 3) and plots._grid_shape(2) == (1, 2)
 
@@ -256,8 +307,7 @@ def test_titles_say_seeds_and_band_truthfully():
 
 def test_performance_profile_by_hand():
     """Planted bug: >= instead of > (a run at tau counted above it)."""
-    np.testing.assert_allclose(plots.performance_profile([0.0, 0.5, 1.0, 2.0], [0.0, 0.5, 1.5, 3.0]),
-                               [0.75, 0.5, 0.25, 0.0])
+    np.testing.assert_allclose(plots.performance_profile([0.0, 0.5, 1.0, 2.0], [0.0, 0.5, 1.5, 3.0]), [0.75, 0.5, 0.25, 0.0])
 
 
 def test_plot_draws_a_dotted_line_from_another_folder(tmp_path):
@@ -274,13 +324,26 @@ def test_the_dotted_line_is_drawn_from_finished_runs_only(tmp_path):
     root = tmp_path / "r"
     for seed in range(2):  # the figure's protocol at 10k: every 500, 10 episodes; the dotted line's: 80k, every 4k
         write_run(root, "swimmer", "slbo", seed, [0, 5000, 10000], [0, 50, 100], eval_every=500, eval_episodes=10)
-    write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 100, 200], eval_every=4000,
-              eval_episodes=10)
-    write_run(root / "dotted", "swimmer", "trpo", 1, [0, 40000], [0, 999], budget=80000, eval_every=4000,
-              eval_episodes=10)
+    write_run(root / "dotted", "swimmer", "trpo", 0, [0, 40000, 80000], [0, 100, 200], eval_every=4000, eval_episodes=10)
+    write_run(root / "dotted", "swimmer", "trpo", 1, [0, 40000], [0, 999], budget=80000, eval_every=4000, eval_episodes=10)
     (root / "dotted/swimmer/trpo/seed1/status.json").write_text(json.dumps({"state": "interrupted"}))
-    r = invoke("figure", "figure1", "--draw-only", "--envs", "swimmer", "--budget", "10k", "--seeds", "2",
-               "--eval-every", "500", "--out", str(tmp_path / "figs"), "--from", str(root))
+    r = invoke(
+        "figure",
+        "figure1",
+        "--draw-only",
+        "--envs",
+        "swimmer",
+        "--budget",
+        "10k",
+        "--seeds",
+        "2",
+        "--eval-every",
+        "500",
+        "--out",
+        str(tmp_path / "figs"),
+        "--from",
+        str(root),
+    )
     assert r.exit_code == 0, r.output
     assert "the dotted line leaves out 1 run(s) that have not reached 80,000" in r.output
     claims_md = (tmp_path / "figs/figure1/claims.md").read_text()

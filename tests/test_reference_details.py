@@ -77,8 +77,16 @@ def test_normalised_prediction_never_leaves_plus_minus_100():
     with torch.no_grad():
         predicted_n = norm(model(torch.from_numpy(obs), torch.from_numpy(act)))
     assert predicted_n.abs().max().item() == pytest.approx(100.0)  # it reaches the clip, never beyond
-    batch = imagine(GaussianPolicy(norm, task.act_dim), model, FreshResets(task.make_env(), 0), task.reward_fn,
-                    None, 2, 50, np.random.default_rng(0))
+    batch = imagine(
+        GaussianPolicy(norm, task.act_dim),
+        model,
+        FreshResets(task.make_env(), 0),
+        task.reward_fn,
+        None,
+        2,
+        50,
+        np.random.default_rng(0),
+    )
     assert norm(batch.next_obs).abs().max().item() <= 100.0 + 1e-3  # float32 round trip
 
 
@@ -116,8 +124,16 @@ class _Recorder:
 
 def _small(name: str, **overrides):
     cls, settings = algos.get(name)
-    small = dict(samples_per_stage=500, n_inner=1, n_model=5, n_policy=2, imagined_rollouts=4,
-                 imagined_horizon=50, model_hidden=[32, 32], total_samples=2000)
+    small = dict(
+        samples_per_stage=500,
+        n_inner=1,
+        n_model=5,
+        n_policy=2,
+        imagined_rollouts=4,
+        imagined_horizon=50,
+        model_hidden=[32, 32],
+        total_samples=2000,
+    )
     return cls, dataclasses.replace(settings, **(small | overrides))
 
 
@@ -147,8 +163,7 @@ def test_imagined_rewards_see_unclipped_actions_and_the_model_sees_them_clipped(
     model = _trained_looking(DynamicsModel(norm, task.act_dim, (32,)))
     model.diff_normaliser.update(nxt - obs)
     policy = GaussianPolicy(norm, task.act_dim, init_log_std=1.0)
-    batch = imagine(policy, model, FreshResets(task.make_env(), 0), task.reward_fn, None, 4, 50,
-                    np.random.default_rng(0))
+    batch = imagine(policy, model, FreshResets(task.make_env(), 0), task.reward_fn, None, 4, 50, np.random.default_rng(0))
     assert batch.actions.abs().max() > 1.5
     torch.testing.assert_close(batch.rewards, task.reward_fn(batch.obs, batch.actions, batch.next_obs))
     assert not torch.allclose(batch.rewards, task.reward_fn(batch.obs, batch.actions.clamp(-1, 1), batch.next_obs))
@@ -200,14 +215,14 @@ def test_entropy_bonus_stops_at_stage_50_whatever_the_budget():
     would stop it after stage 2 or 5. Planted bugs that fail it: the fraction rule in the stage
     mode; a stage scaled to the budget (the paper's 50 of 100); stopping one stage late."""
     for budget in (500, 1000):
-        cls, settings = _small("slbo", samples_per_stage=100, n_model=1, n_policy=1, entropy_off_stage=3,
-                               total_samples=budget)
+        cls, settings = _small("slbo", samples_per_stage=100, n_model=1, n_policy=1, entropy_off_stage=3, total_samples=budget)
         algo = cls(get_task("point"), settings, seed=0)
         algo.learn(500)
         coefs = [row["entropy_coef"] for row in algo.pop_diagnostics()]
         assert coefs == [0.005] * 3 + [0.0] * 2, (budget, coefs)
-    cls, settings = _small("slbo", samples_per_stage=100, n_model=1, n_policy=1, entropy_off="fraction",
-                           total_samples=400)  # half of 400: stages ending at 100, 200 keep it
+    cls, settings = _small(
+        "slbo", samples_per_stage=100, n_model=1, n_policy=1, entropy_off="fraction", total_samples=400
+    )  # half of 400: stages ending at 100, 200 keep it
     algo = cls(get_task("point"), settings, seed=0)
     algo.learn(400)
     assert [row["entropy_coef"] for row in algo.pop_diagnostics()] == [0.005] * 2 + [0.0] * 2

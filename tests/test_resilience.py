@@ -29,8 +29,15 @@ def _eval_rows(path: Path) -> list[dict[str, str]]:
 
 def _small(algo: str) -> list[str]:
     if algo == "slbo":
-        sets = ["samples_per_stage=500", "n_inner=2", "n_model=10", "n_policy=2", "imagined_rollouts=4",
-                "imagined_horizon=50", "model_hidden=[32,32]"]
+        sets = [
+            "samples_per_stage=500",
+            "n_inner=2",
+            "n_model=10",
+            "n_policy=2",
+            "imagined_rollouts=4",
+            "imagined_horizon=50",
+            "model_hidden=[32,32]",
+        ]
     elif algo == "trpo":
         sets = ["samples_per_update=250", "n_envs=2"]  # columns of 125 steps: cut mid-episode
     elif algo == "sac":
@@ -71,12 +78,30 @@ def test_killed_run_resumes_to_the_same_csv(tmp_path, algo):
     """Planted bugs that fail it: a resume that keeps the row written after the checkpoint (1425
     twice); one that starts over (the log says so)."""
     # Evaluations (and checkpoints) every 475 samples fall mid-episode (the horizon is 50).
-    args = ["run", "--algos", algo, "--envs", "point", "--steps", "2850", "--eval-every", "475",
-            "--eval-episodes", "2", "--executor", "serial", *_small(algo)]
+    args = [
+        "run",
+        "--algos",
+        algo,
+        "--envs",
+        "point",
+        "--steps",
+        "2850",
+        "--eval-every",
+        "475",
+        "--eval-episodes",
+        "2",
+        "--executor",
+        "serial",
+        *_small(algo),
+    ]
     ref, killed = tmp_path / "ref", tmp_path / "killed"
     assert subprocess.run(_cli(*args, "--out", str(ref)), capture_output=True).returncode == 0
-    died = subprocess.run([sys.executable, "-c", KILLED_AT_THIRD_CHECKPOINT, *args, "--out", str(killed)],
-                          capture_output=True, text=True, timeout=300)
+    died = subprocess.run(
+        [sys.executable, "-c", KILLED_AT_THIRD_CHECKPOINT, *args, "--out", str(killed)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert died.returncode == -signal.SIGKILL, died.stderr
     (run_dir,) = killed.glob(f"point/{algo}*/seed0")
     rows = [r["steps"] for r in _eval_rows(run_dir / "eval.csv")]
@@ -94,8 +119,25 @@ def test_killed_run_resumes_to_the_same_csv(tmp_path, algo):
 
 
 def test_two_concurrent_runs_share_a_directory(tmp_path):
-    args = _cli("run", "--algos", "random", "--envs", "swimmer", "--seeds", "4", "--steps", "3000",
-                "--eval-every", "1000", "--eval-episodes", "2", "--workers", "1", "--out", str(tmp_path))
+    args = _cli(
+        "run",
+        "--algos",
+        "random",
+        "--envs",
+        "swimmer",
+        "--seeds",
+        "4",
+        "--steps",
+        "3000",
+        "--eval-every",
+        "1000",
+        "--eval-episodes",
+        "2",
+        "--workers",
+        "1",
+        "--out",
+        str(tmp_path),
+    )
     a = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     b = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     out_a, out_b = a.communicate(timeout=300)[0], b.communicate(timeout=300)[0]
@@ -106,15 +148,32 @@ def test_two_concurrent_runs_share_a_directory(tmp_path):
         # Each run was executed exactly once: one start line in its log, one row per evaluation.
         assert (run / "run.log").read_text().count("run swimmer/random") == 1
         assert [r["steps"] for r in _eval_rows(run / "eval.csv")] == ["0", "1000", "2000", "3000"]
-    executed = [line for line in (out_a + out_b).splitlines()
-                if line.startswith("finished ") and "another process" not in line]
+    executed = [line for line in (out_a + out_b).splitlines() if line.startswith("finished ") and "another process" not in line]
     assert len(executed) == 4
 
 
 def test_nan_parameters_fail_with_a_reason(tmp_path):
-    r = subprocess.run(_cli("run", "--algos", "failing", "--envs", "point", "--steps", "2000", "--eval-every", "500",
-                            "--eval-episodes", "1", "--set", "failing.failure=nanparam", "--out", str(tmp_path)),
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        _cli(
+            "run",
+            "--algos",
+            "failing",
+            "--envs",
+            "point",
+            "--steps",
+            "2000",
+            "--eval-every",
+            "500",
+            "--eval-episodes",
+            "1",
+            "--set",
+            "failing.failure=nanparam",
+            "--out",
+            str(tmp_path),
+        ),
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 1
     status = json.loads((tmp_path / "point/failing@failure=nanparam/seed0/status.json").read_text())
     assert status["state"] == "failed" and "'weights' is NaN/inf" in status["error"]
@@ -122,10 +181,34 @@ def test_nan_parameters_fail_with_a_reason(tmp_path):
 
 def test_dask_backend_runs_the_toy_grid_on_a_local_cluster(tmp_path):
     pytest.importorskip("distributed")
-    r = subprocess.run(_cli("run", "--algos", "random,failing", "--set", "failing.failure=raise", "--envs", "point",
-                            "--seeds", "2", "--steps", "1000", "--eval-every", "500", "--eval-episodes", "2",
-                            "--executor", "dask", "--workers", "2", "--out", str(tmp_path)),
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        _cli(
+            "run",
+            "--algos",
+            "random,failing",
+            "--set",
+            "failing.failure=raise",
+            "--envs",
+            "point",
+            "--seeds",
+            "2",
+            "--steps",
+            "1000",
+            "--eval-every",
+            "500",
+            "--eval-episodes",
+            "2",
+            "--executor",
+            "dask",
+            "--workers",
+            "2",
+            "--out",
+            str(tmp_path),
+        ),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 1  # the failing runs fail; the others finish
     for seed in (0, 1):
         assert json.loads((tmp_path / f"point/random/seed{seed}/status.json").read_text())["state"] == "finished"
@@ -137,12 +220,34 @@ def test_dask_backend_runs_the_toy_grid_on_a_local_cluster(tmp_path):
 
 def test_ctrl_c_marks_runs_interrupted_and_the_rerun_resumes(tmp_path):
     """Planted bugs that fail it: Ctrl-C leaving the runs "running"; a rerun that starts over."""
-    args = _cli("run", "--algos", "trpo", "--envs", "point", "--seeds", "2", "--steps", "100k", "--eval-every", "5k",
-                "--eval-episodes", "2", "--workers", "2", "--out", str(tmp_path))
+    args = _cli(
+        "run",
+        "--algos",
+        "trpo",
+        "--envs",
+        "point",
+        "--seeds",
+        "2",
+        "--steps",
+        "100k",
+        "--eval-every",
+        "5k",
+        "--eval-episodes",
+        "2",
+        "--workers",
+        "2",
+        "--out",
+        str(tmp_path),
+    )
     # A test run started in the background (`make test &`) inherits an ignored SIGINT, as POSIX
     # shells give background jobs; the harness must see the default disposition, as in a terminal.
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        args,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     # Ctrl-C once both runs have a checkpoint (5k of a 100k run: the window is wide); never
     # without them, or the test would check an interrupt that came before anything was saved.
     deadline = time.time() + 120
@@ -174,8 +279,21 @@ def _interrupt(run_dir: Path, steps: int) -> None:
 
 def test_an_unfinished_run_with_other_settings_is_kept_aside_not_overwritten(tmp_path):
     # The budget is in the result hash but not in the run's directory name (a task version is alike).
-    base = ["run", "--algos", "random", "--envs", "point", "--eval-every", "500", "--eval-episodes", "2",
-            "--executor", "serial", "--out", str(tmp_path)]
+    base = [
+        "run",
+        "--algos",
+        "random",
+        "--envs",
+        "point",
+        "--eval-every",
+        "500",
+        "--eval-episodes",
+        "2",
+        "--executor",
+        "serial",
+        "--out",
+        str(tmp_path),
+    ]
     assert subprocess.run(_cli(*base, "--steps", "1500"), capture_output=True).returncode == 0
     run_dir = tmp_path / "point/random/seed0"
     old_rows = _eval_rows(run_dir / "eval.csv")
@@ -200,8 +318,9 @@ def test_the_estimate_leaves_out_what_interrupted_runs_have_done(tmp_path):
     spec = RunSpec("slbo", "point", 0, 100_000, (), 10_000, 10)
     run_dir = tmp_path / spec.run_name
     run_dir.mkdir(parents=True)
-    (run_dir / "status.json").write_text(json.dumps({"state": "interrupted", "hash": spec.result_hash(),
-                                                      "steps": 50_000, "checkpoint_steps": 40_000}))
+    (run_dir / "status.json").write_text(
+        json.dumps({"state": "interrupted", "hash": spec.result_hash(), "steps": 50_000, "checkpoint_steps": 40_000})
+    )
     (entry,) = Plan.of([spec], tmp_path).entries
     assert (entry.action, entry.done) == (Action.RUN, 0)  # no checkpoint: it starts over
     (run_dir / "checkpoint.pt").write_bytes(b"")

@@ -17,8 +17,15 @@ from harness.tasks import get_task
 
 torch.set_num_threads(1)
 
-SMALL = dict(learning_starts=100, batch_size=32, buffer_size=10_000, q_hidden=[32, 32], value_hidden=[32, 32],
-             log_every=100, reward_scale=5.0)
+SMALL = dict(
+    learning_starts=100,
+    batch_size=32,
+    buffer_size=10_000,
+    q_hidden=[32, 32],
+    value_hidden=[32, 32],
+    log_every=100,
+    reward_scale=5.0,
+)
 
 
 def _agent(seed: int = 0, **overrides) -> SACv1:

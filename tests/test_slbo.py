@@ -59,8 +59,10 @@ def test_multi_step_rollout_resets_to_the_real_state_at_an_episode_end():
     ends = torch.tensor([[True, False]] * 4)
     with_reset = model.multi_step_loss(obs, act, nxt, ends, "squared")
     # With the reset, step 2 starts from the real obs[:, 1]: the same as two independent H=1 losses.
-    one = [model.multi_step_loss(obs[:, i : i + 1], act[:, i : i + 1], nxt[:, i : i + 1], ends[:, i : i + 1], "squared")
-           for i in range(2)]
+    one = [
+        model.multi_step_loss(obs[:, i : i + 1], act[:, i : i + 1], nxt[:, i : i + 1], ends[:, i : i + 1], "squared")
+        for i in range(2)
+    ]
     torch.testing.assert_close(with_reset, (one[0] + one[1]) / 2)
     without = model.multi_step_loss(obs, act, nxt, torch.zeros_like(ends), "squared")
     assert not torch.isclose(with_reset, without)
@@ -136,15 +138,24 @@ def test_imagined_rewards_and_dones_are_the_tasks(task_name):
     model = DynamicsModel(norm, task.act_dim, (32, 32))
     model.diff_normaliser.update(np.random.default_rng(0).standard_normal((100, task.obs_dim)) * 0.1)
     policy = GaussianPolicy(norm, task.act_dim)
-    batch = imagine(policy, model, resampled(starts, np.random.default_rng(2)), task.reward_fn, task.termination_fn,
-                    4, 50, np.random.default_rng(0))
+    batch = imagine(
+        policy,
+        model,
+        resampled(starts, np.random.default_rng(2)),
+        task.reward_fn,
+        task.termination_fn,
+        4,
+        50,
+        np.random.default_rng(0),
+    )
     assert batch.obs.shape == (200, task.obs_dim)
     torch.testing.assert_close(batch.rewards, task.reward_fn(batch.obs, batch.actions, batch.next_obs).float())
     if task.termination_fn is None:
         assert not batch.terminals.any()
     else:
-        np.testing.assert_array_equal(batch.terminals.numpy(),
-                                      task.termination_fn(batch.obs, batch.actions, batch.next_obs).numpy())
+        np.testing.assert_array_equal(
+            batch.terminals.numpy(), task.termination_fn(batch.obs, batch.actions, batch.next_obs).numpy()
+        )
     with torch.no_grad():
         torch.testing.assert_close(batch.next_obs, model(batch.obs, batch.actions), atol=1e-4, rtol=1e-4)
     # A rollout continues from its own prediction, or restarts from a real reset state after a terminal.
@@ -171,8 +182,9 @@ def test_imagined_actions_are_the_policys(policy_hidden):
         for p in policy.mean_net.parameters():  # larger weights than the 0.01-scaled init
             p.add_(0.5 * torch.randn_like(p))
         policy.log_std.fill_(-3.0)
-    batch = imagine(policy, model, resampled(starts, np.random.default_rng(2)), task.reward_fn, None, 2, 20,
-                    np.random.default_rng(1))
+    batch = imagine(
+        policy, model, resampled(starts, np.random.default_rng(2)), task.reward_fn, None, 2, 20, np.random.default_rng(1)
+    )
     with torch.no_grad():
         noise = (batch.actions - policy(batch.obs)) / policy.log_std.exp()
     assert noise.abs().max() < 6 and abs(noise.std().item() - 1.0) < 0.15  # a = mean(s) + σ ε, ε ~ N(0, 1)
@@ -186,8 +198,16 @@ def test_a_diverging_model_ends_its_rollouts_with_finite_data():
     policy = GaussianPolicy(norm, task.act_dim)
     with torch.no_grad():
         model.net[-1].bias[:3] = float("nan")  # every prediction is non-finite (an inf would be clipped)
-    batch = imagine(policy, model, resampled(starts, np.random.default_rng(2)), task.reward_fn, task.termination_fn,
-                    2, 10, np.random.default_rng(0))
+    batch = imagine(
+        policy,
+        model,
+        resampled(starts, np.random.default_rng(2)),
+        task.reward_fn,
+        task.termination_fn,
+        2,
+        10,
+        np.random.default_rng(0),
+    )
     assert batch.terminals.all() and torch.isfinite(batch.next_obs).all()
     torch.testing.assert_close(batch.next_obs, batch.obs)  # a diverged step stays where it was
 
@@ -215,9 +235,20 @@ def test_looking_for_ends_in_blocks_gives_the_per_step_result(task_name, blow_up
             model.net[-1].weight.normal_()
         else:
             model.net[-1].weight.normal_(0.0, 0.02)  # states drift: some rollouts end, not all
-    batches = [imagine(policy, model, resampled(starts, np.random.default_rng(2)), task.reward_fn,
-                       task.termination_fn, 3, 100, np.random.default_rng(3), check_every=k)
-               for k in (1, None, 7, 100)]
+    batches = [
+        imagine(
+            policy,
+            model,
+            resampled(starts, np.random.default_rng(2)),
+            task.reward_fn,
+            task.termination_fn,
+            3,
+            100,
+            np.random.default_rng(3),
+            check_every=k,
+        )
+        for k in (1, None, 7, 100)
+    ]
     per_step = batches[0]
     assert per_step.terminals.any() == (blow_up or task.termination_fn is not None)
     if not blow_up:  # (hopper's test fails every clipped prediction: a blow-up ends every step)
@@ -245,9 +276,18 @@ def test_refuses_a_task_without_reward_function():
 
 
 def _small(settings, **kw):
-    return dataclasses.replace(settings, samples_per_stage=500, n_inner=2, n_model=20, n_policy=3,
-                               imagined_rollouts=4, imagined_horizon=50,
-                               model_hidden=[64, 64], total_samples=1000, **kw)
+    return dataclasses.replace(
+        settings,
+        samples_per_stage=500,
+        n_inner=2,
+        n_model=20,
+        n_policy=3,
+        imagined_rollouts=4,
+        imagined_horizon=50,
+        model_hidden=[64, 64],
+        total_samples=1000,
+        **kw,
+    )
 
 
 @pytest.mark.heavy
@@ -288,12 +328,21 @@ def test_slbo_learns_point():
     """Planted bugs that fail it: random play (-40); a policy at its first stage's level (seed 0: -19)."""
     cls, settings = algos.get("slbo")
     task = get_task("point")
-    s = dataclasses.replace(settings, samples_per_stage=1000, n_inner=5, n_model=50, n_policy=10,
-                            imagined_rollouts=8, imagined_horizon=50,
-                            model_hidden=[64, 64], total_samples=5000)
+    s = dataclasses.replace(
+        settings,
+        samples_per_stage=1000,
+        n_inner=5,
+        n_model=50,
+        n_policy=10,
+        imagined_rollouts=8,
+        imagined_horizon=50,
+        model_hidden=[64, 64],
+        total_samples=5000,
+    )
     algo = cls(task, s, seed=0)
     algo.learn(5000)
     from harness.evaluation import evaluate
+
     returns = evaluate(algo, task, seed=0, episodes=10, deterministic=True)
     # Today's code, seeds 0, 1: -2.7, -3.2 after 5 stages; seed 1 after 4: -4.6; random play -40.
     assert returns.mean() > -4.0, returns.mean()

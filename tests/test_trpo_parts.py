@@ -117,6 +117,7 @@ def test_hand_written_mlp_derivatives_match_autograd():
     _, jv = torch.func.jvp(lambda p: functional_call(policy.mean_net, p, (x,)), (primals,), (tangents,))
     torch.testing.assert_close(tanh_mlp.jvp(blocks, saved, layout.blocks(layout.from_params(tangent))), jv)
 
+
 # --- the policy step and its line search -----------------------------------------------------
 def _random_batch(n=512, obs_dim=5, act_dim=3, seed=0):
     g = torch.Generator().manual_seed(seed)
@@ -131,8 +132,9 @@ def _random_batch(n=512, obs_dim=5, act_dim=3, seed=0):
 
 def _kl_between(policy, old_policy, obs_n):
     with torch.no_grad():
-        return mean_kl(old_policy.mean_normalised(obs_n), old_policy.log_std, policy.mean_normalised(obs_n),
-                       policy.log_std).item()
+        return mean_kl(
+            old_policy.mean_normalised(obs_n), old_policy.log_std, policy.mean_normalised(obs_n), policy.log_std
+        ).item()
 
 
 def test_accepted_step_respects_trust_region_and_improves_surrogate():
@@ -185,7 +187,8 @@ def test_policy_step_is_the_natural_gradient_step_to_the_trust_region_boundary()
     fisher = torch.autograd.functional.hessian(lambda t: mean_kl(old_mean, old_log_std, *at(t)), theta0)
     fisher = fisher + config.cg_damping * torch.eye(8, dtype=torch.float64)
     grad = torch.autograd.functional.jacobian(
-        lambda t: (torch.exp(policy.log_prob(*at(t)[:1], actions, at(t)[1]) - old_log_prob) * adv).mean(), theta0)
+        lambda t: (torch.exp(policy.log_prob(*at(t)[:1], actions, at(t)[1]) - old_log_prob) * adv).mean(), theta0
+    )
     x = torch.linalg.solve(fisher, grad)
     expected_step = math.sqrt(2 * config.max_kl / x.dot(fisher @ x).item()) * x
 
@@ -224,8 +227,12 @@ def test_line_search_restores_parameters_when_surrogate_only_decreases():
 # math.erf. By hand at (0, 1): hi = -lo = sqrt 2, erf(sqrt 2) = 0.954500, sqrt 2 e^-2 = 0.191393:
 # 0.5 * 0.918939 * 1.909000 + 0.5 * 2 * 0.191393 = 1.068520.
 LIMITED_ENTROPY_CASES = {
-    (0.0, 1.0): 1.0685195804601495, (0.0, 3.0): 1.376189000285158, (1.5, 0.5): 0.40440933955190683,
-    (-0.7, 2.0): 1.4316642656525966, (3.0, 1.0): -0.06864022046804089, (0.0, 0.05): -2.076793740349318,
+    (0.0, 1.0): 1.0685195804601495,
+    (0.0, 3.0): 1.376189000285158,
+    (1.5, 0.5): 0.40440933955190683,
+    (-0.7, 2.0): 1.4316642656525966,
+    (3.0, 1.0): -0.06864022046804089,
+    (0.0, 0.05): -2.076793740349318,
 }
 
 
@@ -311,8 +318,12 @@ def test_trpo_update_diagnostics_and_shared_normaliser():
     obs = torch.randn(n, 4) * 3 + 1
     norm.update(obs)
     batch = TransitionBatch(
-        obs, torch.randn(n, 2), torch.randn(n), torch.randn(n, 4),
-        torch.zeros(n, dtype=torch.bool), torch.arange(n) % 100 == 99,
+        obs,
+        torch.randn(n, 2),
+        torch.randn(n),
+        torch.randn(n, 4),
+        torch.zeros(n, dtype=torch.bool),
+        torch.arange(n) % 100 == 99,
     )
     twin_policy, twin_value = copy.deepcopy((policy, value_fn))  # one normaliser shared, as here
     before = {k: v.clone() for k, v in norm.state_dict().items()}
@@ -326,10 +337,12 @@ def test_trpo_update_diagnostics_and_shared_normaliser():
     with torch.no_grad():
         values, next_values = twin_value(batch.obs).numpy(), twin_value(batch.next_obs).numpy()
     ends = batch.terminals.numpy() | batch.timeouts.numpy()
-    adv = torch.from_numpy(gae_advantages(batch.rewards.numpy(), values, next_values, batch.terminals.numpy(), ends,
-                                          config.gamma, config.gae_lambda)).float()
-    policy_step(twin_policy, twin_policy.normaliser(batch.obs), batch.actions, (adv - adv.mean()) / (adv.std() + 1e-8),
-                config, 0.01)
+    adv = torch.from_numpy(
+        gae_advantages(batch.rewards.numpy(), values, next_values, batch.terminals.numpy(), ends, config.gamma, config.gae_lambda)
+    ).float()
+    policy_step(
+        twin_policy, twin_policy.normaliser(batch.obs), batch.actions, (adv - adv.mean()) / (adv.std() + 1e-8), config, 0.01
+    )
     assert d["step_accepted"] == 1.0
     for a, b in zip(policy_params(policy), policy_params(twin_policy)):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
@@ -456,8 +469,11 @@ def test_continuous_layout_takes_any_batch_size():
 
 # --- normaliser_update=stage: the reference's MF normaliser ----------------------------------
 def _stage_trpo(seed: int = 0) -> TRPO:
-    return TRPO(get_task("walker2d"), ModelFreeTRPOSettings(
-        normaliser_update="stage", samples_per_update=400, n_envs=2, stage_updates=2, stage_collect=300), seed=seed)
+    return TRPO(
+        get_task("walker2d"),
+        ModelFreeTRPOSettings(normaliser_update="stage", samples_per_update=400, n_envs=2, stage_updates=2, stage_collect=300),
+        seed=seed,
+    )
 
 
 def test_stage_normaliser_learns_only_from_the_stage_collection():

@@ -120,8 +120,16 @@ def _small_algo(name: str, kernels: str, **overrides):
     cls, settings = algos.get(name)
     small = dict(value_hidden=[16, 16], kernels=kernels, **overrides)
     if name == "slbo":
-        small |= dict(samples_per_stage=500, n_inner=1, n_model=2, n_policy=1, imagined_rollouts=3,
-                      imagined_horizon=20, model_hidden=[32, 32], total_samples=2000)
+        small |= dict(
+            samples_per_stage=500,
+            n_inner=1,
+            n_model=2,
+            n_policy=1,
+            imagined_rollouts=3,
+            imagined_horizon=20,
+            model_hidden=[32, 32],
+            total_samples=2000,
+        )
     else:
         small |= dict(samples_per_update=250, n_envs=1, total_samples=2000)
     return cls(get_task("point"), dataclasses.replace(settings, **small), seed=0)
@@ -187,7 +195,8 @@ def test_policy_step_uses_its_damping_and_cg_iterations(kernels, cg_iters):
     fisher = torch.autograd.functional.hessian(lambda t: mean_kl(old_mean, old_log_std, *at(t)), theta0)
     fisher = fisher + 0.7 * torch.eye(8, dtype=torch.float64)
     grad = torch.autograd.functional.jacobian(
-        lambda t: (torch.exp(policy.log_prob(at(t)[0], actions, at(t)[1]) - old_log_prob) * adv).mean(), theta0)
+        lambda t: (torch.exp(policy.log_prob(at(t)[0], actions, at(t)[1]) - old_log_prob) * adv).mean(), theta0
+    )
     x = _krylov_solution(fisher, grad, min(cg_iters, 8))
     expected = math.sqrt(2 * config.max_kl / x.dot(fisher @ x).item()) * x
     d = policy_step(policy, obs_n, actions, adv, config)
@@ -232,8 +241,11 @@ def test_sac_v1_critic_step_bootstraps_from_the_moved_target_value_and_stops_at_
     gamma 0.9 (neither the defaults): the Q gradients are those of 0.5 (Q - y)², y = 3 r + 0.9 (1 -
     terminated) V'(s'). Planted bugs that fail it: the online V in the target; terminals
     bootstrapped; the reward scale 5 whatever the settings; gamma 0.99 whatever the settings."""
-    agent = SACv1(TerminatingTask(), SACv1Settings(**{**SAC_SMALL, "learning_starts": 10_000}, value_hidden=[32, 32],
-                                                   reward_scale=3.0, gamma=0.9), seed=0)
+    agent = SACv1(
+        TerminatingTask(),
+        SACv1Settings(**{**SAC_SMALL, "learning_starts": 10_000}, value_hidden=[32, 32], reward_scale=3.0, gamma=0.9),
+        seed=0,
+    )
     agent.learn(300)
     _moved(agent.v_target)
     b = agent.buffer.sample(64, np.random.default_rng(0))
@@ -254,8 +266,9 @@ def test_sac_simultaneous_losses_use_the_moved_target_qs_terminals_and_the_tempe
     Qs, and the temperature's is entropy - target. Planted bugs that fail it: the online Qs in the
     target; terminals bootstrapped; the temperature's gradient of the wrong sign (each only in
     `_losses`, the simultaneous order's path)."""
-    agent = SAC(TerminatingTask(), SACSettings(**{**SAC_SMALL, "learning_starts": 10_000}, gamma=0.9,
-                                               update_order="simultaneous"), seed=0)
+    agent = SAC(
+        TerminatingTask(), SACSettings(**{**SAC_SMALL, "learning_starts": 10_000}, gamma=0.9, update_order="simultaneous"), seed=0
+    )
     agent.learn(300)
     _moved(agent.q_target)
     with torch.no_grad():
@@ -338,8 +351,10 @@ def test_slbo_model_trainer_steps_with_its_rate_decay_clip_and_loss():
 
     seen = []
     real_step = trainer.optimiser.step
-    trainer.optimiser.step = lambda: (seen.append(torch.cat([p.grad.reshape(-1) for p in algo.model.net.parameters()])
-                                                  .norm().item()), real_step())[1]
+    trainer.optimiser.step = lambda: (
+        seen.append(torch.cat([p.grad.reshape(-1) for p in algo.model.net.parameters()]).norm().item()),
+        real_step(),
+    )[1]
     trainer.step(windows)
     assert seen == [pytest.approx(0.05, rel=1e-4)]
     for a, b in zip(algo.model.net.parameters(), ref.net.parameters()):
@@ -353,8 +368,9 @@ def test_slbo_imagines_its_rollouts_of_its_horizon(monkeypatch):
     algo = _small_algo("slbo", "fast")
     batches = []
     real = slbo_module.trpo_update
-    monkeypatch.setattr(slbo_module, "trpo_update", lambda policy, v, f, batch, *a: (batches.append(batch),
-                                                                                      real(policy, v, f, batch, *a))[1])
+    monkeypatch.setattr(
+        slbo_module, "trpo_update", lambda policy, v, f, batch, *a: (batches.append(batch), real(policy, v, f, batch, *a))[1]
+    )
     (update,) = algo.improve_policy(1, 0.0)
     (batch,) = batches
     assert batch.obs.shape[0] == 60

@@ -40,11 +40,12 @@ def _njit(**options):
     """numba.njit with this module's options: IEEE semantics but for reassociation and
     contraction into FMAs (lets reductions vectorise), numpy's error model (a division by zero
     gives inf, not an exception: no branch in the loops), cached on disk."""
+
     def wrap(fn):
         if numba is None:
             return fn
-        return numba.njit(fastmath={"reassoc", "contract", "nsz", "arcp"}, error_model="numpy", cache=True,
-                          **options)(fn)
+        return numba.njit(fastmath={"reassoc", "contract", "nsz", "arcp"}, error_model="numpy", cache=True, **options)(fn)
+
     return wrap
 
 
@@ -105,8 +106,9 @@ def _adam(flat, grad, exp_avg, exp_avg_sq, lr, beta1, beta2, eps, step):
 
 # --- the value fit ------------------------------------------------------------------------------
 @_njit()
-def _value_fit(flat, grad, exp_avg, exp_avg_sq, x_all, targets, perms, batch_size, drop_last, shapes, offsets,
-               lr, beta1, beta2, eps, step):
+def _value_fit(
+    flat, grad, exp_avg, exp_avg_sq, x_all, targets, perms, batch_size, drop_last, shapes, offsets, lr, beta1, beta2, eps, step
+):
     """Minibatch Adam regression of a tanh MLP onto targets, every epoch's minibatches in order.
 
     flat, grad, exp_avg, exp_avg_sq: the weights, gradient and Adam moments in block layout
@@ -177,12 +179,42 @@ def _value_fit(flat, grad, exp_avg, exp_avg_sq, x_all, targets, perms, batch_siz
     return step
 
 
-def value_fit(flat: np.ndarray, grad: np.ndarray, exp_avg: np.ndarray, exp_avg_sq: np.ndarray, x_all: np.ndarray,
-              targets: np.ndarray, perms: np.ndarray, batch_size: int, drop_last: bool, shapes: np.ndarray,
-              offsets: np.ndarray, lr: float, betas: tuple[float, float], eps: float, step: int) -> int:
+def value_fit(
+    flat: np.ndarray,
+    grad: np.ndarray,
+    exp_avg: np.ndarray,
+    exp_avg_sq: np.ndarray,
+    x_all: np.ndarray,
+    targets: np.ndarray,
+    perms: np.ndarray,
+    batch_size: int,
+    drop_last: bool,
+    shapes: np.ndarray,
+    offsets: np.ndarray,
+    lr: float,
+    betas: tuple[float, float],
+    eps: float,
+    step: int,
+) -> int:
     _limit_blas_threads()
-    return _value_fit(flat, grad, exp_avg, exp_avg_sq, x_all, targets, perms, batch_size, drop_last, shapes, offsets,
-                      lr, betas[0], betas[1], eps, step)
+    return _value_fit(
+        flat,
+        grad,
+        exp_avg,
+        exp_avg_sq,
+        x_all,
+        targets,
+        perms,
+        batch_size,
+        drop_last,
+        shapes,
+        offsets,
+        lr,
+        betas[0],
+        betas[1],
+        eps,
+        step,
+    )
 
 
 # --- imagined steps -------------------------------------------------------------------------------
@@ -222,8 +254,26 @@ def _hidden_layers(h, pre, cur, units, n, weights, shapes, offsets, relu):
 
 
 @_njit()
-def _imagined_steps(states, actions, t0, t1, w_in, n_policy_in, policy_w, policy_shapes, policy_offsets, policy_last,
-                    w_action, model_w, model_shapes, model_offsets, w_out, clip_low, clip_high, clip_factor):
+def _imagined_steps(
+    states,
+    actions,
+    t0,
+    t1,
+    w_in,
+    n_policy_in,
+    policy_w,
+    policy_shapes,
+    policy_offsets,
+    policy_last,
+    w_action,
+    model_w,
+    model_shapes,
+    model_offsets,
+    w_out,
+    clip_low,
+    clip_high,
+    clip_factor,
+):
     """Steps t0..t1-1 of a batch of imagined rollouts, each states[t + 1] from states[t], in place.
 
     Feature-major (a layer's activations are (units, n) with a last row of ones, weights are
@@ -310,17 +360,41 @@ def _warm_up() -> bool:
     them from numba's cache) before a run's clock starts. True if the results are finite."""
     shapes = np.array([[3, 2], [3, 1]], np.int64)
     flat = np.full(9, 0.1, np.float32)
-    value_fit(flat, *[np.zeros(9, np.float32) for _ in range(3)], np.ones((4, 3), np.float32), np.ones(4, np.float32),
-              np.zeros((1, 4), np.int64), 4, False, shapes, np.array([0, 6], np.int64), 1e-3, (0.9, 0.999), 1e-8, 0)
+    value_fit(
+        flat,
+        *[np.zeros(9, np.float32) for _ in range(3)],
+        np.ones((4, 3), np.float32),
+        np.ones(4, np.float32),
+        np.zeros((1, 4), np.int64),
+        4,
+        False,
+        shapes,
+        np.array([0, 6], np.int64),
+        1e-3,
+        (0.9, 0.999),
+        1e-8,
+        0,
+    )
     x = np.full(4, 0.5, np.float32)
     tanh_inplace(x)
     tanh_and_slope(x, np.empty_like(x))
     states = np.ones((2, 1, 3), np.float32)
-    weights = (np.full((4, 3), 0.1, np.float32), 2, np.zeros(0, np.float32), np.zeros((0, 2), np.int64),
-               np.zeros(0, np.int64), np.full((1, 2), 0.1, np.float32), np.full((2, 1), 0.1, np.float32),
-               np.full(6, 0.1, np.float32), np.array([[2, 3]], np.int64), np.zeros(1, np.int64),
-               np.full((3, 3), 0.1, np.float32), np.full(3, -100.0, np.float32), np.full(3, 100.0, np.float32),
-               np.ones(3, np.float32))
+    weights = (
+        np.full((4, 3), 0.1, np.float32),
+        2,
+        np.zeros(0, np.float32),
+        np.zeros((0, 2), np.int64),
+        np.zeros(0, np.int64),
+        np.full((1, 2), 0.1, np.float32),
+        np.full((2, 1), 0.1, np.float32),
+        np.full(6, 0.1, np.float32),
+        np.array([[2, 3]], np.int64),
+        np.zeros(1, np.int64),
+        np.full((3, 3), 0.1, np.float32),
+        np.full(3, -100.0, np.float32),
+        np.full(3, 100.0, np.float32),
+        np.ones(3, np.float32),
+    )
     imagined_steps(states, np.zeros((1, 1, 1), np.float32), 0, 1, weights)
     return bool(np.isfinite(flat).all() and np.isfinite(x).all() and np.isfinite(states).all())
 
@@ -342,6 +416,5 @@ def available() -> bool:
 def note_unavailable() -> None:
     """One line on stderr, once per process, when the compiled kernels cannot run."""
     if not available() and not _state.get("noted"):
-        print(f"note: compiled kernels unavailable ({_state['reason']}); using the PyTorch fast path",
-              file=sys.stderr)
+        print(f"note: compiled kernels unavailable ({_state['reason']}); using the PyTorch fast path", file=sys.stderr)
         _state["noted"] = True

@@ -48,8 +48,9 @@ def limited_entropy(mean: torch.Tensor, log_std: torch.Tensor, limit: float = LI
     """The reference's limited entropy per sample and action dim, (..., act_dim)."""
     scale = torch.exp(log_std) * math.sqrt(2.0)
     lo, hi = (-limit - mean) / scale, (limit - mean) / scale
-    return (0.5 * (log_std + _HALF_LOG_2PI) * (torch.erf(hi) - torch.erf(lo))
-            + 0.5 * (hi * torch.exp(-hi * hi) - lo * torch.exp(-lo * lo)))
+    return 0.5 * (log_std + _HALF_LOG_2PI) * (torch.erf(hi) - torch.erf(lo)) + 0.5 * (
+        hi * torch.exp(-hi * hi) - lo * torch.exp(-lo * lo)
+    )
 
 
 class GaussianPolicy(nn.Module):
@@ -159,8 +160,14 @@ class ActsWithGaussianPolicy:
 
     def agent_state(self) -> dict:
         """The policy, its state normaliser and the acting RNG (nothing learning needs besides)."""
-        return copy.deepcopy({"samples": self.samples, "normaliser": self.normaliser.state_dict(),
-                              "policy": self.policy.state_dict(), "act_rng": self.act_rng.bit_generator.state})
+        return copy.deepcopy(
+            {
+                "samples": self.samples,
+                "normaliser": self.normaliser.state_dict(),
+                "policy": self.policy.state_dict(),
+                "act_rng": self.act_rng.bit_generator.state,
+            }
+        )
 
     def load_agent_state(self, state: dict) -> None:
         self.samples = int(state["samples"])

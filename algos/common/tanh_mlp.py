@@ -104,8 +104,13 @@ def with_ones(x: torch.Tensor) -> torch.Tensor:
 
 
 def _compiled_tanh(x: torch.Tensor) -> bool:
-    return (x.numel() >= COMPILED_TANH_MIN and x.dtype == torch.float32 and x.is_contiguous()
-            and not x.requires_grad and compiled.available())
+    return (
+        x.numel() >= COMPILED_TANH_MIN
+        and x.dtype == torch.float32
+        and x.is_contiguous()
+        and not x.requires_grad
+        and compiled.available()
+    )
 
 
 def tanh_(x: torch.Tensor) -> torch.Tensor:

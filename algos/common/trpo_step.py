@@ -62,8 +62,10 @@ class TRPOSettings(Settings):
     value_epochs: int = field(5, "epochs of the value fit per update")
     value_batch_size: int = field(64, "minibatch size of the value fit")
     value_drop_last: bool = field(
-        False, "skip each epoch's last, partial minibatch, as the reference's iterator does (310 Adam steps a "
-        "fit on 4,000 samples); False keeps it (315)")
+        False,
+        "skip each epoch's last, partial minibatch, as the reference's iterator does (310 Adam steps a "
+        "fit on 4,000 samples); False keeps it (315)",
+    )
     entropy_coef: float = field(0.0, "entropy bonus coefficient in the surrogate (0 for model-free TRPO)")
     entropy_kind: str = field("plain", "entropy bonus: 'plain' Gaussian entropy or the reference's 'limited' entropy")
     entropy_off_fraction: float = field(0.5, "fraction of total_samples after which the entropy coefficient is 0")
@@ -72,15 +74,19 @@ class TRPOSettings(Settings):
     value_hidden: list[int] = field([64, 64], "value network hidden sizes (tanh)")
     init_log_std: float = field(0.0, "initial log standard deviation of the policy (std 1)")
     kernels: str = field(
-        "fast", "'fast': hand-written derivatives (Fisher products, surrogate gradient, value fit), a fused imagined "
+        "fast",
+        "'fast': hand-written derivatives (Fisher products, surrogate gradient, value fit), a fused imagined "
         "step and a numpy actor, for the Linear/Tanh policy and value and Linear/ReLU model; 'plain': plain "
-        "PyTorch and autograd for the same maths (any architecture; slower)")
+        "PyTorch and autograd for the same maths (any architecture; slower)",
+    )
 
     def check_budget(self) -> None:
         """A budget (total_samples, set by the harness from --steps) below one update never learns."""
         if self.total_samples < self.samples_per_update:
-            raise AlgorithmError(f"a budget of {self.total_samples} samples is less than one update "
-                                 f"(samples_per_update {self.samples_per_update}): the run would never learn")
+            raise AlgorithmError(
+                f"a budget of {self.total_samples} samples is less than one update "
+                f"(samples_per_update {self.samples_per_update}): the run would never learn"
+            )
 
     def validate(self) -> None:
         if self.samples_per_update < 2 or self.max_kl <= 0 or self.value_batch_size < 1:
@@ -299,8 +305,14 @@ def policy_step(
             return surr_new, mean_kl(old_mean, old_log_std, new_mean, policy.log_std).item()
 
         result = backtracking_line_search(
-            params, old_flat, step_dir * step_size, evaluate, old_surrogate,
-            config.max_kl, config.max_backtracks, config.accept_kl_ratio,
+            params,
+            old_flat,
+            step_dir * step_size,
+            evaluate,
+            old_surrogate,
+            config.max_kl,
+            config.max_backtracks,
+            config.accept_kl_ratio,
         )
     with torch.no_grad():
         entropy = policy.entropy("plain").item()
@@ -353,8 +365,13 @@ def trpo_update(
     values, next_values = both_values[:n].numpy(), both_values[n:].numpy()
     terminals = batch.terminals.bool().numpy()
     advantages = gae_advantages(
-        batch.rewards.numpy(), values, next_values, terminals, terminals | batch.timeouts.bool().numpy(),
-        config.gamma, config.gae_lambda,
+        batch.rewards.numpy(),
+        values,
+        next_values,
+        terminals,
+        terminals | batch.timeouts.bool().numpy(),
+        config.gamma,
+        config.gae_lambda,
     )
     targets = torch.from_numpy(advantages + values).float()
     adv = torch.from_numpy(advantages).float()

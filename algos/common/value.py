@@ -52,15 +52,23 @@ class PlainValueFitter:
     minibatches, Adam with torch's defaults) by autograd and `torch.optim.Adam`, for any value
     network; the same `state_dict` layout, so a run may switch between the two."""
 
-    def __init__(self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
+    def __init__(
+        self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
+    ) -> None:
         self.value_fn = value_fn
         self.params = list(value_fn.net.parameters())
         self.optimiser = torch.optim.Adam(self.params, lr=lr, betas=betas, eps=eps)
         self.steps = 0
 
-    def fit(self, obs_n: torch.Tensor, targets: torch.Tensor, epochs: int = 5, batch_size: int = 64,
-            generator: torch.Generator | None = None, drop_last: bool = False) -> None:
+    def fit(
+        self,
+        obs_n: torch.Tensor,
+        targets: torch.Tensor,
+        epochs: int = 5,
+        batch_size: int = 64,
+        generator: torch.Generator | None = None,
+        drop_last: bool = False,
+    ) -> None:
         n = obs_n.shape[0]
         targets = targets.reshape(-1).float()
         for _ in range(epochs):
@@ -76,8 +84,10 @@ class PlainValueFitter:
 
     def state_dict(self) -> dict[str, Any]:
         state = [self.optimiser.state.get(p, {}) for p in self.params]
-        flat = lambda key: torch.cat([s[key].reshape(-1) if key in s else torch.zeros(p.numel())  # noqa: E731
-                                      for s, p in zip(state, self.params)])
+
+        def flat(key: str) -> torch.Tensor:
+            return torch.cat([s[key].reshape(-1) if key in s else torch.zeros(p.numel()) for s, p in zip(state, self.params)])
+
         return {"exp_avg": flat("exp_avg"), "exp_avg_sq": flat("exp_avg_sq"), "steps": self.steps}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -165,22 +175,38 @@ class ValueFitter:
                 # backward
                 for i in range(last, 0, -1):
                     torch.mm(mb.act_t[i - 1], g_t.t(), out=grad_blocks[i])
-                    g_t = torch.ops.aten.tanh_backward(torch.mm(weights_t[i], g_t, out=mb.grad_t[i - 1]),
-                                                       mb.tanh_t[i - 1], grad_input=mb.grad_t[i - 1])
+                    g_t = torch.ops.aten.tanh_backward(
+                        torch.mm(weights_t[i], g_t, out=mb.grad_t[i - 1]), mb.tanh_t[i - 1], grad_input=mb.grad_t[i - 1]
+                    )
                 torch.mm(x_t, g_t.t(), out=grad_blocks[0])
                 # Adam: torch.optim.Adam(fused=True)'s kernel, one call for the whole vector
                 step.add_(one)
-                torch._fused_adam_([flat], [grad], [self.exp_avg], [self.exp_avg_sq], [], [step], lr=self.lr,
-                                   beta1=beta1, beta2=beta2, weight_decay=0.0, eps=self.eps, amsgrad=False,
-                                   maximize=False)
+                torch._fused_adam_(
+                    [flat],
+                    [grad],
+                    [self.exp_avg],
+                    [self.exp_avg_sq],
+                    [],
+                    [step],
+                    lr=self.lr,
+                    beta1=beta1,
+                    beta2=beta2,
+                    weight_decay=0.0,
+                    eps=self.eps,
+                    amsgrad=False,
+                    maximize=False,
+                )
         # Counted in Python: a float32 step tensor stops counting exactly beyond 2**24 steps.
         self.steps += epochs * (n // batch_size if drop_last else -(-n // batch_size))
         torch.nn.utils.vector_to_parameters(self.layout.to_params(flat), params)
 
     def state_dict(self) -> dict[str, Any]:
         """Adam's moments in the order of `value_fn.parameters()`."""
-        return {"exp_avg": self.layout.to_params(self.exp_avg), "exp_avg_sq": self.layout.to_params(self.exp_avg_sq),
-                "steps": self.steps}
+        return {
+            "exp_avg": self.layout.to_params(self.exp_avg),
+            "exp_avg_sq": self.layout.to_params(self.exp_avg_sq),
+            "steps": self.steps,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.exp_avg.copy_(self.layout.from_params(state["exp_avg"]))
@@ -193,24 +219,45 @@ class CompiledValueFitter(ValueFitter):
     `randperm` per epoch from the same generator), the same loss and Adam, BLAS for the products
     and compiled loops between them. The same state as `ValueFitter`, so either continues the other."""
 
-    def __init__(self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
+    def __init__(
+        self, value_fn: ValueFunction, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
+    ) -> None:
         super().__init__(value_fn, lr, betas, eps)
         self.shapes = np.array(self.layout.shapes, dtype=np.int64)
         self.offsets = np.cumsum([0] + [r * c for r, c in self.layout.shapes[:-1]]).astype(np.int64)
 
     @torch.no_grad()
-    def fit(self, obs_n: torch.Tensor, targets: torch.Tensor, epochs: int = 5, batch_size: int = 64,
-            generator: torch.Generator | None = None, drop_last: bool = False) -> None:
+    def fit(
+        self,
+        obs_n: torch.Tensor,
+        targets: torch.Tensor,
+        epochs: int = 5,
+        batch_size: int = 64,
+        generator: torch.Generator | None = None,
+        drop_last: bool = False,
+    ) -> None:
         params = [p for lin in self.linears for p in (lin.weight, lin.bias)]
         flat = self.layout.from_params(torch.cat([p.detach().reshape(-1) for p in params]))
         n = obs_n.shape[0]
         perms = torch.stack([torch.randperm(n, generator=generator) for _ in range(epochs)]).numpy()
         x_all = torch.cat([obs_n.float(), torch.ones(n, 1)], 1).numpy()
         self.steps = compiled.value_fit(
-            flat.numpy(), np.empty(self.layout.size, np.float32), self.exp_avg.numpy(), self.exp_avg_sq.numpy(),
-            x_all, np.ascontiguousarray(targets.reshape(-1).float().numpy()), perms, batch_size, drop_last,
-            self.shapes, self.offsets, self.lr, self.betas, self.eps, self.steps)
+            flat.numpy(),
+            np.empty(self.layout.size, np.float32),
+            self.exp_avg.numpy(),
+            self.exp_avg_sq.numpy(),
+            x_all,
+            np.ascontiguousarray(targets.reshape(-1).float().numpy()),
+            perms,
+            batch_size,
+            drop_last,
+            self.shapes,
+            self.offsets,
+            self.lr,
+            self.betas,
+            self.eps,
+            self.steps,
+        )
         torch.nn.utils.vector_to_parameters(self.layout.to_params(flat), params)
 
 

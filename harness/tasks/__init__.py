@@ -59,22 +59,29 @@ def register(spec: TaskSpec, entry_point: str | Callable) -> None:
     _TASKS[spec.name] = spec
 
 
-
-
-
 register(
     TaskSpec(
-        name="point", env_id="slbo/Point-v0", obs_dim=2, act_dim=2, horizon=toy.HORIZON,
-        reward_fn=toy.reward, termination_fn=toy.termination,
-        obs_layout={"position": (0, 2)}, description="toy 2-D point mass driven to the origin",
+        name="point",
+        env_id="slbo/Point-v0",
+        obs_dim=2,
+        act_dim=2,
+        horizon=toy.HORIZON,
+        reward_fn=toy.reward,
+        termination_fn=toy.termination,
+        obs_layout={"position": (0, 2)},
+        description="toy 2-D point mass driven to the origin",
     ),
     "harness.tasks.toy:PointEnv",
 )
 
 
 _ENV_IDS = {
-    "swimmer": "Swimmer", "halfcheetah": "HalfCheetah", "hopper": "Hopper",
-    "walker2d": "Walker2d", "ant": "Ant", "humanoid": "Humanoid",
+    "swimmer": "Swimmer",
+    "halfcheetah": "HalfCheetah",
+    "hopper": "Hopper",
+    "walker2d": "Walker2d",
+    "ant": "Ant",
+    "humanoid": "Humanoid",
 }
 # TaskSpec.version of the tasks whose physics changed after their first results.
 _VERSIONS = {"humanoid": 2}  # 2: rllab's simple humanoid (1 was gymnasium's full humanoid)
@@ -84,11 +91,17 @@ for _name, _cls in ENVS.items():
     _nq, _nv = rewards.SIZES[_name]
     register(
         TaskSpec(
-            name=_name, env_id=f"slbo/{_ENV_IDS[_name]}-v0", obs_dim=_obs_dim,
+            name=_name,
+            env_id=f"slbo/{_ENV_IDS[_name]}-v0",
+            obs_dim=_obs_dim,
             act_dim={"swimmer": 2, "halfcheetah": 6, "hopper": 3, "walker2d": 6, "ant": 8, "humanoid": 10}[_name],
-            horizon=500, reward_fn=rewards.REWARDS[_name], termination_fn=rewards.TERMINATIONS[_name],
-            obs_layout=_layout, description=f"rllab-style {_ENV_IDS[_name]}",
-            control_dt=PHYSICS[_name].control_dt, differences=PHYSICS[_name].differences,
+            horizon=500,
+            reward_fn=rewards.REWARDS[_name],
+            termination_fn=rewards.TERMINATIONS[_name],
+            obs_layout=_layout,
+            description=f"rllab-style {_ENV_IDS[_name]}",
+            control_dt=PHYSICS[_name].control_dt,
+            differences=PHYSICS[_name].differences,
             version=_VERSIONS.get(_name, 1),
         ),
         f"{_cls.__module__}:{_cls.__name__}",
@@ -97,8 +110,14 @@ for _name, _cls in ENVS.items():
 for _name, (_obs_dim, _act_dim) in DMC_TASKS.items():
     register(
         TaskSpec(
-            name=_name, env_id=f"slbo/dmc-{_name}-v0", obs_dim=_obs_dim, act_dim=_act_dim, horizon=500,
-            reward_fn=None, termination_fn=None, obs_layout={"flattened": (0, _obs_dim)},
+            name=_name,
+            env_id=f"slbo/dmc-{_name}-v0",
+            obs_dim=_obs_dim,
+            act_dim=_act_dim,
+            horizon=500,
+            reward_fn=None,
+            termination_fn=None,
+            obs_layout={"flattened": (0, _obs_dim)},
             description=f"dm_control suite {_name} (no reward function of observations)",
         ),
         functools.partial(make_dmc, _name),

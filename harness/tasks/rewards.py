@@ -15,8 +15,12 @@ import torch
 
 # (nq, nv) of the models (Humanoid: rllab's simple humanoid); the observation is qpos, qvel, [rotation 9], COM pos 3, COM vel 3.
 SIZES = {
-    "swimmer": (5, 5), "halfcheetah": (9, 9), "hopper": (6, 6),
-    "walker2d": (9, 9), "ant": (15, 14), "humanoid": (17, 16),
+    "swimmer": (5, 5),
+    "halfcheetah": (9, 9),
+    "hopper": (6, 6),
+    "walker2d": (9, 9),
+    "ant": (15, 14),
+    "humanoid": (17, 16),
 }
 
 
@@ -115,6 +119,10 @@ def humanoid_done(obs, action, next_obs):
 
 # None: the task never terminates early (its episodes end only at the horizon).
 TERMINATIONS: dict[str, Callable | None] = {
-    "swimmer": None, "halfcheetah": None, "hopper": hopper_done,
-    "walker2d": walker2d_done, "ant": ant_done, "humanoid": humanoid_done,
+    "swimmer": None,
+    "halfcheetah": None,
+    "hopper": hopper_done,
+    "walker2d": walker2d_done,
+    "ant": ant_done,
+    "humanoid": humanoid_done,
 }

@@ -60,22 +60,44 @@ class TaskPhysics:
 # found except those listed in `differences`.
 PHYSICS: dict[str, TaskPhysics] = {
     "swimmer": TaskPhysics(
-        "swimmer.xml", 0.001, "euler", 50, torques={"motor1_rot": 50.0, "motor2_rot": 50.0},
-        iterations=1000, warmstart=False, armature=0.0,  # gymnasium: torque 150, armature 0.1
+        "swimmer.xml",
+        0.001,
+        "euler",
+        50,
+        torques={"motor1_rot": 50.0, "motor2_rot": 50.0},
+        iterations=1000,
+        warmstart=False,
+        armature=0.0,  # gymnasium: torque 150, armature 0.1
     ),
     "halfcheetah": TaskPhysics("half_cheetah.xml", 0.01, "euler", 1),  # the files are identical
     "hopper": TaskPhysics(
-        "hopper.xml", 0.02, "rk4", 1, torques={"thigh_joint": 200.0, "leg_joint": 200.0, "foot_joint": 200.0},
+        "hopper.xml",
+        0.02,
+        "rk4",
+        1,
+        torques={"thigh_joint": 200.0, "leg_joint": 200.0, "foot_joint": 200.0},
         differences="root joints ordered rootx, rootz, rooty (rllab: rootz, rootx, rooty): qpos[0:3] permuted",
     ),
     "walker2d": TaskPhysics(
-        "walker2d.xml", 0.005, "euler", 1,
-        torques={"thigh_joint": 150.0, "leg_joint": 100.0, "foot_joint": 100.0,  # gymnasium: thighs 100
-                 "thigh_left_joint": 150.0, "leg_left_joint": 100.0, "foot_left_joint": 100.0},
+        "walker2d.xml",
+        0.005,
+        "euler",
+        1,
+        torques={
+            "thigh_joint": 150.0,
+            "leg_joint": 100.0,
+            "foot_joint": 100.0,  # gymnasium: thighs 100
+            "thigh_left_joint": 150.0,
+            "leg_left_joint": 100.0,
+            "foot_left_joint": 100.0,
+        },
         differences="root joints ordered rootx, rootz, rooty (rllab: rootz, rootx, rooty): qpos[0:3] permuted",
     ),
     "ant": TaskPhysics(
-        "ant.xml", 0.02, "rk4", 1,
+        "ant.xml",
+        0.02,
+        "rk4",
+        1,
         # rllab's ant starts lower (torso z = 0.55) with the legs bent.
         init_qpos=(0.0, 0.0, 0.55, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0),
         with_rotation=True,
@@ -83,7 +105,11 @@ PHYSICS: dict[str, TaskPhysics] = {
         solimp=(0.8, 0.8, 0.01, 0.5, 2.0),  # rllab's default geom solimp ".8 .8 .01" (gymnasium: MuJoCo's)
     ),
     "humanoid": TaskPhysics(
-        "humanoid.xml", 0.01, "rk4", 1, edit=simple_humanoid.to_simple_humanoid,
+        "humanoid.xml",
+        0.01,
+        "rk4",
+        1,
+        edit=simple_humanoid.to_simple_humanoid,
         torques=simple_humanoid.TORQUES,  # hips and knees 100, shoulders 20 (gymnasium: ±0.4 × gear 25-300)
         differences="rllab's simple humanoid rebuilt from gymnasium's full one (harness/tasks/simple_humanoid.py); "
         "joints keep gymnasium's names (hip_x, hip_y for rllab's hip1, hip3)",
@@ -128,8 +154,12 @@ class RllabEnv(MujocoEnv, EzPickle):
         EzPickle.__init__(self, render_mode=render_mode, **kwargs)
         self.physics = PHYSICS[self.task]
         MujocoEnv.__init__(
-            self, os.path.join(ASSETS, self.physics.xml), self.physics.frame_skip,
-            observation_space=None, render_mode=render_mode, **kwargs,
+            self,
+            os.path.join(ASSETS, self.physics.xml),
+            self.physics.frame_skip,
+            observation_space=None,
+            render_mode=render_mode,
+            **kwargs,
         )
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
         if self.physics.init_qpos is not None:
@@ -213,9 +243,7 @@ class HopperEnv(RllabEnv):
         reward = self._com_velocity()[0] + 1.0 - 0.005 * np.sum(a**2)
         state = np.concatenate([self.data.qpos, self.data.qvel])
         height, pitch = self.data.qpos[1], self.data.qpos[2]
-        healthy = (
-            np.isfinite(state).all() and (np.abs(state[3:]) < 100).all() and height > 0.7 and abs(pitch) < 0.2
-        )
+        healthy = np.isfinite(state).all() and (np.abs(state[3:]) < 100).all() and height > 0.7 and abs(pitch) < 0.2
         return float(reward), not healthy
 
 

@@ -129,4 +129,3 @@ def to_simple_humanoid(spec: mujoco.MjSpec) -> None:
         geom.fromto = [math.nan] * 6
         geom.size = [radius, half, 0.0]
         geom.pos, geom.quat = list(pos), list(quat)
-

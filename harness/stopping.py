@@ -1,0 +1,20 @@
+"""Why a grid stops before its runs are done, the same on the process pool and on a Dask cluster:
+Ctrl-C or SIGTERM (`Terminated`: the runs in flight are marked interrupted), a full disk
+(`DiskFull`: every other run would hit the same wall), or a run that stops making progress
+(`STALL_TIMEOUT`: it is reported stalled and the grid goes on without it)."""
+
+from __future__ import annotations
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C (runs marked interrupted, workers stopped)."""
+
+
+class DiskFull(OSError):
+    """A run failed with ENOSPC: the driver stops the grid instead of failing run after run."""
+
+
+# Seconds a run may go without progress (no status update, no heartbeat: see runner._Heartbeat)
+# before it is reported stalled and its worker stopped. The longest legitimate pause is one SLBO
+# inner iteration or one evaluation: seconds to minutes, well under this.
+STALL_TIMEOUT = 1800.0
