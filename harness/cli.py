@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import errno
-import os
 import signal
 import sys
 import typing
@@ -15,6 +14,7 @@ import click
 import algos
 from harness import cli_readers, outputs, plan, plugins, results, stopping, tasks
 from harness.cli_common import csv_list, fail, output_failed, warn
+from harness.cli_options import execution, given, grid_options, request_of
 from harness.grid import GridError, parse_count
 from harness.threads import command_threads, configure_process
 
@@ -125,186 +125,6 @@ def check_cmd(algo, task, budget) -> None:
         sys.exit(1)
 
 
-def grid_options(f):
-    """The options `harness run` and `harness figure` share: one meaning, one set of checks."""
-    options = [
-        click.option(
-            "--workers", type=int, default=os.cpu_count() or 1, show_default=True, help="Runs in parallel (one process each)."
-        ),
-        click.option(
-            "--threads",
-            type=int,
-            default=1,
-            show_default=True,
-            help="Torch threads per worker (other than 1: part of the result hash, since the returns change).",
-        ),
-        click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present."),
-        click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode)."),
-        click.option(
-            "--executor",
-            "backend",
-            type=click.Choice(["process", "serial", "dask", "slurm"]),
-            default="process",
-            show_default=True,
-            help="process: spawned process pool; serial: in this process (debugging); "
-            "dask: a Dask cluster (local on 127.0.0.1, or --address); slurm: Dask workers in Slurm jobs.",
-        ),
-        click.option(
-            "--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT or tls://HOST:PORT."
-        ),
-        click.option(
-            "--dashboard",
-            default=None,
-            metavar="HOST:PORT",
-            help="With --executor dask (local cluster): serve Dask's dashboard there; default: none.",
-        ),
-        click.option(
-            "--max-attempts",
-            "attempts",
-            type=int,
-            default=3,
-            show_default=True,
-            help="Dask/Slurm: starts a run gets when its worker dies under it (preemption, kill, segfault, "
-            "out of memory); each resumes from its checkpoint; then the run is failed.",
-        ),
-        click.option(
-            "--tls-ca-file",
-            default=None,
-            metavar="PEM",
-            help="With --address tls://: the CA certificate (else Dask's distributed.comm.tls.ca-file).",
-        ),
-        click.option(
-            "--tls-cert",
-            default=None,
-            metavar="PEM",
-            help="With --address tls://: this client's certificate (else distributed.comm.tls.client.cert).",
-        ),
-        click.option(
-            "--tls-key",
-            default=None,
-            metavar="PEM",
-            help="With --address tls://: its private key (else distributed.comm.tls.client.key).",
-        ),
-        click.option("--slurm-partition", default=None, help="--executor slurm: partition (else jobqueue.slurm.queue)."),
-        click.option("--slurm-account", default=None, help="--executor slurm: account (else jobqueue.slurm.account)."),
-        click.option(
-            "--slurm-walltime",
-            default=None,
-            metavar="HH:MM:SS",
-            help="--executor slurm: each job's time limit (else jobqueue.slurm.walltime).",
-        ),
-        click.option(
-            "--slurm-cores",
-            type=int,
-            default=None,
-            help="--executor slurm: cores per job, one single-threaded worker each (else jobqueue.slurm.cores).",
-        ),
-        click.option(
-            "--slurm-jobs",
-            type=int,
-            default=None,
-            help="--executor slurm: at most this many jobs at once (default: as many as the runs fill).",
-        ),
-        click.option("--dry-run", is_flag=True, help="Print the plan and its cost; run and write nothing."),
-        click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour."),
-        click.option(
-            "--preset",
-            default=None,
-            metavar="NAME",
-            help="Named settings for every algorithm (tiny: seconds a run, for trying things; demo: "
-            "make demo's); --set and a figure's own settings win over them.",
-        ),
-        click.option(
-            "--stall-timeout",
-            default="30m",
-            show_default=True,
-            metavar="DURATION",
-            help="A run that makes no progress this long (90s, 30m, 2h) is reported as stalled and left; the grid goes on.",
-        ),
-        click.option(
-            "--tensorboard",
-            is_flag=True,
-            help="Also write each run's evaluations and diagnostics as TensorBoard scalars in its "
-            "directory, live (tensorboard --logdir OUT); the CSVs stay the record.",
-        ),
-        click.option(
-            "--keep-checkpoint",
-            is_flag=True,
-            help="Keep each finished run's whole final checkpoint, so that the same grid with a larger "
-            "--steps extends it (where its algorithm learns regardless of the budget); its agent "
-            "(agent.pt) is always kept.",
-        ),
-    ]
-    for option in reversed(options):
-        f = option(f)
-    return f
-
-
-def parse_duration(text: str, option: str) -> float:
-    """'90s', '30m', '2h', '45' (seconds) -> seconds."""
-    units = {"s": 1, "m": 60, "h": 3600}
-    t = str(text).strip().lower()
-    try:
-        value = float(t[:-1]) * units[t[-1]] if t and t[-1] in units else float(t)
-    except ValueError:
-        fail(f"{option} {text!r} is not a duration (accepted: 90s, 30m, 2h, or seconds)")
-    if not value > 0 or value == float("inf"):
-        fail(f"{option} must be a positive, finite duration, got {text!r}")
-    return value
-
-
-def _given(name: str, value):
-    """`value` if the user gave option `name`, None where it is click's default: the request then
-    takes the preset's value, or its own default."""
-    source = click.get_current_context().get_parameter_source(name)
-    return None if source in (None, click.core.ParameterSource.DEFAULT) else value
-
-
-def _execution(opts: dict, force: bool = False):
-    """The executor's options, checked (one line, exit 2)."""
-    from harness import dask_cluster, executor
-
-    how = executor.Execution(
-        opts["workers"],
-        opts["backend"],
-        opts["address"],
-        opts["dashboard"],
-        opts["tensorboard"],
-        opts["keep_checkpoint"],
-        parse_duration(opts["stall_timeout"], "--stall-timeout"),
-        force,
-        dask_cluster.ClusterOptions(**{k: opts[k] for k in _CLUSTER}),
-    )
-    if how.problem():
-        fail(how.problem())
-    return how
-
-
-def _request(algo_text, env_text, seeds, seed_list, steps, eval_every, sets, opts, **defaults):
-    """The request from the command line (one line, exit 2, for anything refused)."""
-    try:
-        request = plan.Request.make(
-            algo_text,
-            env_text,
-            seeds,
-            seed_list,
-            steps,
-            eval_every,
-            _given("eval_episodes", opts["eval_episodes"]),
-            sets,
-            None,
-            opts["preset"],
-            opts["device"],
-            opts["threads"],
-            **defaults,
-        )
-    except GridError as e:
-        fail(str(e))
-    for note in request.notes:
-        click.echo(f"harness: note: {note}", err=True)
-    return request
-
-
 def _confirm_cost(grid: "plan.Plan", how, yes: bool, dry_run: bool, what: str = "") -> None:
     """Print the estimate (core-hours, and hours on the runs that can run at once: never more
     than the runs there are or, on one machine, its cores; never less than the longest run) and
@@ -376,9 +196,9 @@ def _execute(plans: list, how) -> list[str]:
 @grid_options
 def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every, force, **opts) -> None:
     """Run a grid of algorithms × tasks × seeds (× swept settings); finished runs are skipped."""
-    how = _execution(opts, force)
-    request = _request(
-        algo_text, env_text, seeds, seed_list, _given("steps", steps), _given("eval_every", eval_every), sets, opts
+    how = execution(opts, force)
+    request = request_of(
+        algo_text, env_text, seeds, seed_list, given("steps", steps), given("eval_every", eval_every), sets, opts
     )
     out_path = outputs.writable_dir(out, "--out")
     grid = plan.Plan.of(request.specs(), out_path)
@@ -395,19 +215,6 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
         click.echo(f"{len(failed)} run(s) failed: " + ", ".join(failed), err=True)
         click.echo("see each run's status.json and run.log; rerun the same command to retry them", err=True)
         sys.exit(1)
-
-
-_CLUSTER = (
-    "attempts",
-    "tls_ca_file",
-    "tls_cert",
-    "tls_key",
-    "slurm_partition",
-    "slurm_account",
-    "slurm_walltime",
-    "slurm_cores",
-    "slurm_jobs",
-)
 
 
 def _terminate(signum, frame) -> None:
@@ -461,7 +268,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
     OUT/NAME/NAME.png and .pdf, the aggregate figure, the compare tables and, for figure1, claims.md."""
     from harness import analysis, assemble, figures
 
-    how = _execution(opts)
+    how = execution(opts)
     if name not in figures.FIGURES:
         fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
     spec = figures.FIGURES[name]
@@ -471,7 +278,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
     if seeds is not None and seeds <= 0:
         fail("--budget and --seeds must be positive")
-    request = _request(
+    request = request_of(
         list(dict.fromkeys(c.algo for c in spec.curves)),
         task_names,
         seeds if seeds is not None else spec.seeds,
