@@ -25,6 +25,16 @@ def _reopen_closed_output() -> None:
 
 def main() -> None:
     _reopen_closed_output()
-    from harness.cli import main as cli
-
+    try:
+        from harness.cli import main as cli
+    except RuntimeError as e:  # MuJoCo refuses a MUJOCO_GL it does not know when it is imported
+        if "MUJOCO_GL" not in str(e):
+            raise
+        first = (str(e).strip().splitlines() or [""])[0]
+        print(
+            f"harness: error: {first}; MuJoCo takes egl, osmesa, glx or glfw on Linux (cgl on macOS, wgl on "
+            "Windows), or disable; or leave MUJOCO_GL unset",
+            file=sys.stderr,
+        )
+        sys.exit(2)
     cli()

@@ -133,3 +133,21 @@ def test_an_explicit_budget_wins_over_the_figure_s_preset(tmp_path, monkeypatch)
     (request,) = planned
     assert (request.budget, request.eval_every, request.eval_episodes) == (3_000, 500, 2)  # the preset's evaluation
     assert not (tmp_path / "demo").exists()  # a dry run writes nothing
+
+
+@pytest.mark.heavy
+def test_a_bad_mujoco_gl_is_one_line_from_the_command(tmp_path):
+    """Planted bug that fails it: the command importing the tasks with MUJOCO_GL=bogus (MuJoCo's
+    RuntimeError at import: a 20-line traceback before any handler runs)."""
+    import os
+
+    env = {**os.environ, "MUJOCO_GL": "bogus"}
+    r = subprocess.run(
+        [sys.executable, "-c", "from harness.entry import main; main()", "list"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "MUJOCO_GL" in r.stderr, r.stderr
