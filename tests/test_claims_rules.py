@@ -354,3 +354,32 @@ def test_the_numbers_beside_a_verdict_and_an_untested_task():
     )  # humanoid: no SLBO-MSE runs
     _, overall, _ = _verdicts(df, tasks=tasks)
     assert overall["2"].startswith("inconclusive (worse on 3 of 4 tasks, better on 1, undecided on 0")
+
+
+def test_normalised_scores_anchor_at_random_s_mean_and_improvement_points_the_right_way():
+    """Planted bugs that fail it: random's median as the 0 (lopsided random runs: mean 3, median 0);
+    the improvement table's P(X > Y) written as P(Y > X)."""
+    import pandas as pd
+
+    from harness import compare
+
+    rows = [("t", "random", v) for v in (0.0, 0.0, 9.0)] + [("t", "trpo", v) for v in (13.0, 13.0, 13.0)]
+    rows += [("t", "slbo", v) for v in (8.0, 8.0, 8.0)]
+    at = pd.DataFrame(rows, columns=["task", "label", "value"])
+    scores = compare.normalised_scores(at, "trpo")
+    assert scores["trpo"][0].tolist() == [1.0, 1.0, 1.0]
+    assert scores["slbo"][0] == pytest.approx([0.5, 0.5, 0.5])  # (8 - 3) / (13 - 3)
+    _, pairs = compare.aggregate(scores)
+    p = pairs.set_index(["algorithm", "versus"])["p_improvement"]
+    assert p[("trpo", "slbo")] == 1.0 and p[("slbo", "trpo")] == 0.0
+
+
+def test_a_reference_as_good_as_random_to_rounding_has_no_normalised_scores():
+    """Planted bug that fails it: `hi == lo` where the two means differ only in their last bit
+    (0.1 and 0.2 average to 0.15000000000000002): scores of 1e16 instead of a refusal."""
+    import pandas as pd
+
+    from harness import compare
+
+    at = pd.DataFrame([("t", "random", 0.1), ("t", "random", 0.2), ("t", "trpo", 0.15)], columns=["task", "label", "value"])
+    assert "scores the same as random" in compare.normalised_scores(at, "trpo")
