@@ -36,7 +36,7 @@ test-slurm: $(STAMP)  ## a single-node Slurm here (root: installs slurm-wlm, mun
 	$(BIN)/python -c "import dask_jobqueue" 2>/dev/null || $(BIN)/pip install --quiet -e ".[dask]"
 	bash scripts/test_slurm.sh
 
-demo: $(STAMP)  ## the demo grid on both cores (about 6 minutes): results/demo/demo.png and the comparison
+demo: $(STAMP)  ## the demo grid on every core (under 3 minutes on 2 cores): results/demo/demo.png and the comparison
 	$(BIN)/harness figure demo --yes
 	$(BIN)/harness compare results/demo --out results/demo
 
