@@ -1,12 +1,15 @@
-"""Run a grid: skip what is done, run the rest on a process pool (or serially), survive crashes.
+"""Execute a plan (`harness.plan.Plan`): its runs on a process pool, serially, or on a Dask
+cluster (`harness.dask_cluster`); the plan decided what each run needs, the executor does it.
 
-- A finished run with the same result hash is skipped; failed, interrupted or unfinished runs are
-  redone; a finished run whose hash differs is never overwritten without `force` (and then its
-  directory is kept beside the new one as `seed<N>.replaced-<time>`).
-- Workers are spawned (forking after torch has run can hang), limited to `threads` threads, ignore
-  SIGINT, and receive plain data for the module-level `runner.execute_run`.
+- Finished runs of the plan are skipped; with `force`, a finished run of other settings is kept
+  beside the new one as `seed<N>.replaced-<time>`, never overwritten.
+- Workers are spawned (forking after torch has run can hang), limited to their runs' threads,
+  ignore SIGINT, and receive plain data for the module-level `runner.execute_run`.
 - One hard crash (segfault, os._exit, kill -9) breaks the whole pool: the runs in flight are
-  resubmitted on a fresh pool, runs that were in flight one at a time; one that crashes again alone is failed.
+  resubmitted on a fresh pool, runs that were in flight one at a time; one that crashes again
+  alone is failed.
+- A run that makes no progress for the stall timeout (on the monotonic clock) is reported
+  stalled and its worker stopped; the grid goes on.
 - Ctrl-C (or SIGTERM) cancels pending runs, stops the workers and marks their runs interrupted.
 - Workers die with the driver (Linux: a parent-death signal; elsewhere a watchdog thread), so a
   driver killed with kill -9 leaves no process behind; its runs resume on the next command.
