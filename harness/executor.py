@@ -409,7 +409,12 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
         if grid.finished:
             echo(f"skipping {len(grid.finished)} finished run(s)")
         if specs:
-            echo(f"running {len(specs)} run(s) on {how.workers if how.backend != 'serial' else 1} worker(s)")
+            where = (
+                f"{how.workers if how.backend != 'serial' else 1} worker(s)"
+                if cluster is None or how.backend == "dask" and how.address is None
+                else cluster.where
+            )
+            echo(f"running {len(specs)} run(s) on {where}")
         progress = Progress(specs, out or Path("."), echo)
         if specs:
             if how.backend == "serial":
