@@ -63,28 +63,44 @@ def run(
     yes: bool = False,
     echo: Callable[[str], None] = print,
 ):
-    """Run a grid as `harness run` does, with its defaults (the paper's five tasks, 1M samples,
-    an evaluation every 10k samples of 10 episodes, one worker per CPU) and its checks:
-    algorithms × tasks × seeds (an int N: seeds 0..N-1) × swept settings (`settings={"slbo":
-    {"multi_step": [1, 2]}}`: a list sweeps, a single value sets); None takes the preset's value,
-    else the default. Finished runs are skipped.
-
-    Returns the `harness.executor.Outcome` (ran, skipped, failed, busy); with `dry_run`, the
-    `harness.plan.Plan` (its lines printed through `echo`), and nothing is run or written. Raises
-    `harness.grid.GridError` (one line) for a request the CLI would refuse, for finished runs of
-    other settings in `out` without `force`, and for a grid estimated above an hour without `yes`
-    (the CLI's rule without a terminal)."""
-    import os
-
+    """Run a grid as `harness run` does, with its defaults (the paper's five tasks, 1M samples, an
+    evaluation every 10k samples of 10 episodes, one worker per CPU) and its checks; `settings`
+    as {"slbo": {"multi_step": [1, 2]}} (a list sweeps); None takes the preset's value, else the
+    default. Returns the executor's Outcome; with `dry_run`, the Plan (its lines through `echo`).
+    Raises GridError (one line) where the CLI refuses: bad input, finished runs of other settings
+    without `force`, a grid estimated above an hour without `yes` (the CLI without a terminal)."""
     from harness import executor as grid_executor
     from harness import plan
     from harness.grid import GridError
 
+    request = _request(algos, envs, seeds, steps, eval_every, eval_episodes, settings, preset, device, threads, echo)
+    how = _execution(workers, executor, force, tensorboard, keep_checkpoint)
+    grid = plan.Plan.of(request.specs(), Path(out))
+    cores = plan.machine_cores() if executor != "dask" else None
+    if grid.cost_line(how.workers, cores):
+        echo(grid.cost_line(how.workers, cores))
+    if dry_run:
+        grid.show(echo)
+        return grid
+    if grid.conflicts and not force:
+        raise GridError(grid.conflict_message())
+    est = grid.estimate(how.workers, cores)
+    if est is not None and est.hours > 1 and not yes:
+        raise GridError(f"not started: the grid is estimated at {est.hours:.1f} h (pass yes=True to start it)")
+    return grid_executor.execute(grid, how, echo)
+
+
+def _request(algos, envs, seeds, steps, eval_every, eval_episodes, settings, preset, device, threads, echo):
+    """run()'s request, as harness.plan.Request.make takes it: a seed count or a list of seeds."""
+    from harness import plan
+
+    count = seeds if isinstance(seeds, int) else None
+    listed = None if isinstance(seeds, int) else list(seeds)
     request = plan.Request.make(
         algos,
         envs,
-        seeds if isinstance(seeds, int) else None,
-        None if isinstance(seeds, int) else list(seeds),
+        count,
+        listed,
         steps,
         eval_every,
         eval_episodes,
@@ -95,31 +111,21 @@ def run(
     )
     for note in request.notes:
         echo(f"note: {note}")
-    how = grid_executor.Execution(
-        os.cpu_count() or 1 if workers is None else workers,
-        executor,
-        force=force,
-        tensorboard=tensorboard,
-        keep_checkpoint=keep_checkpoint,
-    )
+    return request
+
+
+def _execution(workers, executor, force, tensorboard, keep_checkpoint):
+    """run()'s execution options, checked as the CLI checks them (GridError, one line)."""
+    import os
+
+    from harness import executor as grid_executor
+    from harness.grid import GridError
+
+    workers = os.cpu_count() or 1 if workers is None else workers
+    how = grid_executor.Execution(workers, executor, force=force, tensorboard=tensorboard, keep_checkpoint=keep_checkpoint)
     if how.problem():
         raise GridError(how.problem())
-    grid = plan.Plan.of(request.specs(), Path(out))
-    cores = plan.machine_cores() if executor != "dask" else None
-    line = grid.cost_line(how.workers, cores)
-    if line:
-        echo(line)
-    if dry_run:
-        for text in grid.lines():
-            echo(text)
-        echo(grid.summary())
-        return grid
-    if grid.conflicts and not force:
-        raise GridError(grid.conflict_message())
-    est = grid.estimate(how.workers, cores)
-    if est is not None and est.hours > 1 and not yes:
-        raise GridError(f"not started: the grid is estimated at {est.hours:.1f} h (pass yes=True to start it)")
-    return grid_executor.execute(grid, how, echo)
+    return how
 
 
 def results(*dirs: str | Path, on_skip: Callable[[str], None] | None = None):

@@ -4,8 +4,9 @@ tables, the claims and `runs.csv` (every run drawn, where it lies)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
@@ -25,6 +26,32 @@ OUTPUTS = (
 # The aggregate's 1 per task: TRPO after the dotted line's budget (the paper's yardstick), or TRPO
 # at the figure's own budget; random is 0 either way.
 NORMALISERS = ("dotted", "same-budget")
+
+
+@dataclasses.dataclass
+class _Drawing:
+    """What every output of one figure is drawn with."""
+
+    spec: Any
+    name: str
+    folder: Path
+    names: dict[str, str]  # the label its curves' runs carry -> the curve's legend
+    steps: int
+    task_names: tuple[str, ...]
+    title: str
+    band: str
+    mode: str
+    normaliser: str
+    warn: Callable[[str], None]
+    echo: Callable[[str], None]
+    dotted: dict[str, float] | None = None  # per task, the dotted line's mean final return
+    dotted_label: str = ""
+    dotted_finals: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # per task, each run's
+    dotted_budget: int | None = None
+
+    @property
+    def column(self) -> str:
+        return analysis.MODES[self.mode]
 
 
 def draw(
@@ -47,58 +74,55 @@ def draw(
     """The figure, its aggregate figure, compare tables, claims and runs.csv in `folder`, from exactly
     the runs it asks for (in `folder` or below `sources`). Raises analysis.NoResults when none is
     there; OSError when an output cannot be written (no partial file is left)."""
-    title = figures.title(spec, steps, n_seeds, task_names)
+    d = _Drawing(
+        spec,
+        name,
+        folder,
+        names,
+        steps,
+        task_names,
+        figures.title(spec, steps, n_seeds, task_names),
+        band,
+        mode,
+        normaliser,
+        warn,
+        echo,
+        dotted_budget=dotted_runs[0].budget if dotted_runs else None,
+    )
     curve_hashes, dotted_hashes = {s.result_hash() for s in curve_runs}, {s.result_hash() for s in dotted_runs}
-    dirs = [d for d in [folder] if d.is_dir()] + sources
+    dirs = [p for p in [folder] if p.is_dir()] + sources
     # the curves and the dotted line apart: their runs must not be labelled apart from each other
     df = analysis.load_evals(dirs, warn, identity.judge, want=curve_hashes, elsewhere=dotted_hashes)
     try:
         ref = analysis.load_evals(dirs, None, identity.judge, want=dotted_hashes) if dotted_hashes else df.iloc[:0]
     except analysis.NoResults:
         ref = df.iloc[:0]
-    column = analysis.MODES[mode]
-    dotted, dotted_label, dotted_finals = None, "", {}
-    if len(ref):
-        final = ref.sort_values("steps").groupby("run_dir").tail(1)
-        budget = dotted_runs[0].budget
-        short = final[final["steps"] < budget]
-        if len(short):  # a run still on its way would put the line where it stopped
-            warn(
-                f"the dotted line leaves out {len(short)} run(s) that have not reached {budget:,}: " + ", ".join(short["run_dir"])
-            )
-        final = final[final["steps"] >= budget]
-        ref = ref[ref["run_dir"].isin(set(final["run_dir"]))]
-        dotted = final.groupby("task")[column].mean().to_dict() or None
-        dotted_finals = {task: g[column].to_numpy(dtype=float) for task, g in final.groupby("task")}
-        if dotted:
-            n = final.groupby("task").size()
-            n_text = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
-            dotted_label = f"{spec.dotted.name}: mean final return of {n_text} {'run' if n.max() == 1 else 'runs'}"
-    if dotted_runs and not dotted:
+    ref = _dotted_line(d, ref) if len(ref) else ref
+    if dotted_runs and not d.dotted:
         warn(f"no finished runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
     folder.mkdir(parents=True, exist_ok=True)
-    _write_runs_used(folder / "runs.csv", df, ref if dotted else None, echo)
-    dotted_budget = dotted_runs[0].budget if dotted_runs else None
-    _draw_outputs(
-        spec,
-        name,
-        folder,
-        df,
-        names,
-        dotted,
-        dotted_label,
-        steps,
-        task_names,
-        title,
-        band,
-        mode,
-        column,
-        warn,
-        echo,
-        dotted_finals,
-        dotted_budget,
-        normaliser,
-    )
+    _write_runs_used(folder / "runs.csv", df, ref if d.dotted else None, echo)
+    _draw_outputs(d, df)
+
+
+def _dotted_line(d: _Drawing, ref: pd.DataFrame) -> pd.DataFrame:
+    """The dotted line from its runs that reached their budget (a run still on its way would put
+    the line where it stopped): into `d`; the rows of the runs it is drawn from."""
+    final = ref.sort_values("steps").groupby("run_dir").tail(1)
+    short = final[final["steps"] < d.dotted_budget]
+    if len(short):
+        d.warn(
+            f"the dotted line leaves out {len(short)} run(s) that have not reached {d.dotted_budget:,}: "
+            + ", ".join(short["run_dir"])
+        )
+    final = final[final["steps"] >= d.dotted_budget]
+    d.dotted = final.groupby("task")[d.column].mean().to_dict() or None
+    d.dotted_finals = {task: g[d.column].to_numpy(dtype=float) for task, g in final.groupby("task")}
+    if d.dotted:
+        n = final.groupby("task").size()
+        n_text = f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
+        d.dotted_label = f"{d.spec.dotted.name}: mean final return of {n_text} {'run' if n.max() == 1 else 'runs'}"
+    return ref[ref["run_dir"].isin(set(final["run_dir"]))]
 
 
 def _write_runs_used(path: Path, curves, dotted, echo: Callable[[str], None]) -> None:
@@ -177,77 +201,68 @@ def aggregate_table(
     return pd.DataFrame(rows, columns=columns)
 
 
-def _draw_outputs(
-    spec,
-    name,
-    folder,
-    df,
-    names,
-    dotted,
-    dotted_label,
-    steps,
-    task_names,
-    title,
-    band,
-    mode,
-    column,
-    warn,
-    echo,
-    dotted_finals,
-    dotted_budget,
-    normaliser,
-) -> None:
-    order = plots.paper_order(list(task_names))
-    curves = [(figures.curve_label(c), c.algo) for c in spec.curves]
-    drawn = df[df["label"].isin(names)]
+def _draw_outputs(d: _Drawing, df: pd.DataFrame) -> None:
+    order = plots.paper_order(list(d.task_names))
+    curves = [(figures.curve_label(c), c.algo) for c in d.spec.curves]
+    drawn = df[df["label"].isin(d.names)]
     for p in plots.draw(
-        drawn.assign(label=lambda d: d["label"].map(names)), order, curves, title, folder / name, band, mode, dotted, dotted_label
+        drawn.assign(label=lambda x: x["label"].map(d.names)),
+        order,
+        curves,
+        d.title,
+        d.folder / d.name,
+        d.band,
+        d.mode,
+        d.dotted,
+        d.dotted_label,
     ):
-        echo(f"wrote {p}")
-    algos_drawn = [c.algo for c in spec.curves]
+        d.echo(f"wrote {p}")
+    algos_drawn = [c.algo for c in d.spec.curves]
     if len(set(algos_drawn)) == len(algos_drawn):  # one curve per algorithm (Figure 1's): tables name algorithms
-        drawn = drawn.assign(label=lambda d: d["algo"])
-        legend = {c.algo: figures.curve_label(c) for c in spec.curves}
+        drawn = drawn.assign(label=lambda x: x["algo"])
+        legend = {c.algo: figures.curve_label(c) for c in d.spec.curves}
     else:
-        legend = names
-    normalised = aggregate_tables(analysis.returns_at(drawn, column, steps), dotted, dotted_budget, steps)
-    used = normaliser
-    if normaliser == "dotted" and not normalised["dotted"][0]:
+        legend = d.names
+    _draw_aggregate(d, drawn, curves, legend)
+    reached = int(drawn["steps"].max())
+    tables = compare.tables(drawn, [b for b in (0, d.steps // 2, d.steps) if b <= reached], d.mode, "trpo", None)
+    for p in compare.write(tables, d.folder):
+        d.echo(f"wrote {p}")
+    if {"slbo", "slbo-mse", "trpo"} <= set(algos_drawn) and legend is not d.names:
+        table, overall = claims.judge(drawn, d.column, d.steps, d.dotted_finals, order)
+        path = d.folder / "claims.md"
+        with results.atomic_file(path) as f:
+            f.write(claims.markdown(table, overall, f"From the runs of `{d.title}` ({d.mode} evaluation)."))
+        d.echo(f"wrote {path}")
+        for claim, verdict in overall.items():
+            d.echo(f"claim {claim}: {verdict}")
+
+
+def _draw_aggregate(d: _Drawing, drawn: pd.DataFrame, curves: list, legend: dict[str, str]) -> None:
+    """The aggregate figure by the chosen normaliser (TRPO at the figure's budget where no task
+    has the dotted line's runs) and `{name}_aggregate.csv` with both."""
+    normalised = aggregate_tables(analysis.returns_at(drawn, d.column, d.steps), d.dotted, d.dotted_budget, d.steps)
+    used = d.normaliser
+    if d.normaliser == "dotted" and not normalised["dotted"][0]:
         used = "same-budget"
-        warn(
-            f"the aggregate figure normalises by TRPO at {steps:,} samples: no task has both the dotted line's "
+        d.warn(
+            f"the aggregate figure normalises by TRPO at {d.steps:,} samples: no task has both the dotted line's "
             f"runs and random runs"
         )
     scores, left_out, what = normalised[used]
     if not scores:
         why = "; ".join(f"{t}: {w}" for t, w in left_out.items()) or "no algorithm has runs on every task"
-        warn(f"no aggregate figure: {why}")
-    else:
-        if left_out:
-            warn("the aggregate figure leaves out " + "; ".join(f"{t} ({w})" for t, w in left_out.items()))
-        note = f"; left out: {', '.join(f'{t} ({w})' for t, w in left_out.items())}" if left_out else ""
-        if used != normaliser:
-            note += "; no dotted-line runs to normalise by"
-        for p in plots.draw_aggregate(
-            {legend[lab]: s for lab, s in scores.items()},
-            curves,
-            f"{title}\nscores normalised per task: random 0, {what} 1; scores at {steps:,} samples, {mode} evaluation{note}",
-            folder / f"{name}_aggregate",
-        ):
-            echo(f"wrote {p}")
-        path = folder / f"{name}_aggregate.csv"
-        with results.atomic_file(path, newline="") as f:
-            aggregate_table(normalised, used, legend).to_csv(f, index=False)
-        echo(f"wrote {path}")
-    reached = int(drawn["steps"].max())
-    tables = compare.tables(drawn, [b for b in (0, steps // 2, steps) if b <= reached], mode, "trpo", None)
-    for p in compare.write(tables, folder):
-        echo(f"wrote {p}")
-    if {"slbo", "slbo-mse", "trpo"} <= set(algos_drawn) and legend is not names:
-        table, overall = claims.judge(drawn, column, steps, dotted_finals, order)
-        path = folder / "claims.md"
-        with results.atomic_file(path) as f:
-            f.write(claims.markdown(table, overall, f"From the runs of `{title}` ({mode} evaluation)."))
-        echo(f"wrote {path}")
-        for claim, verdict in overall.items():
-            echo(f"claim {claim}: {verdict}")
+        d.warn(f"no aggregate figure: {why}")
+        return
+    if left_out:
+        d.warn("the aggregate figure leaves out " + "; ".join(f"{t} ({w})" for t, w in left_out.items()))
+    note = f"; left out: {', '.join(f'{t} ({w})' for t, w in left_out.items())}" if left_out else ""
+    if used != d.normaliser:
+        note += "; no dotted-line runs to normalise by"
+    title = f"{d.title}\nscores normalised per task: random 0, {what} 1; scores at {d.steps:,} samples, {d.mode} evaluation{note}"
+    for p in plots.draw_aggregate({legend[lab]: s for lab, s in scores.items()}, curves, title, d.folder / f"{d.name}_aggregate"):
+        d.echo(f"wrote {p}")
+    path = d.folder / f"{d.name}_aggregate.csv"
+    with results.atomic_file(path, newline="") as f:
+        aggregate_table(normalised, used, legend).to_csv(f, index=False)
+    d.echo(f"wrote {path}")

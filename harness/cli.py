@@ -204,9 +204,7 @@ def run_cmd(algo_text, env_text, seeds, seed_list, steps, out, sets, eval_every,
     grid = plan.Plan.of(request.specs(), out_path)
     _confirm_cost(grid, how, opts["yes"], opts["dry_run"])
     if opts["dry_run"]:
-        for line in grid.lines():
-            click.echo(line)
-        click.echo(grid.summary())
+        grid.show(click.echo)
         return
     if grid.conflicts and not force:
         fail(grid.conflict_message())
@@ -269,29 +267,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
     from harness import analysis, assemble, figures
 
     how = execution(opts)
-    if name not in figures.FIGURES:
-        fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
-    spec = figures.FIGURES[name]
-    task_names = tuple(csv_list(env_text)) or spec.tasks
-    unknown = [t for t in task_names if t not in tasks.names()]
-    if unknown:
-        fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
-    if seeds is not None and seeds <= 0:
-        fail("--budget and --seeds must be positive")
-    request = request_of(
-        list(dict.fromkeys(c.algo for c in spec.curves)),
-        task_names,
-        seeds if seeds is not None else spec.seeds,
-        None,
-        budget,
-        eval_every,
-        (),
-        opts,
-        default_budget=spec.budget,
-        default_eval_every=spec.eval_every_at,
-        default_eval_episodes=spec.eval_episodes,
-        budget_flag="--budget",
-    )
+    spec, request = _figure_request(name, env_text, seeds, budget, eval_every, opts)
     try:
         curve_runs, dotted_runs, names = figures.runs_for(spec, request)
     except GridError as e:
@@ -326,7 +302,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
             names,
             request.budget,
             len(request.seeds),
-            task_names,
+            request.tasks,
             band,
             mode,
             warn,
@@ -337,6 +313,37 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         fail(str(e) + (f"; {near[0]}" if near else ""))
     except OSError as e:
         output_failed(e)
+
+
+def _figure_request(name: str, env_text, seeds, budget, eval_every, opts: dict):
+    """(the figure, its request): its tasks (or those given), seeds, budget and evaluation."""
+    from harness import figures
+
+    if name not in figures.FIGURES:
+        fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
+    spec = figures.FIGURES[name]
+    task_names = tuple(csv_list(env_text)) or spec.tasks
+    unknown = [t for t in task_names if t not in tasks.names()]
+    if unknown:
+        fail(f"unknown task {unknown[0]!r}; valid: {', '.join(tasks.names())} ({name}'s own: {', '.join(spec.tasks)})")
+    if seeds is not None and seeds <= 0:
+        fail("--budget and --seeds must be positive")
+    algos_of_curves = list(dict.fromkeys(c.algo for c in spec.curves))
+    request = request_of(
+        algos_of_curves,
+        task_names,
+        seeds if seeds is not None else spec.seeds,
+        None,
+        budget,
+        eval_every,
+        (),
+        opts,
+        default_budget=spec.budget,
+        default_eval_every=spec.eval_every_at,
+        default_eval_episodes=spec.eval_episodes,
+        budget_flag="--budget",
+    )
+    return spec, request
 
 
 def _run_figure(name: str, plans: list, how, opts: dict) -> bool:

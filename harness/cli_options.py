@@ -12,118 +12,120 @@ from harness import plan
 from harness.cli_common import fail
 from harness.grid import GridError
 
+# The options `harness run` and `harness figure` share: one meaning, one set of checks.
+GRID_OPTIONS = [
+    click.option(
+        "--workers", type=int, default=os.cpu_count() or 1, show_default=True, help="Runs in parallel (one process each)."
+    ),
+    click.option(
+        "--threads",
+        type=int,
+        default=1,
+        show_default=True,
+        help="Torch threads per worker (other than 1: part of the result hash, since the returns change).",
+    ),
+    click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present."),
+    click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode)."),
+    click.option(
+        "--executor",
+        "backend",
+        type=click.Choice(["process", "serial", "dask", "slurm"]),
+        default="process",
+        show_default=True,
+        help="process: spawned process pool; serial: in this process (debugging); "
+        "dask: a Dask cluster (local on 127.0.0.1, or --address); slurm: Dask workers in Slurm jobs.",
+    ),
+    click.option(
+        "--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT or tls://HOST:PORT."
+    ),
+    click.option(
+        "--dashboard",
+        default=None,
+        metavar="HOST:PORT",
+        help="With --executor dask (local cluster): serve Dask's dashboard there; default: none.",
+    ),
+    click.option(
+        "--max-attempts",
+        "attempts",
+        type=int,
+        default=3,
+        show_default=True,
+        help="Dask/Slurm: starts a run gets when its worker dies under it (preemption, kill, segfault, "
+        "out of memory); each resumes from its checkpoint; then the run is failed.",
+    ),
+    click.option(
+        "--tls-ca-file",
+        default=None,
+        metavar="PEM",
+        help="With --address tls://: the CA certificate (else Dask's distributed.comm.tls.ca-file).",
+    ),
+    click.option(
+        "--tls-cert",
+        default=None,
+        metavar="PEM",
+        help="With --address tls://: this client's certificate (else distributed.comm.tls.client.cert).",
+    ),
+    click.option(
+        "--tls-key",
+        default=None,
+        metavar="PEM",
+        help="With --address tls://: its private key (else distributed.comm.tls.client.key).",
+    ),
+    click.option("--slurm-partition", default=None, help="--executor slurm: partition (else jobqueue.slurm.queue)."),
+    click.option("--slurm-account", default=None, help="--executor slurm: account (else jobqueue.slurm.account)."),
+    click.option(
+        "--slurm-walltime",
+        default=None,
+        metavar="HH:MM:SS",
+        help="--executor slurm: each job's time limit (else jobqueue.slurm.walltime).",
+    ),
+    click.option(
+        "--slurm-cores",
+        type=int,
+        default=None,
+        help="--executor slurm: cores per job, one single-threaded worker each (else jobqueue.slurm.cores).",
+    ),
+    click.option(
+        "--slurm-jobs",
+        type=int,
+        default=None,
+        help="--executor slurm: at most this many jobs at once (default: as many as the runs fill).",
+    ),
+    click.option("--dry-run", is_flag=True, help="Print the plan and its cost; run and write nothing."),
+    click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour."),
+    click.option(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help="Named settings for every algorithm (tiny: seconds a run, for trying things; demo: "
+        "make demo's); --set and a figure's own settings win over them.",
+    ),
+    click.option(
+        "--stall-timeout",
+        default="30m",
+        show_default=True,
+        metavar="DURATION",
+        help="A run that makes no progress this long (90s, 30m, 2h) is reported as stalled and left; the grid goes on.",
+    ),
+    click.option(
+        "--tensorboard",
+        is_flag=True,
+        help="Also write each run's evaluations and diagnostics as TensorBoard scalars in its "
+        "directory, live (tensorboard --logdir OUT); the CSVs stay the record.",
+    ),
+    click.option(
+        "--keep-checkpoint",
+        is_flag=True,
+        help="Keep each finished run's whole final checkpoint, so that the same grid with a larger "
+        "--steps extends it (where its algorithm learns regardless of the budget); its agent "
+        "(agent.pt) is always kept.",
+    ),
+]
+
 
 def grid_options(f):
-    """The options `harness run` and `harness figure` share: one meaning, one set of checks."""
-    options = [
-        click.option(
-            "--workers", type=int, default=os.cpu_count() or 1, show_default=True, help="Runs in parallel (one process each)."
-        ),
-        click.option(
-            "--threads",
-            type=int,
-            default=1,
-            show_default=True,
-            help="Torch threads per worker (other than 1: part of the result hash, since the returns change).",
-        ),
-        click.option("--device", default="cpu", show_default=True, help="cpu, or cuda where present."),
-        click.option("--eval-episodes", type=int, default=10, show_default=True, help="Episodes per evaluation (each mode)."),
-        click.option(
-            "--executor",
-            "backend",
-            type=click.Choice(["process", "serial", "dask", "slurm"]),
-            default="process",
-            show_default=True,
-            help="process: spawned process pool; serial: in this process (debugging); "
-            "dask: a Dask cluster (local on 127.0.0.1, or --address); slurm: Dask workers in Slurm jobs.",
-        ),
-        click.option(
-            "--address", default=None, help="With --executor dask: an existing scheduler, tcp://HOST:PORT or tls://HOST:PORT."
-        ),
-        click.option(
-            "--dashboard",
-            default=None,
-            metavar="HOST:PORT",
-            help="With --executor dask (local cluster): serve Dask's dashboard there; default: none.",
-        ),
-        click.option(
-            "--max-attempts",
-            "attempts",
-            type=int,
-            default=3,
-            show_default=True,
-            help="Dask/Slurm: starts a run gets when its worker dies under it (preemption, kill, segfault, "
-            "out of memory); each resumes from its checkpoint; then the run is failed.",
-        ),
-        click.option(
-            "--tls-ca-file",
-            default=None,
-            metavar="PEM",
-            help="With --address tls://: the CA certificate (else Dask's distributed.comm.tls.ca-file).",
-        ),
-        click.option(
-            "--tls-cert",
-            default=None,
-            metavar="PEM",
-            help="With --address tls://: this client's certificate (else distributed.comm.tls.client.cert).",
-        ),
-        click.option(
-            "--tls-key",
-            default=None,
-            metavar="PEM",
-            help="With --address tls://: its private key (else distributed.comm.tls.client.key).",
-        ),
-        click.option("--slurm-partition", default=None, help="--executor slurm: partition (else jobqueue.slurm.queue)."),
-        click.option("--slurm-account", default=None, help="--executor slurm: account (else jobqueue.slurm.account)."),
-        click.option(
-            "--slurm-walltime",
-            default=None,
-            metavar="HH:MM:SS",
-            help="--executor slurm: each job's time limit (else jobqueue.slurm.walltime).",
-        ),
-        click.option(
-            "--slurm-cores",
-            type=int,
-            default=None,
-            help="--executor slurm: cores per job, one single-threaded worker each (else jobqueue.slurm.cores).",
-        ),
-        click.option(
-            "--slurm-jobs",
-            type=int,
-            default=None,
-            help="--executor slurm: at most this many jobs at once (default: as many as the runs fill).",
-        ),
-        click.option("--dry-run", is_flag=True, help="Print the plan and its cost; run and write nothing."),
-        click.option("--yes", is_flag=True, help="Do not ask before starting a grid estimated above an hour."),
-        click.option(
-            "--preset",
-            default=None,
-            metavar="NAME",
-            help="Named settings for every algorithm (tiny: seconds a run, for trying things; demo: "
-            "make demo's); --set and a figure's own settings win over them.",
-        ),
-        click.option(
-            "--stall-timeout",
-            default="30m",
-            show_default=True,
-            metavar="DURATION",
-            help="A run that makes no progress this long (90s, 30m, 2h) is reported as stalled and left; the grid goes on.",
-        ),
-        click.option(
-            "--tensorboard",
-            is_flag=True,
-            help="Also write each run's evaluations and diagnostics as TensorBoard scalars in its "
-            "directory, live (tensorboard --logdir OUT); the CSVs stay the record.",
-        ),
-        click.option(
-            "--keep-checkpoint",
-            is_flag=True,
-            help="Keep each finished run's whole final checkpoint, so that the same grid with a larger "
-            "--steps extends it (where its algorithm learns regardless of the budget); its agent "
-            "(agent.pt) is always kept.",
-        ),
-    ]
-    for option in reversed(options):
+    """Decorate a command with GRID_OPTIONS."""
+    for option in reversed(GRID_OPTIONS):
         f = option(f)
     return f
 

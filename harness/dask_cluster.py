@@ -329,6 +329,26 @@ class HandedBack(KeyboardInterrupt):
 LEAVING = {"closing", "closing_gracefully", "closed", "failed"}
 
 
+def _say_start(worker, key: str, run_dir: Path) -> None:
+    """Tell the driver this run starts here, and what the last start left: "interrupted" by a
+    hand-back, or still "running" after a death (its checkpoint then says where it resumes)."""
+    # A start after a worker left: that worker's thread interrupts its run within a second or two.
+    deadline = time.monotonic() + LOCK_WAIT
+    while results.is_locked(run_dir) and time.monotonic() < deadline:
+        time.sleep(0.25)
+    before = results.read_status(run_dir) or {}
+    handed_back = before.get("state") == "interrupted" and str(before.get("error")).startswith(HandedBack.__name__)
+    event = {
+        "key": key,
+        "event": "start",
+        "pid": os.getpid(),
+        "worker": worker.address,
+        "after_hand_back": handed_back,
+        "checkpoint": before.get("checkpoint_steps") or 0,
+    }
+    worker.log_event(TOPIC, event)
+
+
 def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) -> dict[str, Any]:
     """One run in a Dask worker, handed back as soon as it is no longer wanted there."""
     from distributed import get_worker
@@ -338,25 +358,7 @@ def run_on_worker(spec_dict: dict[str, Any], out: str, options: dict[str, Any]) 
     worker = get_worker()
     key = worker.get_current_task()
     name = RunSpec.from_dict(spec_dict).run_name
-    run_dir = Path(out) / name
-    # A start after a worker left: that worker's thread interrupts its run within a second or two.
-    deadline = time.monotonic() + LOCK_WAIT
-    while results.is_locked(run_dir) and time.monotonic() < deadline:
-        time.sleep(0.25)
-    # what the last start left: "interrupted" by a hand-back, or still "running" after a death
-    before = results.read_status(run_dir) or {}
-    handed_back = before.get("state") == "interrupted" and str(before.get("error")).startswith(HandedBack.__name__)
-    worker.log_event(
-        TOPIC,
-        {
-            "key": key,
-            "event": "start",
-            "pid": os.getpid(),
-            "worker": worker.address,
-            "after_hand_back": handed_back,
-            "checkpoint": before.get("checkpoint_steps") or 0,
-        },
-    )
+    _say_start(worker, key, Path(out) / name)
     thread, guard, stop, done = threading.get_ident(), threading.Lock(), threading.Event(), [False]
 
     def watch() -> None:

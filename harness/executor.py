@@ -369,22 +369,7 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
 
     Raises UnsafeRunDir, before anything is written, when a run to run is reached through a
     symbolic link or holds one; Conflict when the plan has conflicts and `force` is off."""
-    problem = how.problem()
-    if problem:
-        raise ValueError(problem)
-    todo = grid.to_run(how.force)
-    for entry in todo:
-        unsafe = results.unsafe_run_path(entry.out, entry.name)
-        if unsafe:
-            raise UnsafeRunDir(
-                f"{unsafe}: a run directory must not lead outside {entry.out}; nothing was run or "
-                "written (remove the link, or use another --out)"
-            )
-    for entry in grid.finished:
-        if entry.problem:
-            echo(f"warning: finished run {entry.name}: {entry.problem}")
-    if grid.conflicts and not how.force:
-        raise Conflict(grid.conflict_message())
+    todo = _check(grid, how, echo)
     outs = {e.out for e in todo}
     if len(outs) > 1:
         raise ValueError(f"a plan executes in one output directory at a time, not {len(outs)}")
@@ -409,12 +394,7 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
         if grid.finished:
             echo(f"skipping {len(grid.finished)} finished run(s)")
         if specs:
-            where = (
-                f"{how.workers if how.backend != 'serial' else 1} worker(s)"
-                if cluster is None or how.backend == "dask" and how.address is None
-                else cluster.where
-            )
-            echo(f"running {len(specs)} run(s) on {where}")
+            echo(f"running {len(specs)} run(s) on {_where(how, cluster)}")
         progress = Progress(specs, out or Path("."), echo)
         if specs:
             if how.backend == "serial":
@@ -432,6 +412,35 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
     failed = [r for r, s in done.items() if s["state"] not in (results.State.FINISHED, results.State.BUSY)]
     busy = [r for r, s in done.items() if s["state"] == results.State.BUSY]
     return Outcome(len(specs), len(grid.finished), failed, busy, dict(done))
+
+
+def _check(grid: Plan, how: Execution, echo: Callable[[str], None]) -> list:
+    """The plan's runs to run, once nothing stands in their way (options, links, conflicts);
+    damaged finished runs said as `harness status` says them."""
+    problem = how.problem()
+    if problem:
+        raise ValueError(problem)
+    todo = grid.to_run(how.force)
+    for entry in todo:
+        unsafe = results.unsafe_run_path(entry.out, entry.name)
+        if unsafe:
+            raise UnsafeRunDir(
+                f"{unsafe}: a run directory must not lead outside {entry.out}; nothing was run or "
+                "written (remove the link, or use another --out)"
+            )
+    for entry in grid.finished:
+        if entry.problem:
+            echo(f"warning: finished run {entry.name}: {entry.problem}")
+    if grid.conflicts and not how.force:
+        raise Conflict(grid.conflict_message())
+    return todo
+
+
+def _where(how: Execution, cluster) -> str:
+    """Where a grid runs, as its first line says: its workers, or the cluster it was sent to."""
+    if cluster is None or how.backend == "dask" and how.address is None:
+        return f"{how.workers if how.backend != 'serial' else 1} worker(s)"
+    return cluster.where
 
 
 def run_grid(specs: list[RunSpec], out: Path, echo: Callable[[str], None] = print, **how: Any) -> Outcome:

@@ -143,23 +143,10 @@ def parse_overrides(
 # --- the grid -----------------------------------------------------------------------------------
 
 
-def build_grid(
-    algo_names: list[str],
-    task_names: list[str],
-    seeds: list[int],
-    budget: int,
-    overrides: dict[str, dict[str, list[Any]]],
-    eval_every: int,
-    eval_episodes: int,
-    device: str = "cpu",
-    threads: int = 1,
-    preset: str | None = None,
-    named: dict[str, set[str]] | None = None,
-) -> list[RunSpec]:
-    """Check the request and expand it: algorithm × each override combination × task × seed.
-
-    With a `preset`, run names show the preset's name and, of the overrides, only the fields in
-    `named[algo]` (those the user set); without one every override is in the name."""
+def _check(
+    algo_names: list[str], task_names: list[str], seeds: list[int], budget: int, eval_every: int, eval_episodes: int
+) -> None:
+    """Refuse (GridError, one line) a request no run of which could run."""
     for a in algo_names:
         if a not in algos.names():
             raise GridError(f"unknown algorithm {a!r}; valid: {', '.join(algos.names())}")
@@ -178,18 +165,42 @@ def build_grid(
         raise GridError(f"--eval-every {eval_every} is above the budget --steps {budget}")
     if eval_episodes <= 0:
         raise GridError(f"--eval-episodes must be positive, got {eval_episodes}")
+
+
+def _check_reward_fn(a: str, cls, task_names: list[str]) -> None:
+    """An algorithm that needs a reward function of observations runs only on tasks with one."""
+    for t in task_names:
+        if getattr(cls, "needs_reward_fn", False) and tasks.get_task(t).reward_fn is None:
+            with_one = ", ".join(n for n in tasks.names() if tasks.get_task(n).reward_fn is not None)
+            raise GridError(
+                f"{a} cannot run on {t}: it needs a reward function of observations, which {t} does not "
+                f"have; tasks with one: {with_one}"
+            )
+
+
+def build_grid(
+    algo_names: list[str],
+    task_names: list[str],
+    seeds: list[int],
+    budget: int,
+    overrides: dict[str, dict[str, list[Any]]],
+    eval_every: int,
+    eval_episodes: int,
+    device: str = "cpu",
+    threads: int = 1,
+    preset: str | None = None,
+    named: dict[str, set[str]] | None = None,
+) -> list[RunSpec]:
+    """Check the request and expand it: algorithm × each override combination × task × seed.
+
+    With a `preset`, run names show the preset's name and, of the overrides, only the fields in
+    `named[algo]` (those the user set); without one every override is in the name."""
+    _check(algo_names, task_names, seeds, budget, eval_every, eval_episodes)
     specs = []
     for a in algo_names:
         cls, _ = algos.get(a)
         sweep = overrides.get(a, {})
-        for t in task_names:
-            task = tasks.get_task(t)
-            if getattr(cls, "needs_reward_fn", False) and task.reward_fn is None:
-                raise GridError(
-                    f"{a} cannot run on {t}: it needs a reward function of observations, which "
-                    f"{t} does not have; tasks with one: "
-                    + ", ".join(n for n in tasks.names() if tasks.get_task(n).reward_fn is not None)
-                )
+        _check_reward_fn(a, cls, task_names)
         for combo in itertools.product(*sweep.values()):
             chosen = tuple(sorted(zip(sweep.keys(), (_freeze(v) for v in combo))))
             tag = ""

@@ -135,32 +135,16 @@ class Request:
         if isinstance(threads, bool) or not isinstance(threads, int) or threads <= 0:
             raise GridError(f"--threads must be positive, got {threads!r}")
         _check_device(device)
-        own = algos.preset_run(preset) if preset is not None else {}
-        budget = _count(steps if steps is not None else own.get("steps", default_budget), budget_flag)
-        if budget <= 0:
-            raise GridError(f"{budget_flag} must be positive, got {budget}")
-        every_given = eval_every if eval_every is not None else own.get("eval_every")
-        every = _count(every_given, "--eval-every") if every_given is not None else default_eval_every(budget)
-        episodes = eval_episodes if eval_episodes is not None else own.get("eval_episodes", default_eval_episodes)
-        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes <= 0:
-            raise GridError(f"--eval-episodes must be positive, got {episodes!r}")
-        overrides = parse_overrides(tuple(sets), algo_names, notes) if sets else {}
-        for a, fields in (settings or {}).items():
-            if a not in algo_names:
-                raise GridError(f"settings for {a}, which is not among the algorithms {', '.join(algo_names)}")
-            for k, v in fields.items():
-                overrides.setdefault(a, {})[k] = list(v) if isinstance(v, list) else [v]
-        named = {a: set(fields) for a, fields in overrides.items()}
-        if preset is not None:
-            for a in algo_names:
-                if a in algos.names():
-                    for key, value in algos.preset(a, preset).items():
-                        overrides.setdefault(a, {}).setdefault(key, [value])
+        budget, every, episodes = _protocol(
+            steps, eval_every, eval_episodes, preset, default_budget, default_eval_every, default_eval_episodes, budget_flag
+        )
+        overrides, named = _settings(algo_names, sets, settings, preset, notes)
         seed_list_values = _unique(seed_values(seeds, seed_list), "--seed-list", notes)
+        seeds_, notes_ = tuple(seed_list_values), tuple(notes)
         request = cls(
             tuple(algo_names),
             tuple(task_names),
-            tuple(seed_list_values),
+            seeds_,
             budget,
             every,
             episodes,
@@ -169,7 +153,7 @@ class Request:
             preset,
             device,
             threads,
-            tuple(notes),
+            notes_,
         )
         request.specs()  # every check of the grid, now
         return request
@@ -188,6 +172,42 @@ class Request:
             preset=self.preset,
             named=self.named,
         )
+
+
+def _protocol(
+    steps, eval_every, eval_episodes, preset, default_budget, default_eval_every, default_eval_episodes, budget_flag
+) -> tuple[int, int, int]:
+    """(budget, evaluation interval, episodes): what the user gave, else the preset's, else the default."""
+    own = algos.preset_run(preset) if preset is not None else {}
+    budget = _count(steps if steps is not None else own.get("steps", default_budget), budget_flag)
+    if budget <= 0:
+        raise GridError(f"{budget_flag} must be positive, got {budget}")
+    every_given = eval_every if eval_every is not None else own.get("eval_every")
+    every = _count(every_given, "--eval-every") if every_given is not None else default_eval_every(budget)
+    episodes = eval_episodes if eval_episodes is not None else own.get("eval_episodes", default_eval_episodes)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes <= 0:
+        raise GridError(f"--eval-episodes must be positive, got {episodes!r}")
+    return budget, every, episodes
+
+
+def _settings(
+    algo_names: list[str], sets: Iterable[str], settings: dict[str, dict[str, Any]] | None, preset: str | None, notes: list[str]
+) -> tuple[dict[str, dict[str, list[Any]]], dict[str, set[str]]]:
+    """(every algorithm's swept settings, the settings the user named): the user's `--set` strings
+    or `settings` data first, then the preset's where the user set nothing."""
+    overrides = parse_overrides(tuple(sets), algo_names, notes) if sets else {}
+    for a, fields in (settings or {}).items():
+        if a not in algo_names:
+            raise GridError(f"settings for {a}, which is not among the algorithms {', '.join(algo_names)}")
+        for k, v in fields.items():
+            overrides.setdefault(a, {})[k] = list(v) if isinstance(v, list) else [v]
+    named = {a: set(fields) for a, fields in overrides.items()}
+    if preset is not None:
+        for a in algo_names:
+            if a in algos.names():
+                for key, value in algos.preset(a, preset).items():
+                    overrides.setdefault(a, {}).setdefault(key, [value])
+    return overrides, named
 
 
 class Action(enum.Enum):
@@ -363,6 +383,12 @@ class Plan:
     def lines(self) -> list[str]:
         """The dry run: reused runs first (where they lie), then every other run in order."""
         return [e.line() for e in self.reused] + [e.line() for e in self.entries if e.action is not Action.REUSE]
+
+    def show(self, echo: Callable[[str], None]) -> None:
+        """The dry run: each run's line, then the counts."""
+        for line in self.lines():
+            echo(line)
+        echo(self.summary())
 
     def summary(self) -> str:
         return (

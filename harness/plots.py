@@ -184,26 +184,7 @@ def draw(
     for ax, task in zip(flat, tasks):
         task_df = df[df["task"] == task]
         if not task_df.empty:
-            grid = analysis.on_grid(task_df, column)
-            for lab, _ in curves:
-                runs = grid[grid["label"] == lab]
-                if runs.empty:
-                    continue
-                n = runs["seed"].nunique()
-                lo, hi = seeds.get(lab, (n, n))
-                seeds[lab] = (min(lo, n), max(hi, n))
-                wide = runs.pivot_table(index="steps", columns="seed", values="value", dropna=False)
-                steps = wide.index.to_numpy()
-                with warnings.catch_warnings():  # a step no seed reached: NaN, not drawn
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    mean = np.nanmean(wide.to_numpy(), axis=1)
-                ok = np.isfinite(mean)
-                colour, style = styles[lab]
-                (line,) = ax.plot(steps[ok], mean[ok], color=colour, ls=style, label=lab, lw=1.6)
-                handles.setdefault(lab, line)
-                if n > 1:
-                    low, high = np.array([analysis.band(row, band_kind, rng) for row in wide.to_numpy()]).T
-                    ax.fill_between(steps[ok], low[ok], high[ok], color=colour, alpha=0.18, lw=0)
+            _draw_panel(ax, analysis.on_grid(task_df, column), curves, styles, band_kind, rng, seeds, handles)
         if dotted and task in dotted and np.isfinite(dotted[task]):
             line = ax.axhline(dotted[task], color="black", ls=":", lw=1.3, label=dotted_label)
             handles.setdefault(dotted_label, line)
@@ -222,6 +203,30 @@ def draw(
     legend_rows = -(-len(order) // 4)
     fig.tight_layout(rect=(0, min(0.06 * legend_rows / rows + 0.02, 0.3), 1, 1))
     return _save(fig, out_stem)
+
+
+def _draw_panel(ax, grid: pd.DataFrame, curves, styles, band_kind: str, rng, seeds: dict, handles: dict) -> None:
+    """One task's curves: each the mean over its seeds, with its band where it has two or more;
+    `seeds` (per curve: the fewest and most seeds on a panel) and `handles` (the legend's) grow."""
+    for lab, _ in curves:
+        runs = grid[grid["label"] == lab]
+        if runs.empty:
+            continue
+        n = runs["seed"].nunique()
+        lo, hi = seeds.get(lab, (n, n))
+        seeds[lab] = (min(lo, n), max(hi, n))
+        wide = runs.pivot_table(index="steps", columns="seed", values="value", dropna=False)
+        steps = wide.index.to_numpy()
+        with warnings.catch_warnings():  # a step no seed reached: NaN, not drawn
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(wide.to_numpy(), axis=1)
+        ok = np.isfinite(mean)
+        colour, style = styles[lab]
+        (line,) = ax.plot(steps[ok], mean[ok], color=colour, ls=style, label=lab, lw=1.6)
+        handles.setdefault(lab, line)
+        if n > 1:
+            low, high = np.array([analysis.band(row, band_kind, rng) for row in wide.to_numpy()]).T
+            ax.fill_between(steps[ok], low[ok], high[ok], color=colour, alpha=0.18, lw=0)
 
 
 def _save(fig, out_stem: Path) -> list[Path]:

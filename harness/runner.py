@@ -228,29 +228,9 @@ def execute_run(
         if not lock.acquire():
             return {"run": spec.run_name, "state": "busy", "error": "running in another process"}
         _heartbeat = _Heartbeat(lock)
-        status, problem = results.load_status(run_dir)
-        if problem:
-            notes.say(*_set_aside_unknown(run_dir, problem))
-        if status and status.get("state") == "finished" and status.get("hash") == spec.result_hash():
-            # Another `harness run` finished it between our plan and our lock.
-            return {
-                "run": spec.run_name,
-                "state": "finished",
-                "last_return": status.get("last_return", float("nan")),
-                "wall_time": status.get("wall_time", 0.0),
-                "steps": status.get("steps"),
-                "already": True,
-            }
-        extended = None
-        if status and status.get("hash") not in (None, spec.result_hash()):
-            extended = extended_run(spec, run_dir)
-            if extended:
-                notes.say(
-                    f"extending the finished run of {extended['budget']:,} samples (result hash "
-                    f"{extended['hash']}) from its kept checkpoint to {spec.budget:,}"
-                )
-            else:
-                notes.say(*_set_aside_other_settings(run_dir, status))
+        done, extended = _what_is_there(spec, run_dir, notes)
+        if done:
+            return done
         return _execute_locked(spec, run_dir, in_worker, notes, tensorboard, keep_checkpoint, extended)
     except results.UnsafeFile as e:
         reason = f"{e.filename} {e.strerror}"
@@ -269,6 +249,35 @@ def execute_run(
             _heartbeat.stop()
             _heartbeat = None
         lock.release()
+
+
+def _what_is_there(spec: RunSpec, run_dir: Path, notes) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """(the summary of the run if another process finished it between the plan and the lock, the
+    finished run it extends): anything else in the directory that is not this run's is set aside
+    (a damaged status, a run of other settings), with a note."""
+    status, problem = results.load_status(run_dir)
+    if problem:
+        notes.say(*_set_aside_unknown(run_dir, problem))
+    if status and status.get("state") == "finished" and status.get("hash") == spec.result_hash():
+        return {
+            "run": spec.run_name,
+            "state": "finished",
+            "last_return": status.get("last_return", float("nan")),
+            "wall_time": status.get("wall_time", 0.0),
+            "steps": status.get("steps"),
+            "already": True,
+        }, None
+    extended = None
+    if status and status.get("hash") not in (None, spec.result_hash()):
+        extended = extended_run(spec, run_dir)
+        if extended:
+            notes.say(
+                f"extending the finished run of {extended['budget']:,} samples (result hash "
+                f"{extended['hash']}) from its kept checkpoint to {spec.budget:,}"
+            )
+        else:
+            notes.say(*_set_aside_other_settings(run_dir, status))
+    return None, extended
 
 
 def _set_aside_unknown(run_dir: Path, problem: str) -> list[str]:
