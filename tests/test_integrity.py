@@ -199,6 +199,7 @@ def test_a_stopped_worker_is_reported_stalled_and_the_grid_goes_on(tmp_path):
 
 PLUGINS = {
     "raising": "raise RuntimeError('broken plugin\\nsecond line')\n",
+    "exiting": "import sys\nsys.exit(3)\n",
     "taking_slbo": "import algos\nalgos.register('slbo', __name__, 'X')\n",
     "replacing_random": (
         "import algos\nfrom algos.random_policy import RandomPolicy as X\n"
@@ -213,6 +214,7 @@ PLUGINS = {
         ("no_such_plugin", "HARNESS_PLUGINS names 'no_such_plugin', which is not an importable module"),
         ("plugin_algos, ,no_such.sub", "HARNESS_PLUGINS names 'no_such.sub', which is not an importable module"),
         ("raising", "plugin 'raising' (HARNESS_PLUGINS) raised on import: RuntimeError: broken plugin"),
+        ("exiting", "plugin 'exiting' (HARNESS_PLUGINS) raised on import: SystemExit: 3"),
         (
             "taking_slbo",
             (
