@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -383,3 +384,15 @@ def test_a_reference_as_good_as_random_to_rounding_has_no_normalised_scores():
 
     at = pd.DataFrame([("t", "random", 0.1), ("t", "random", 0.2), ("t", "trpo", 0.15)], columns=["task", "label", "value"])
     assert "scores the same as random" in compare.normalised_scores(at, "trpo")
+
+
+def test_the_sampled_exact_test_never_gives_p_zero():
+    """Planted bug that fails it: the sampled branch (above EXACT_SPLITS splits) without the
+    observed split counted in (`extra` 0): 12 runs all above 12 others give p = 0, a certainty no
+    sample of splits can give. Its smallest p is 1 / (SAMPLED_SPLITS + 1)."""
+    from harness import analysis
+
+    x, y = np.arange(12.0) + 100, np.arange(12.0)
+    assert math.comb(24, 12) > analysis.EXACT_SPLITS  # the sampled branch
+    ahead, behind = analysis.exact_test(x, y)
+    assert ahead == pytest.approx(1 / (analysis.SAMPLED_SPLITS + 1)) and behind == 1.0
