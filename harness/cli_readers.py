@@ -214,7 +214,8 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
 
     def show(row) -> None:
         run = row["run_dir"]
-        protocol = f"{row['episodes']} episodes, seed {row['eval_seed']}, {row['mode']}"
+        n = int(row["episodes"])
+        protocol = f"{n} episode{'s' * (n != 1)}, seed {row['eval_seed']}, {row['mode']}"
         line = f"{run}  {row['steps']:,} samples  return {row['return_mean']:.2f} ± {row['return_std']:.2f} ({protocol})"
         if row["run_return_mean"] == row["run_return_mean"]:  # not NaN
             line += f"  eval.csv: {row['run_return_mean']:.2f} ({row['run_episodes']:.0f} episodes, seed {row['seed']})"

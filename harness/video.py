@@ -79,6 +79,21 @@ def _check_gl() -> None:
     context.free()
 
 
+def longer_floor(model, scale: float = 10.0) -> None:
+    """Draw every plane `scale` times as long and wide, its texture repeated `scale` times as
+    often (the same squares). A plane collides as an infinite plane whatever its size, so the
+    dynamics are the same; a fast agent no longer runs off the drawn floor of gymnasium's models,
+    which reach 40 m from the start (halfcheetah at 1M samples runs about 45 m in an episode)."""
+    import mujoco
+
+    planes = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)
+    model.geom_size[planes, :2] *= scale
+    materials = {int(m) for m in model.geom_matid[planes] if m >= 0}
+    for m in materials:
+        if not model.mat_texuniform[m]:
+            model.mat_texrepeat[m] *= scale
+
+
 class _Filmed:
     """A task whose env films every `stride`-th state (the reset one included) into `frames`."""
 
@@ -104,6 +119,7 @@ class _Filmed:
         # Software GL (llvmpipe: EGL or OSMesa without a GPU) spends most of a frame on
         # multisampling, shadows and reflections; a small video needs none of them.
         base.model.vis.quality.offsamples = 0
+        longer_floor(base.model)
         renderer = mujoco.Renderer(base.model, height, width)
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
