@@ -175,6 +175,11 @@ def _evaluate_outputs(out_csv: str | None, video: str | None):
     return out_path, video_path
 
 
+def _episodes(n) -> str:
+    n = int(n)
+    return f"{n} episode" + "s" * (n != 1)
+
+
 @click.command("evaluate")
 @click.argument("run_dirs", nargs=-1, required=True)
 @click.option(
@@ -214,11 +219,10 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
 
     def show(row) -> None:
         run = row["run_dir"]
-        n = int(row["episodes"])
-        protocol = f"{n} episode{'s' * (n != 1)}, seed {row['eval_seed']}, {row['mode']}"
+        protocol = f"{_episodes(row['episodes'])}, seed {row['eval_seed']}, {row['mode']}"
         line = f"{run}  {row['steps']:,} samples  return {row['return_mean']:.2f} ± {row['return_std']:.2f} ({protocol})"
         if row["run_return_mean"] == row["run_return_mean"]:  # not NaN
-            line += f"  eval.csv: {row['run_return_mean']:.2f} ({row['run_episodes']:.0f} episodes, seed {row['seed']})"
+            line += f"  eval.csv: {row['run_return_mean']:.2f} ({_episodes(row['run_episodes'])}, seed {row['seed']})"
         click.echo(line)
 
     try:
