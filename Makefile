@@ -10,7 +10,7 @@ EXTRAS := test,bench,dask,tensorboard
 # make setup TORCH_INDEX=https://download.pytorch.org/whl/cpu
 TORCH_INDEX ?=
 
-.PHONY: setup test test-fast test-slow test-slurm demo bench figure1 lock clean
+.PHONY: setup test test-fast test-slow test-slurm demo bench figure1 curated lock clean
 
 $(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -42,6 +42,9 @@ demo: $(STAMP)  ## the demo grid on every core (under 3 minutes on 2 cores): res
 
 figure1: $(STAMP)  ## the paper's Figure 1 (350 runs: a cluster job; see docs/cluster.md); options: ARGS="..."
 	$(BIN)/harness figure figure1 $(ARGS)
+
+curated: $(STAMP)  ## redraw every curated folder's tables and figures from its own runs (runs nothing)
+	PATH=$(abspath $(BIN)):$$PATH bash scripts/redraw_curated.sh
 
 bench: $(STAMP)  ## benchmark scripts (not tests): env steps/s
 	$(BIN)/python benchmarks/bench_envs.py

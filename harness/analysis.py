@@ -282,13 +282,14 @@ def on_grid(df: pd.DataFrame, column: str, grid: np.ndarray | None = None) -> pd
 
 
 def band(values: np.ndarray, kind: str, rng: np.random.Generator | None = None) -> tuple[float, float]:
-    """(low, high) around the mean of `values`: std (±1 std, the paper's), se, or ci95 (bootstrap)."""
+    """(low, high) around the mean of `values`: std (±1 sample std, ddof 1, as papers print it), se
+    (the standard error, sample std / √n), or ci95 (bootstrap). One value: no band (low = high)."""
     values = values[np.isfinite(values)]
     if len(values) == 0:
         return np.nan, np.nan
     mean = values.mean()
     if kind == "std":
-        half = values.std()
+        half = values.std(ddof=1) if len(values) > 1 else 0.0
     elif kind == "se":
         half = values.std(ddof=1) / np.sqrt(len(values)) if len(values) > 1 else 0.0
     elif kind == "ci95":

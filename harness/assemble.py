@@ -108,10 +108,17 @@ def draw(
         warn(f"no finished runs for the dotted line ({spec.dotted.name}) yet: drawn without it")
     folder.mkdir(parents=True, exist_ok=True)
     _write_runs_used(folder / "runs.csv", df, ref if d.dotted else None, echo)
-    d.missing = missing_cells(d, df[df["label"].isin(names)])
+    drawn = df[df["label"].isin(names)]
+    d.title = figures.title(spec, steps, _most_seeds(drawn, n_seeds), task_names, asked=n_seeds)
+    d.missing = missing_cells(d, drawn)
     if d.missing:
         warn(f"cells of the figure without finished runs: {d.missing}")
     _draw_outputs(d, df)
+
+
+def _most_seeds(drawn: pd.DataFrame, asked: int) -> int:
+    """The most seeds any curve has on any task: what the title says was drawn."""
+    return int(drawn.groupby(["label", "task"])["seed"].nunique().max()) if len(drawn) else asked
 
 
 def missing_cells(d: "_Drawing", drawn: pd.DataFrame) -> str:

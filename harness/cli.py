@@ -558,6 +558,7 @@ def status_cmd(directory: str) -> None:
     runs = results.find_runs(Path(directory))
     if not runs:
         fail(f"no runs found in {directory} (a run directory holds {results.CONFIG})")
+    from harness import checkpoints
     from harness.identity import misplaced
 
     rows = []
@@ -566,6 +567,10 @@ def status_cmd(directory: str) -> None:
         elsewhere = misplaced(run)
         if elsewhere:  # as `run` and the readers say it
             st = {**st, "state": "misplaced", "error": elsewhere}
+        told = st.get("state") in (results.State.DAMAGED, results.State.UNKNOWN, "misplaced")
+        unusable = None if told else checkpoints.status_problem(run, st)
+        if unusable:  # as the plan's dry run and the run that finds it say it, and the run's last error after it
+            st = {**st, "error": unusable + (f" (its last error: {st['error'][:100]})" if st.get("error") else "")}
         ret = st.get("last_return")
         wall = st.get("wall_time")
         rows.append(
@@ -576,7 +581,7 @@ def status_cmd(directory: str) -> None:
                 f"{ret:.1f}" if ret is not None else "-",
                 f"{wall:.0f}s" if wall else "-",
                 (st.get("error") or "")
-                if st.get("state") in (results.State.DAMAGED, "misplaced")
+                if st.get("state") in (results.State.DAMAGED, "misplaced") or unusable
                 else (st.get("error") or "")[:100],
             )
         )

@@ -1,6 +1,6 @@
 """`harness compare`: which algorithm is better, by how much, and how sure we are.
 
-Per task and algorithm: return at chosen budgets (mean ± std and ± s.e. over seeds), samples
+Per task and algorithm: return at chosen budgets (mean, sample std and standard error over seeds), samples
 needed to reach a return, wall time per run. Across tasks: scores normalised between `random`
 (0) and a reference algorithm (1), their IQM with a stratified-bootstrap 95% CI, and the
 probability that one algorithm improves on another.
@@ -31,8 +31,8 @@ def per_task_table(df: pd.DataFrame, column: str, budgets: list[int]) -> pd.Data
                     "budget": budget,
                     "seeds": len(v),
                     "mean": v.mean(),
-                    "std": v.std(),
-                    "se": v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0,
+                    "std": v.std(ddof=1) if len(v) > 1 else np.nan,  # the sample std: one seed has none
+                    "se": v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else np.nan,
                 }
             )
     return pd.DataFrame(rows)
@@ -182,6 +182,12 @@ def tables(
 
 
 TABLES = ("returns", "aggregate", "improvement", "samples_to_reach", "wall_time")
+# What a table's statistics are, said above it in compare.md.
+STATS_NOTES = {
+    "returns": "std: the sample standard deviation over seeds (ddof 1); se: the standard error, std / √seeds; "
+    "one seed has neither."
+}
+
 # Every file `write` may write (checked before anything is: none may be a link).
 OUTPUT_FILES = tuple(f"compare_{name}.csv" for name in TABLES) + ("compare.md",)
 
@@ -193,6 +199,8 @@ def write(tables: dict[str, pd.DataFrame | str], out_dir: Path) -> list[Path]:
     paths, md = [], []
     for name, table in tables.items():
         md.append(f"## {name.replace('_', ' ')}\n")
+        if name in STATS_NOTES:
+            md.append(f"{STATS_NOTES[name]}\n")
         if isinstance(table, str):
             md.append(f"_{table}_\n")
             continue
@@ -212,6 +220,8 @@ def format_terminal(tables: dict[str, pd.DataFrame | str]) -> str:
     parts = []
     for name, table in tables.items():
         parts.append(f"== {name.replace('_', ' ')} ==")
+        if name in STATS_NOTES and not isinstance(table, str):
+            parts.append(STATS_NOTES[name])
         parts.append(table if isinstance(table, str) else table.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
         parts.append("")
     return "\n".join(parts)

@@ -40,7 +40,7 @@ from typing import Any, Callable
 
 from harness import results
 from harness.identity import RunSpec
-from harness.runner import disk_full
+from harness.results import disk_full
 from harness.stopping import STALL_TIMEOUT, DiskFull
 from harness.supervision import StallWatch, interruption, mark_interrupted, record_failure, record_stall
 from harness.threads import thread_variables

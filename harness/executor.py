@@ -36,7 +36,7 @@ from harness.dask_cluster import DaskUnavailable, check_address  # noqa: F401 - 
 from harness.identity import RunSpec
 from harness.plan import Entry, Plan, machine_cores, spec_seconds
 from harness.progress import Progress
-from harness.runner import disk_full
+from harness.results import disk_full
 from harness.stopping import STALL_TIMEOUT, DiskFull
 from harness.supervision import StallWatch, interruption, mark_interrupted, record_failure, record_stall
 from harness.threads import configure_process

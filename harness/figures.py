@@ -216,14 +216,13 @@ def plural(n: int, noun: str) -> str:
     return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
-def title(spec: FigureSpec, budget: int, seeds: int, tasks: tuple[str, ...]) -> str:
-    """The figure's title, saying where it departs from the paper's budget, seeds or tasks."""
+def title(spec: FigureSpec, budget: int, seeds: int, tasks: tuple[str, ...], asked: int | None = None) -> str:
+    """The figure's title, saying where it departs from the paper's budget, seeds or tasks. `seeds`:
+    the most any of its curves has drawn; `asked`, where that differs, the seeds asked for."""
     text = spec.title
     if budget != spec.budget or seeds != spec.seeds or tasks != spec.tasks:
-        text += (
-            f" (scaled down: {budget:,} samples, {plural(seeds, 'seed')};"
-            f" full figure: {spec.budget:,} samples, {plural(spec.seeds, 'seed')})"
-        )
+        drawn = plural(seeds, "seed") + (f" drawn of {asked} asked" if asked is not None and asked != seeds else "")
+        text += f" (scaled down: {budget:,} samples, {drawn}; full figure: {spec.budget:,} samples, {plural(spec.seeds, 'seed')})"
     beyond = [t for t in tasks if t not in spec.tasks]
     if beyond:
         text += f"; {', '.join(beyond)} not in the paper's figure"

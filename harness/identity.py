@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import algos
-from harness import results, tasks
+from harness import checkpoints, results, tasks
 
 
 def digest(data: Any) -> str:
@@ -218,6 +218,9 @@ def growth(spec: RunSpec, run_dir: Path, status: dict[str, Any] | None = None) -
             f"{spec.budget:,} needs (kept by default; it was dropped, by --drop-checkpoint or `harness prune`; "
             "run the larger budget in another --out)"
         )
+    unusable = checkpoints.problem(run_dir, recorded)
+    if unusable:
+        return Growth(why=checkpoints.told(run_dir, unusable, finished=True))
     return Growth(old.budget, recorded)
 
 

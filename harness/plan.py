@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import algos
-from harness import results, tasks
+from harness import checkpoints, results, tasks
 from harness.grid import MAX_SEED, GridError, build_grid, parse_count, parse_overrides
 from harness.identity import RunSpec, growth
 
@@ -293,9 +293,13 @@ class Entry:
             mark = f"extend (finished at {self.done:,}, to {self.spec.budget:,})"
         elif self.action is Action.SET_ASIDE and self.problem:
             mark = "run (status.json unusable: kept aside)"
+        elif self.action is Action.RUN and self.problem:
+            mark = "run (checkpoint.pt unusable: kept aside)"
         else:
             mark = self.action.value
         why = f" ({self.why})" if self.action is Action.CONFLICT and self.why else ""
+        if self.action is Action.RUN and self.problem:
+            why = f" ({self.problem})"
         return f"{mark:<48} {self.source if self.action is Action.REUSE else self.run_dir}{why}"
 
 
@@ -394,7 +398,10 @@ def decide(spec: RunSpec, out: Path, reuse: dict[str, Path] | None = None) -> En
     if status and status.get("hash") not in (None, mine):
         return Entry(spec, out, Action.SET_ASIDE, recorded=str(status.get("hash")), done=0)
     done = 0
-    if status and status.get("hash") == mine and (run_dir / results.CHECKPOINT).exists():
+    if status and status.get("hash") == mine and os.path.lexists(run_dir / results.CHECKPOINT):
+        unusable = checkpoints.problem(run_dir, mine)
+        if unusable:  # the worker keeps it aside and starts over, in these words
+            return Entry(spec, out, Action.RUN, problem=checkpoints.told(run_dir, unusable, finished=False))
         done = max(status.get("checkpoint_steps") or 0, 0)
     return Entry(spec, out, Action.RESUME if done else Action.RUN, done=done)
 

@@ -1,7 +1,7 @@
 """Learning-curve figures drawn from evaluation CSVs alone (pandas + seaborn, no training imports).
 
 One panel per task; x = real samples, y = average evaluation return; a mean line over seeds with
-a band (±1 std by default, the paper's; standard error or a 95% bootstrap interval on request);
+a band (±1 sample std by default, the paper's; standard error or a 95% bootstrap interval on request);
 every run interpolated onto a common step grid first; one fixed colour per algorithm.
 """
 
@@ -33,7 +33,7 @@ ALGO_COLOURS = {
     "sac-v1": "#8c564b",
     "random": "#7f7f7f",
 }
-BAND_NAMES = {"std": "±1 std", "se": "±1 standard error", "ci95": "95% bootstrap CI of the mean"}
+BAND_NAMES = {"std": "±1 sample std", "se": "±1 standard error", "ci95": "95% bootstrap CI of the mean"}
 _LINE_STYLES = ["-", "--", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1))]
 # The paper's panel order (Figure 1: Swimmer, Half Cheetah, Ant, Walker, Humanoid), then the rest
 # alphabetically; `harness.tasks.PAPER_TASKS` holds the same five (a test checks).
@@ -157,6 +157,19 @@ def describe(seeds: dict[str, int | tuple[int, int]], band_kind: str, mode: str,
     return f"{seeds_text}; {band_text}; evaluation: {policy}, {eps} episodes"
 
 
+def legend_labels(order: list[str], seeds: dict[str, tuple[int, int]]) -> list[str]:
+    """Each curve's legend, with its seeds ("n=3", or "n=1-3" where panels differ) unless every
+    curve has the same number on every panel; the dotted line's and other entries as they are."""
+    counts = {seeds[k] for k in order if k in seeds}
+    if len(counts) == 1 and len(set(next(iter(counts)))) == 1:
+        return list(order)
+    labels = []
+    for k in order:
+        lo, hi = seeds.get(k, (None, None))
+        labels.append(k if lo is None else f"{k} (n={lo})" if lo == hi else f"{k} (n={lo}-{hi})")
+    return labels
+
+
 @_themed
 def draw(
     df: pd.DataFrame,
@@ -196,7 +209,12 @@ def draw(
         ax.set_ylabel("average return")
     order = [lab for lab, _ in curves if lab in handles] + [k for k in handles if k not in dict(curves)]
     fig.legend(
-        [handles[k] for k in order], order, loc="lower center", ncol=min(len(order), 4), frameon=False, bbox_to_anchor=(0.5, 0.0)
+        [handles[k] for k in order],
+        legend_labels(order, seeds),
+        loc="lower center",
+        ncol=min(len(order), 4),
+        frameon=False,
+        bbox_to_anchor=(0.5, 0.0),
     )
     episodes = [int(e) for e in df["episodes"].dropna().unique()] if "episodes" in df else []
     fig.suptitle(f"{title}\n{_wrap(describe(seeds, band_kind, mode, episodes), int(width * 14))}", fontsize=10)

@@ -15,8 +15,9 @@ from harness.identity import RunSpec
 class Progress:
     """Runs done / running / failed, samples/s and ETA, read from the runs' status files.
 
-    On a terminal (`live`, default: stderr is one) a single tqdm line redrawn every second, the
-    run messages printed above it; otherwise (a log file) one line every `every` seconds (60)."""
+    On a terminal (`live`, default: stderr is one) a tqdm line for the grid redrawn every second,
+    a line beneath it for each run it is running (`run_line`), and the run messages printed above;
+    otherwise (a log file) one line for the grid every `every` seconds (60)."""
 
     def __init__(
         self,
@@ -45,6 +46,7 @@ class Progress:
         self.started_before = {name: st.get("started") for name, st in statuses.items()}
         self.initial = sum(self.at_start.values())
         self.bar = None
+        self.run_bars: dict[str, Any] = {}  # on a terminal: a line per running run, beneath the grid's
         if self.live and specs:
             from tqdm import tqdm
 
@@ -86,6 +88,9 @@ class Progress:
 
     def record(self, summary: dict[str, Any]) -> None:
         self.finished[summary["run"]] = summary
+        line = self.run_bars.pop(summary["run"], None)
+        if line is not None:
+            line.close()
         for note in (summary.get("notes") or [])[self.said.get(summary["run"], 0) :]:
             self.note(summary["run"], note)
         if summary["state"] == results.State.FINISHED and summary.get("already"):
@@ -137,6 +142,7 @@ class Progress:
         if self.bar is not None:
             self.bar.set_postfix_str(counts, refresh=False)
             self.bar.update(max(steps, self.initial) - self.bar.n)
+            self._run_lines()
             return
         self.echo(f"[{counts}] {rate:,.0f} samples/s, ETA {self._eta(elapsed, rate, left)}")
 
@@ -163,6 +169,34 @@ class Progress:
                 "(a busy or slower machine?)"
             )
 
+    def _run_lines(self) -> None:
+        """On a terminal, each running run of this grid its own line beneath the grid's."""
+        from tqdm import tqdm
+
+        for spec in self.specs:
+            if spec.run_name in self.finished:
+                continue
+            status = results.read_status(self.out / spec.run_name) or {}
+            if status.get("state") != results.State.RUNNING or status.get("started") == self.started_before.get(spec.run_name):
+                continue  # not begun by this grid (yet)
+            line = self.run_bars.get(spec.run_name)
+            if line is None:
+                # tqdm gives it the first free line beneath the grid's, and frees it when it closes
+                line = tqdm(total=0, bar_format="{desc}", leave=False, file=sys.stderr, dynamic_ncols=True)
+                self.run_bars[spec.run_name] = line
+            line.set_description_str(run_line(spec, status))
+
     def close(self) -> None:
+        for line in self.run_bars.values():
+            line.close()
+        self.run_bars.clear()
         if self.bar is not None:
             self.bar.close()
+
+
+def run_line(spec: RunSpec, status: dict[str, Any]) -> str:
+    """One running run's progress: its name, samples of its budget, and its last evaluation."""
+    steps = int(status.get("steps") or 0)
+    ret = status.get("last_return")
+    last = f", return {ret:.1f} at its last evaluation" if isinstance(ret, (int, float)) else ""
+    return f"  {spec.run_name}: {steps:,} of {spec.budget:,} samples ({100 * steps / max(spec.budget, 1):.0f}%){last}"

@@ -43,6 +43,11 @@ CHECKPOINT = "checkpoint.pt"
 LOCK = ".lock"
 
 
+def disk_full(e: BaseException | None) -> bool:
+    """Whether an error is a full disk."""
+    return isinstance(e, OSError) and e.errno == errno.ENOSPC
+
+
 class State(str, enum.Enum):
     """A run's state, one vocabulary for status.json, `harness status`, the readers and the plan.
     The first five are written in status.json; the others are what a reader sees."""

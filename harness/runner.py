@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import errno
 import json
 import os
 import platform
-import shutil
 import stat
 import subprocess
 import sys
@@ -27,10 +25,11 @@ from typing import Any, Callable
 import numpy as np
 
 from algos.common.errors import one_line
-from harness import results
+from harness import checkpoints, results
 from harness.evaluation import evaluate
 from harness.identity import RunSpec
 from harness.plan import Action, Entry, decide
+from harness.results import disk_full
 from harness.threads import configure_process
 
 
@@ -122,10 +121,6 @@ def _output_to(log_path: Path, capture_fds: bool):
     finally:
         with contextlib.suppress(OSError):  # a full disk fails the last flush; the run's failure says why
             log.close()
-
-
-def disk_full(e: BaseException) -> bool:
-    return isinstance(e, OSError) and e.errno == errno.ENOSPC
 
 
 def _disk_full_reason(e: OSError) -> str:
@@ -391,107 +386,6 @@ def _execute_locked(
     return {**summary, "notes": list(notes)}
 
 
-def _non_finite(state: Any, path: str = "") -> str | None:
-    """The first floating-point tensor in a state dict holding NaN/inf, by its key path."""
-    import torch
-
-    if isinstance(state, torch.Tensor):
-        return path if state.is_floating_point() and not torch.isfinite(state).all() else None
-    if isinstance(state, dict):
-        items = state.items()
-    elif isinstance(state, (list, tuple)):
-        items = enumerate(state)
-    else:
-        return None
-    for k, v in items:
-        found = _non_finite(v, f"{path}.{k}" if path else str(k))
-        if found:
-            return found
-    return None
-
-
-def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
-    """Atomically: write beside, then rename over the old checkpoint."""
-    import torch
-
-    try:
-        with results.atomic_file(run_dir / results.CHECKPOINT, "wb") as f:
-            torch.save(state, f)
-    except RuntimeError as e:
-        # torch reports a failed write as a RuntimeError; a full disk must read as one.
-        cause = e.__cause__ or e.__context__
-        if disk_full(cause):
-            raise cause from None
-        if shutil.disk_usage(run_dir).free < 1 << 20:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(run_dir / results.CHECKPOINT)) from e
-        raise
-
-
-# The keys a checkpoint of `_train_and_evaluate` holds, and their types.
-CHECKPOINT_KEYS = {
-    "hash": str,
-    "algo": dict,
-    "eval_rows": int,
-    "diagnostics_rows": int,
-    "wall_time": (int, float),
-    "eval_csv": dict,
-    "diagnostics_csv": dict,
-}
-
-
-def load_checkpoint(run_dir: Path, result_hash: str, extends: str | None = None) -> tuple[dict[str, Any] | None, str | None]:
-    """(the run's checkpoint if it is one of this very run, or of the finished run of hash
-    `extends` that it extends; a note); loaded without executing pickled code. One that cannot be
-    loaded safely is set aside (never deleted) and the note says so."""
-    import torch
-
-    path = run_dir / results.CHECKPOINT
-    if not os.path.lexists(path):
-        return None, None
-    try:
-        with results.open_regular(path, "rb") as f:  # never a FIFO or a link planted there
-            ckpt = torch.load(f, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - corrupt, or code that weights_only refuses to run
-        why = (
-            "weights_only=True refused it (it holds pickled code or objects)"
-            if "weights_only" in str(e) and _is_zip(path)
-            else "is not a checkpoint torch can read (damaged, or another kind of file)"
-        )
-        aside = results.set_aside(path)
-        return None, f"checkpoint.pt {why}; kept as {aside.name}; the run starts over"
-    if not isinstance(ckpt, dict):
-        aside = results.set_aside(path)
-        return None, f"checkpoint.pt holds a {type(ckpt).__name__}, not a checkpoint; kept as {aside.name}; the run starts over"
-    if ckpt.get("hash") not in (result_hash, extends):  # another run's (copied here): kept, never overwritten
-        aside = results.set_aside(path, "hash-" + "".join(c for c in str(ckpt.get("hash")) if c.isalnum())[:40])
-        return None, (
-            f"checkpoint.pt is of another run (result hash {ckpt.get('hash')!r:.40}, this run's is "
-            f"{result_hash}); kept as {aside.name}; the run starts over"
-        )
-    return ckpt, None
-
-
-def _is_zip(path: Path) -> bool:
-    """Whether the file is a zip archive, as torch.save writes: one that weights_only refuses is
-    then a real checkpoint holding pickled objects, not a damaged file."""
-    import zipfile
-
-    try:
-        with results.open_regular(path, "rb") as f:
-            return zipfile.is_zipfile(f)
-    except OSError:
-        return False
-
-
-def _check_checkpoint(ckpt: dict[str, Any]) -> None:
-    """Raises ValueError when a checkpoint lacks one of `CHECKPOINT_KEYS` or holds another type there."""
-    for key, types_ in CHECKPOINT_KEYS.items():
-        if key not in ckpt:
-            raise ValueError(f"it has no {key!r}")
-        if not isinstance(ckpt[key], types_) or isinstance(ckpt[key], bool):
-            raise ValueError(f"its {key!r} is {type(ckpt[key]).__name__}")
-
-
 def _train_and_evaluate(
     spec: RunSpec,
     run_dir: Path,
@@ -591,13 +485,12 @@ def _build_or_resume(
     run of hash `extends`) with its CSVs as they were then, or (checkpoint None) built from its
     seed when there is no checkpoint it can use."""
     algo = build()
-    ckpt, note = load_checkpoint(run_dir, spec.result_hash(), extends)
+    ckpt, note = checkpoints.load(run_dir, spec.result_hash(), extends)
     if note:
         _say(notes, note)
     if not ckpt:
         return algo, None
     try:
-        _check_checkpoint(ckpt)
         algo.load_state_dict(ckpt["algo"])
     except Exception as e:  # noqa: BLE001 - a checkpoint of the wrong structure would fail every retry
         aside = results.set_aside(run_dir / results.CHECKPOINT)
@@ -733,7 +626,7 @@ class _Training:
         spec, algo = self.spec, self.algo
         self.still_here()
         state = algo.state_dict()
-        bad = _non_finite(state)
+        bad = checkpoints.non_finite(state)
         if bad:
             raise RunFailed(f"parameter or state {bad!r} is NaN/inf at {algo.samples} samples")
         refused = weights_only_problem(state)
@@ -742,7 +635,7 @@ class _Training:
                 f"{spec.algo}.state_dict() {refused}, which torch.load(weights_only=True) refuses: "
                 "the run could never resume from its checkpoint"
             )
-        save_checkpoint(
+        checkpoints.save(
             self.run_dir,
             {
                 "hash": spec.result_hash(),

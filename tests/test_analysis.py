@@ -102,9 +102,9 @@ def test_draw_unequal_runs_makes_png_and_pdf(synthetic, tmp_path, monkeypatch):
     drawn = []
     real_save = plots._save
     monkeypatch.setattr(plots, "_save", lambda fig, stem: (drawn.append(fig.axes), real_save(fig, stem))[1])
-    # trpo at 4000 samples: seeds 10, 11, 12 -> mean 11; ±1 std (ddof 0) 0.8165; ±1 se 1/√3
+    # trpo at 4000 samples: seeds 10, 11, 12 -> mean 11; ±1 sample std (ddof 1) 1; ±1 se 1/√3
     # ci95: the mean of 3 draws from {10, 11, 12} is 10 or 12 with probability 1/27 each (> 2.5%).
-    expected = {"std": (11 - 0.816497, 11 + 0.816497), "se": (11 - 0.57735, 11 + 0.57735), "ci95": (10.0, 12.0)}
+    expected = {"std": (10.0, 12.0), "se": (11 - 0.57735, 11 + 0.57735), "ci95": (10.0, 12.0)}
     for band in ("std", "se", "ci95"):
         paths = plots.draw(
             df,
@@ -133,13 +133,15 @@ def test_draw_unequal_runs_makes_png_and_pdf(synthetic, tmp_path, monkeypatch):
 
 
 def test_band_by_hand():
-    """Planted bugs that fail it: se without the √n; std with ddof 1; a "CI" that is (min, max) or
-    the 2.5/97.5 percentiles of the values instead of their bootstrap means; NaNs not dropped."""
+    """Planted bugs that fail it: se without the √n; std with ddof 0 (the population std, some 20%
+    tighter with 3 seeds than the sample std papers print); a "CI" that is (min, max) or the
+    2.5/97.5 percentiles of the values instead of their bootstrap means; NaNs not dropped."""
     x = np.array([1.0, 2.0, 3.0, 4.0])
-    assert analysis.band(x, "std") == pytest.approx((2.5 - 1.25**0.5, 2.5 + 1.25**0.5))
-    se = np.sqrt(5 / 3) / 2  # sample std (ddof 1) / √n
-    assert analysis.band(x, "se") == pytest.approx((2.5 - se, 2.5 + se))
-    assert analysis.band(np.array([1.0, np.nan, 3.0, np.inf]), "std") == pytest.approx((1.0, 3.0))
+    std = np.sqrt(5 / 3)  # sample std (ddof 1): squared deviations 2.25 + 0.25 + 0.25 + 2.25 = 5, over n - 1 = 3
+    assert analysis.band(x, "std") == pytest.approx((2.5 - std, 2.5 + std))
+    assert analysis.band(x, "se") == pytest.approx((2.5 - std / 2, 2.5 + std / 2))  # / √n
+    assert analysis.band(np.array([1.0, np.nan, 3.0, np.inf]), "std") == pytest.approx((2 - 2**0.5, 2 + 2**0.5))
+    assert analysis.band(np.array([5.0]), "std") == (5.0, 5.0)  # one value: no band
     assert analysis.band(np.array([5.0]), "se") == (5.0, 5.0)
     # ci95 of the mean of ten values {0 x 5, 1 x 5}: the bootstrap mean is Binomial(10, 1/2) / 10,
     # P(<= 0.1) = 1.1%, P(<= 0.2) = 5.5%, P(<= 0.7) = 94.5%, P(<= 0.8) = 98.9%: the interval is (0.2, 0.8).

@@ -191,6 +191,38 @@ def test_checkpoint_of_the_wrong_structure_is_set_aside_and_the_run_restarts(tmp
     assert _rows(run_dir) == _rows(reference)
 
 
+@pytest.mark.parametrize("finished", [False, True])
+def test_a_damaged_checkpoint_is_one_story_in_status_the_dry_run_and_the_run(tmp_path, monkeypatch, finished):
+    """An unfinished run's damaged checkpoint (what it resumes from) and a finished run's kept one
+    (what it grows from) are told in the same words by `harness status`, the dry run and the run
+    that finds it, each with what fixes it. Planted bugs that fail it: status not looking at the
+    checkpoint; the plan calling the run a resume (or an extension) that the worker then starts
+    over; the run's note in other words."""
+    out = tmp_path / "out"
+    if finished:
+        assert _cli(*GRID, "--out", str(out)).exit_code == 0
+        run_dir = out / RUN
+        grow = ["--steps", "4000"]
+    else:
+        run_dir, grow = _interrupted_run(out, monkeypatch), []
+    (run_dir / "checkpoint.pt").write_bytes(bytes(range(256)) * 8)
+    said = "checkpoint.pt is not a checkpoint torch can read (damaged, or another kind of file)"
+    fix = "harness prune" if finished else "the run's next `harness run` keeps it aside"
+    status = _cli("status", str(out))
+    assert said in status.output and fix in status.output, status.output
+    dry = _cli(*GRID, *grow, "--out", str(out), "--dry-run")
+    assert said in dry.output and fix in dry.output, dry.output
+    assert ("CONFLICT" if finished else "run (checkpoint.pt unusable") in dry.output and "resume (" not in dry.output
+    r = _cli(*GRID, *grow, "--out", str(out))
+    if finished:  # it cannot grow: refused before anything runs, the file left as it is
+        assert r.exit_code == 2 and said in r.output, r.output
+        assert not list(run_dir.glob("checkpoint.pt.bad-*"))
+    else:
+        assert r.exit_code == 0 and f"{said}; kept as checkpoint.pt.bad-" in r.output, r.output
+        assert "the plan said" not in r.output  # the plan and the worker agree
+        assert json.loads((run_dir / "status.json").read_text())["state"] == "finished"
+
+
 def test_checkpoint_refused_by_weights_only_is_reported_on_the_terminal(tmp_path, monkeypatch):
     run_dir = _interrupted_run(tmp_path / "out", monkeypatch)
     torch.save({"hash": "x", "algo": NotAllowed()}, run_dir / "checkpoint.pt")

@@ -83,7 +83,7 @@ def _lines(ax) -> dict[str, dict[float, float]]:
 
 def test_a_learning_curve_is_the_mean_of_its_seeds_and_its_band_their_spread(lopsided, axes):
     """Per panel and curve, the mean over seeds at each step (trpo at 1000: (0 + 1 + 8) / 3 = 3;
-    at 2000: 22 / 3) and the ±1 std band of those same values (population std of 0, 1, 8); a curve
+    at 2000: 22 / 3) and the ±1 std band of those same values (sample std, ddof 1, of 0, 1, 8); a curve
     of two seeds has its band too; each panel's dotted line at its own task's value. Planted
     bugs that fail it: the median over seeds (1); the maximum (8); the band of the first step's
     values drawn at every step; no band below three seeds; the first panel's dotted value on every
@@ -105,13 +105,14 @@ def test_a_learning_curve_is_the_mean_of_its_seeds_and_its_band_their_spread(lop
         assert lines["trpo"] == pytest.approx({0: 0.0, 1000: 3.0 * k, 2000: 22 / 3 * k})
         assert lines["sac"] == pytest.approx({0: 0.0, 1000: 20.0 * k, 2000: 40.0 * k})
         trpo = next(line for line in ax.get_lines() if line.get_label() == "trpo")
-        std = np.std([0, 1, 8]) * k
+        std = 19**0.5 * k  # squared deviations from 3: 9 + 4 + 25 = 38, over n - 1 = 2
         assert _band_at(ax, trpo, 1000) == pytest.approx((3 * k - std, 3 * k + std), rel=1e-6)
         assert _band_at(ax, trpo, 2000) == pytest.approx(
-            (22 / 3 * k - np.std([3, 3, 16]) * k, 22 / 3 * k + np.std([3, 3, 16]) * k), rel=1e-6
+            (22 / 3 * k - np.std([3, 3, 16], ddof=1) * k, 22 / 3 * k + np.std([3, 3, 16], ddof=1) * k), rel=1e-6
         )
         sac = next(line for line in ax.get_lines() if line.get_label() == "sac")
-        assert _band_at(ax, sac, 1000) == pytest.approx((10.0 * k, 30.0 * k), rel=1e-6)
+        half = 200**0.5 * k  # seeds 10 and 30: squared deviations 100 + 100 over n - 1 = 1
+        assert _band_at(ax, sac, 1000) == pytest.approx((20.0 * k - half, 20.0 * k + half), rel=1e-6)
     assert [set(_lines(ax)["ref"].values()) for ax in panels] == [{40.0}, {70.0}]
 
 
@@ -209,7 +210,8 @@ def test_compare_tables_are_the_statistics_of_runs_that_disagree(tmp_path):
     returns = pd.read_csv(tmp_path / "cmp/compare_returns.csv")
     row = returns[(returns["task"] == "swimmer") & (returns["algorithm"] == "trpo")].iloc[0]
     assert (row["seeds"], row["mean"]) == (3, pytest.approx(3.0))
-    assert row["std"] == pytest.approx(np.std([0, 1, 8])) and row["se"] == pytest.approx(np.std([0, 1, 8], ddof=1) / 3**0.5)
+    # the sample std of 0, 1, 8 (mean 3): squared deviations 9 + 4 + 25 = 38, over n - 1 = 2: √19
+    assert row["std"] == pytest.approx(19**0.5) and row["se"] == pytest.approx(19**0.5 / 3**0.5)
     reach = pd.read_csv(tmp_path / "cmp/compare_samples_to_reach.csv")
     row = reach[reach["algorithm"] == "trpo"].iloc[0]
     assert row["reached"] == "3/3" and row["median_samples"] == 1000

@@ -80,6 +80,32 @@ def test_a_terminal_gets_one_live_line_with_messages_above_it(tmp_path, capsys):
     assert "1/3 done, 2 running, 0 failed" in bar and "1.00k/3.00k" in bar, bar
 
 
+def test_a_terminal_gets_a_line_per_running_run_and_a_log_does_not(tmp_path, capsys):
+    """Each run this grid is running has its own line beneath the grid's: its samples of its budget
+    and its last evaluation; a run begun by an earlier grid (its `started` unchanged) has none, and
+    a finished run's line goes. Planted bugs that fail it: no per-run line; the line of a run this
+    grid has not begun; the line left after its run finished; per-run lines in a log file."""
+    specs = _specs(3)
+    for spec in specs:
+        (tmp_path / spec.run_name).mkdir(parents=True)
+    results.write_status(tmp_path / specs[2].run_name, "running", steps=100, started=1.0)  # an older grid's
+    p = Progress(specs, tmp_path, [].append, live=True)
+    results.write_status(tmp_path / specs[0].run_name, "running", steps=500, started=2.0, last_return=-12.5)
+    results.write_status(tmp_path / specs[1].run_name, "running", steps=250, started=2.0)
+    p.tick(2, force=True)
+    assert set(p.run_bars) == {specs[0].run_name, specs[1].run_name}
+    err = capsys.readouterr().err
+    assert "point/trpo/seed0: 500 of 1,000 samples (50%), return -12.5 at its last evaluation" in err, err
+    assert "point/trpo/seed1: 250 of 1,000 samples (25%)" in err and "seed2: 100" not in err
+    p.record({"run": specs[0].run_name, "state": "finished", "last_return": -5.0, "wall_time": 1.0})
+    assert set(p.run_bars) == {specs[1].run_name}
+    p.close()
+    logged: list[str] = []
+    log = Progress(specs, tmp_path, logged.append, live=False)
+    log.tick(2, force=True)
+    assert not log.run_bars and len(logged) == 1 and "seed1" not in logged[0]
+
+
 def test_runs_finished_by_another_process_leave_the_rate_and_the_eta(tmp_path, clock):
     """Planted bug that fails it: the other process's 1000 samples counted as this grid's."""
     specs = _specs(2)

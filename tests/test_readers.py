@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import errno
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -301,11 +302,24 @@ def test_titles_say_seeds_and_band_truthfully():
     assert "no band" in plots.describe({"slbo": 1}, "std", "stochastic", [10])
     assert "±1 std" not in plots.describe({"slbo": 1}, "std", "stochastic", [10])
     text = plots.describe({"slbo": 3, "trpo": 3}, "std", "deterministic", [10])
-    assert text == "3 seeds per curve; mean over seeds with ±1 std; evaluation: mean action, 10 episodes"
+    assert text == "3 seeds per curve; mean over seeds with ±1 sample std; evaluation: mean action, 10 episodes"
     assert "seeds per curve: slbo 3, trpo 1" in plots.describe({"slbo": 3, "trpo": 1}, "se", "stochastic", [5])
     # a curve with 3 seeds on some panels and 1 on others says so (the most alone overstated it)
     text = plots.describe({"slbo": 3, "mb-trpo": (1, 3)}, "std", "stochastic", [10])
     assert "slbo 3, mb-trpo 1-3 (by task)" in text and "curves of one seed: no band" in text
+
+
+def test_legends_say_each_curve_s_seeds_where_the_curves_differ():
+    """Planted bugs that fail it: the legend silent when one curve has fewer seeds than another; a
+    curve with seeds that differ by panel shown with its most alone; seeds on every legend of a
+    figure whose curves all have the same (clutter)."""
+    assert plots.legend_labels(["slbo", "trpo"], {"slbo": (3, 3), "trpo": (3, 3)}) == ["slbo", "trpo"]
+    assert plots.legend_labels(["slbo", "trpo", "TRPO at 8M"], {"slbo": (3, 3), "trpo": (1, 1)}) == [
+        "slbo (n=3)",
+        "trpo (n=1)",
+        "TRPO at 8M",
+    ]
+    assert plots.legend_labels(["slbo"], {"slbo": (1, 3)}) == ["slbo (n=1-3)"]
 
 
 def test_performance_profile_by_hand():
@@ -353,3 +367,20 @@ def test_the_dotted_line_is_drawn_from_finished_runs_only(tmp_path):
     assert "TRPO at 80,000 200 (n=1); ratio of means 0.50" in claims_md
     used = pd.read_csv(tmp_path / "figs/figure1-10k/runs.csv")
     assert sorted(used["role"]) == ["curve", "curve", "dotted line"]
+
+
+def test_restating_a_page_s_std_keeps_its_text_and_leaves_what_no_run_gives():
+    """scripts/restate_std.py on a page written with the population std. Planted bugs that fail
+    it: the comma after a number eaten (`35, walker2d` read as the number `35,`); a published pair
+    that no group of runs gives restated; the std scaled by n / (n - 1) instead of its root."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("restate_std", Path(__file__).parent.parent / "scripts" / "restate_std.py")
+    restate_std = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(restate_std)
+    rows = [(71.2, 35.0, 3), (450.0, 90.0, 3), (1609.1, 577.5, 3)]  # (mean, population std, seeds)
+    page = "ant 71 ± 35, walker2d 450 ± 90, cheetah 1,609 ± 578; MBBL 2041 ± 933."
+    text, changed, left = restate_std.restate(page, rows)
+    # sample std = population std · √(3 / 2): 35 -> 42.9, 90 -> 110.2, 577.5 -> 707.3
+    assert text == "ant 71 ± 43, walker2d 450 ± 110, cheetah 1,609 ± 707; MBBL 2041 ± 933."
+    assert len(changed) == 3 and left == ["2041 ± 933"]

@@ -60,15 +60,15 @@ def _importable(name: str) -> bool:
 # delay: as it is about to write its third checkpoint, so eval.csv holds a row the checkpoint has not.
 KILLED_AT_THIRD_CHECKPOINT = """
 import os, signal, sys
-from harness import runner
+from harness import checkpoints
 from harness.cli import main
-real_save, saved = runner.save_checkpoint, []
+real_save, saved = checkpoints.save, []
 def save_checkpoint(*args, **kwargs):
     if len(saved) == 2:
         os.kill(os.getpid(), signal.SIGKILL)
     real_save(*args, **kwargs)
     saved.append(1)
-runner.save_checkpoint = save_checkpoint
+checkpoints.save = save_checkpoint
 sys.argv[0] = "harness"
 main()
 """
