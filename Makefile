@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 # The exact versions CI tests, torch's pin among them; pyproject.toml has the ranges.
 CONSTRAINTS := requirements/constraints.txt
-EXTRAS := test,bench,dask,tensorboard
+EXTRAS := test,bench,dask,tensorboard,wandb
 # A wheel index to take the pinned torch from first, e.g. PyTorch's CPU-only builds:
 # make setup TORCH_INDEX=https://download.pytorch.org/whl/cpu
 TORCH_INDEX ?=

@@ -63,6 +63,7 @@ _ARGUMENTS = {
     "--executor": "executor",
     "--stall-timeout": "stall_timeout",
     "--tensorboard": "tensorboard",
+    "--wandb": "wandb",
     "--keep-checkpoint": "keep_checkpoint",
     "--address": "address",
     "--dashboard": "dashboard",
@@ -95,6 +96,7 @@ def run(
     tensorboard: bool = False,
     keep_checkpoint: bool = True,
     device: str = "cpu",
+    wandb: bool = False,
     threads: int = 1,
     dry_run: bool = False,
     yes: bool = False,
@@ -113,7 +115,7 @@ def run(
 
     try:
         request = _request(algos, envs, seeds, steps, eval_every, eval_episodes, settings, preset, device, threads, echo)
-        how = _execution(workers, executor, force, tensorboard, keep_checkpoint)
+        how = _execution(workers, executor, force, tensorboard, keep_checkpoint, wandb)
         if not isinstance(out, (str, Path)):
             raise GridError(f"out={out!r} must be a directory path, e.g. out='results'")
         grid = plan.Plan.of(request.specs(), outputs.writable_dir(str(out), "--out"))
@@ -165,14 +167,16 @@ def _request(algos, envs, seeds, steps, eval_every, eval_episodes, settings, pre
     return request
 
 
-def _execution(workers, executor, force, tensorboard, keep_checkpoint):
+def _execution(workers, executor, force, tensorboard, keep_checkpoint, wandb=False):
     """run()'s execution options, checked as the CLI checks them (GridError, one line)."""
     from harness import executor as grid_executor
     from harness import plan
     from harness.grid import GridError
 
     workers = plan.machine_cores() if workers is None else workers
-    how = grid_executor.Execution(workers, executor, force=force, tensorboard=tensorboard, keep_checkpoint=keep_checkpoint)
+    how = grid_executor.Execution(
+        workers, executor, force=force, tensorboard=tensorboard, keep_checkpoint=keep_checkpoint, wandb=wandb
+    )
     if how.problem():
         raise GridError(how.problem())
     return how

@@ -120,6 +120,13 @@ GRID_OPTIONS = [
         "directory, live (tensorboard --logdir OUT); the CSVs stay the record.",
     ),
     click.option(
+        "--wandb",
+        is_flag=True,
+        help="Also log each run's evaluations and diagnostics to Weights & Biases (the wandb extra), "
+        "named by its directory and grouped by OUT's name; WANDB_MODE=offline logs without a network. "
+        "The CSVs stay the record.",
+    ),
+    click.option(
         "--keep-checkpoint/--drop-checkpoint",
         default=True,
         show_default=True,
@@ -164,6 +171,7 @@ def execution(opts: dict, force: bool = False):
         None if opts["stall_timeout"] is None else parse_duration(opts["stall_timeout"], "--stall-timeout"),
         force,
         dask_cluster.ClusterOptions(**{k: opts[k] for k in _CLUSTER}),
+        opts["wandb"],
     )
     if how.problem():
         fail(how.problem())

@@ -277,7 +277,8 @@ class Execution:
     reported stalled and the grid goes on without it (None: STALL_TIMEOUT; the serial executor
     does not watch); `tensorboard`: each run also writes TensorBoard scalars; `keep_checkpoint`:
     each finished run keeps its whole final checkpoint, so that a larger budget grows it (its
-    agent.pt is kept always)."""
+    agent.pt is kept always); `wandb`: each run also logs its scalars to Weights & Biases, grouped
+    by its results folder."""
 
     workers: int = 1
     backend: str = "process"  # process | serial | dask
@@ -288,6 +289,7 @@ class Execution:
     stall_timeout: float | None = None
     force: bool = False
     cluster: dask_cluster.ClusterOptions | None = None  # attempts, TLS, Slurm (dask and slurm executors)
+    wandb: bool = False
 
     def local_cores(self) -> int | None:
         """The cores its runs share, where they run on this machine (the process pool, serially, a
@@ -311,6 +313,11 @@ class Execution:
 
             if missing():
                 return missing()
+        if self.wandb:
+            from harness import wandb_log
+
+            if wandb_log.missing():
+                return wandb_log.missing()
         if self.address and self.backend not in dask_cluster.BACKENDS:
             return "--address needs --executor dask"
         if self.dashboard and (self.backend != "dask" or self.address):
@@ -378,6 +385,8 @@ def execute(grid: Plan, how: Execution, echo: Callable[[str], None] = print) -> 
     )
     close = cluster.close if cluster else lambda: None
     options = {"tensorboard": how.tensorboard, "keep_checkpoint": how.keep_checkpoint}
+    if how.wandb:  # the grid: its results folder
+        options["wandb_group"] = Path(out or ".").resolve().name
     progress = None
     try:
         entries = sorted(todo, key=lambda e: spec_seconds(e.spec), reverse=True)  # longest runs first

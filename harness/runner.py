@@ -199,6 +199,7 @@ def execute_run(
     in_worker: bool = True,
     tensorboard: bool = False,
     keep_checkpoint: bool = True,
+    wandb_group: str | None = None,
     echo_note: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Carry out the plan's entry for one run (`harness.plan.Entry.to_dict()`: plain data, what a
@@ -235,7 +236,7 @@ def execute_run(
         if entry.action is Action.CONFLICT:  # --force: the finished run is kept whole beside the new one
             lock = _replace(entry, lock, notes)
         _clear_the_way(entry, notes)
-        return _execute_locked(spec, run_dir, in_worker, notes, tensorboard, keep_checkpoint, entry)
+        return _execute_locked(spec, run_dir, in_worker, notes, tensorboard, keep_checkpoint, entry, wandb_group)
     except results.UnsafeFile as e:
         reason = f"{e.filename} {e.strerror}"
         with contextlib.suppress(OSError):  # status.json is written without following links
@@ -344,6 +345,7 @@ def _execute_locked(
     tensorboard: bool = False,
     keep_checkpoint: bool = False,
     entry: Entry | None = None,
+    wandb_group: str | None = None,
 ) -> dict[str, Any]:
     start = time.time()
     results.write_status(
@@ -363,7 +365,7 @@ def _execute_locked(
     with _output_to(run_dir / results.LOG, capture_fds=in_worker) as log:
         try:
             extension = entry if entry is not None and entry.action is Action.EXTEND else None
-            summary = _train_and_evaluate(spec, run_dir, log, notes, tensorboard, keep_checkpoint, extension)
+            summary = _train_and_evaluate(spec, run_dir, log, notes, tensorboard, keep_checkpoint, extension, wandb_group)
         except BaseException as e:  # noqa: BLE001 - every failure is recorded, then re-raised if fatal
             state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
             reason = str(e) if isinstance(e, RunFailed) else _disk_full_reason(e) if disk_full(e) else f"{type(e).__name__}: {e}"
@@ -394,6 +396,7 @@ def _train_and_evaluate(
     tensorboard: bool = False,
     keep_checkpoint: bool = False,
     extension: Entry | None = None,
+    wandb_group: str | None = None,
 ) -> dict[str, Any]:
     """One run: its config, its algorithm built or resumed (or, for an `extension`, the finished
     run it extends), its budget learnt with evaluations, finished."""
@@ -426,7 +429,12 @@ def _train_and_evaluate(
         from harness.tensorboard import ScalarLog
 
         # the checkpoint's own step was written before it and is not redone: hide only what came after
-        run.scalars = ScalarLog(run_dir, purge_step=algo.samples + 1 if ckpt else 0)
+        run.scalars.append(ScalarLog(run_dir, purge_step=algo.samples + 1 if ckpt else 0))
+    if wandb_group is not None:  # the same scalars in Weights & Biases, one W&B run per run, resumed with it
+        from harness.wandb_log import WandbLog
+
+        config = {"spec": spec.to_dict(), "settings": dataclasses.asdict(settings), "result_hash": spec.result_hash()}
+        run.scalars.append(WandbLog(run_dir, spec.run_name, wandb_group, config, spec.result_hash()))
     last = run.train(resumed=bool(ckpt))
     return run.finish(settings, last, keep_checkpoint)
 
@@ -544,7 +552,7 @@ class _Training:
     evals: results.CsvAppender
     diagnostics: results.CsvAppender
     start: float
-    scalars: Any = None
+    scalars: list[Any] = dataclasses.field(default_factory=list)  # TensorBoard's and W&B's logs, where asked for
     final_agent: dict[str, Any] | None = None  # the agent as the final evaluation finds it
     opened: tuple[int, int] | None = None  # the run directory's identity when the run began
 
@@ -572,8 +580,8 @@ class _Training:
             _check_finite(rows, algo)
             self.still_here()
             self.diagnostics.append({**self.identity, **row} for row in rows)
-            if self.scalars:
-                self.scalars.diagnostics(rows)
+            for log in self.scalars:
+                log.diagnostics(rows)
             if algo.samples >= spec.budget:  # the agent as the final evaluation finds it (acting RNG included)
                 self.final_agent = algo.agent_state()
             last = self.evaluate()
@@ -603,8 +611,8 @@ class _Training:
                 }
             ]
         )
-        if self.scalars:
-            self.scalars.evaluation(algo.samples, stochastic, deterministic)
+        for log in self.scalars:
+            log.evaluation(algo.samples, stochastic, deterministic)
         results.write_status(
             self.run_dir,
             "running",
@@ -677,6 +685,6 @@ class _Training:
         )
         if not keep_checkpoint:
             (run_dir / results.CHECKPOINT).unlink(missing_ok=True)
-        if self.scalars:
-            self.scalars.close()
+        for log in self.scalars:
+            log.close()
         return {"run": spec.run_name, "state": "finished", "last_return": last, "wall_time": wall, "steps": algo.samples}
