@@ -1,6 +1,6 @@
 """Algorithms behind one interface (`algos.base.Algorithm`), found by registry name. Other
 algorithms join the registry through `register` (the harness imports the modules named in
-$HARNESS_PLUGINS: `harness.plugins`).
+$HARNESS_PLUGINS: `harness.record.plugins`).
 
 Imports are lazy so that `harness list` and the CLI's input checks do not import torch models.
 """

@@ -12,8 +12,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness.executor import run_grid
-from harness.grid import build_grid, parse_count
+from harness.running.executor import run_grid
+from harness.running.grid import build_grid, parse_count
 
 
 def main() -> None:

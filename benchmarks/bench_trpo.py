@@ -26,7 +26,7 @@ torch.set_num_threads(1)
 
 from algos.common.trpo_step import TransitionBatch, trpo_update  # noqa: E402
 from algos.trpo import TRPO, ModelFreeTRPOSettings  # noqa: E402
-from harness.evaluation import evaluate  # noqa: E402
+from harness.record.evaluation import evaluate  # noqa: E402
 from harness.tasks import get_task  # noqa: E402
 
 

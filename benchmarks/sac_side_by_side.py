@@ -2,7 +2,7 @@
 
 Every implementation learns on our rllab-style task (`harness.tasks.get_task(TASK).make_env()`,
 horizon 500) and is evaluated at the same sample counts by the harness's own `evaluate`
-(harness/runner.py: the same separately seeded episodes for everyone, once with sampled actions
+(harness/running/runner.py: the same separately seeded episodes for everyone, once with sampled actions
 and once with the mean action). Settings are the same for both: policy 2 x 32,
 Q 2 x 256, batch 256, lr 3e-4, tau 0.005, gamma 0.99, 5,000 uniform random steps, 1M buffer, one
 gradient step per env step, automatic temperature (target entropy -dim(A)) for `sac` and `sb3`.
@@ -119,7 +119,7 @@ def run_one(job: tuple[str, str, int, list[int], int, str, str]) -> str:
     import torch
 
     torch.set_num_threads(1)
-    from harness.runner import evaluate
+    from harness.running.runner import evaluate
     from harness.tasks import get_task
 
     task = get_task(task_name)

@@ -17,9 +17,9 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from harness import agent as agent_file
-from harness import results as results_layout
-from harness.agent import Agent, AgentError  # noqa: F401 - part of the API
+from harness.record import agent as agent_file
+from harness.record import results as results_layout
+from harness.record.agent import Agent, AgentError  # noqa: F401 - part of the API
 
 # One row per evaluated run (`evaluate`, `harness evaluate --out`): the run's identity, the
 # protocol of this evaluation, its returns, and the run's own eval.csv value at the same step in
@@ -109,9 +109,10 @@ def run(
     `dry_run`, the Plan (its lines through `echo`). Raises GridError (one line, naming these
     arguments) where the CLI refuses: bad input, finished runs of other settings without `force`;
     and a grid estimated above ASK_ABOVE_HOURS without `yes`, which the CLI would ask about."""
-    from harness import executor as grid_executor
-    from harness import outputs, plan
-    from harness.grid import GridError
+    from harness.record import outputs
+    from harness.running import executor as grid_executor
+    from harness.running import plan
+    from harness.running.grid import GridError
 
     try:
         request = _request(algos, envs, seeds, steps, eval_every, eval_episodes, settings, preset, device, threads, echo)
@@ -136,9 +137,9 @@ def run(
 
 
 def _request(algos, envs, seeds, steps, eval_every, eval_episodes, settings, preset, device, threads, echo):
-    """run()'s request, as harness.plan.Request.make takes it: a seed count or a list of seeds."""
-    from harness import plan
-    from harness.grid import GridError
+    """run()'s request, as harness.running.plan.Request.make takes it: a seed count or a list of seeds."""
+    from harness.running import plan
+    from harness.running.grid import GridError
 
     if seeds is None or isinstance(seeds, (bool, float)):
         raise GridError(f"seeds={seeds!r} must be a seed count N (seeds 0..N-1) or a list of seeds, e.g. [0, 3, 7]")
@@ -169,9 +170,9 @@ def _request(algos, envs, seeds, steps, eval_every, eval_episodes, settings, pre
 
 def _execution(workers, executor, force, tensorboard, keep_checkpoint, wandb=False):
     """run()'s execution options, checked as the CLI checks them (GridError, one line)."""
-    from harness import executor as grid_executor
-    from harness import plan
-    from harness.grid import GridError
+    from harness.running import executor as grid_executor
+    from harness.running import plan
+    from harness.running.grid import GridError
 
     workers = plan.machine_cores() if workers is None else workers
     how = grid_executor.Execution(
@@ -186,7 +187,8 @@ def results(*dirs: str | Path, on_skip: Callable[[str], None] | None = None):
     """Every evaluation row below `dirs` as one tidy pandas frame (as `harness collect`): identity
     columns (algo, task, seed, variant), steps, wall_time, return_mean/std, det_return_mean/std,
     episodes, and the run's label and directory. `on_skip` hears each run left out, and why."""
-    from harness import analysis, identity
+    from harness.reading import analysis
+    from harness.record import identity
 
     return analysis.load_evals([str(d) for d in dirs], on_skip, identity.judge)
 
@@ -316,7 +318,7 @@ def record_video(
     height: int = 240,
 ) -> dict[str, Any]:
     """Film one episode of a run's agent into `path` (.mp4): {"return", "frames", "fps", "gl"}.
-    Raises harness.video.NoGL where no OpenGL platform works for MuJoCo's offscreen renderer."""
-    from harness import video
+    Raises harness.reading.video.NoGL where no OpenGL platform works for MuJoCo's offscreen renderer."""
+    from harness.reading import video
 
     return video.record(agent_file.agent_path(run_dir), path, seed, deterministic, width, height)

@@ -12,13 +12,15 @@ from pathlib import Path
 import click
 
 import algos
-from harness import cli_readers, outputs, plan, plugins, results, stopping, tasks
+from harness import cli_readers, tasks
 from harness.cli_common import csv_list, fail, output_failed, warn
 from harness.cli_options import execution, grid_options, parse_duration, request_of, say_notes
-from harness.figures import FigureSpec
-from harness.grid import GridError, parse_count
-from harness.stopping import CHECK_TIMEOUT
-from harness.threads import command_threads, configure_process
+from harness.record import outputs, plugins, results
+from harness.record.figures import FigureSpec
+from harness.record.threads import command_threads, configure_process
+from harness.running import plan, stopping
+from harness.running.grid import GridError, parse_count
+from harness.running.stopping import CHECK_TIMEOUT
 
 
 class OneLineErrors(click.Group):
@@ -68,7 +70,7 @@ def list_cmd(name) -> None:
     """The registered tasks, algorithms, presets and figures, one line each; with NAME (a task, an
     algorithm, a preset or a figure) that one in full: an algorithm's every setting with its
     default and meaning, a variant's settings that differ from the algorithm it varies."""
-    from harness.figures import FIGURES
+    from harness.record.figures import FIGURES
 
     if name is None:
         _list_all(FIGURES)
@@ -181,7 +183,7 @@ def check_cmd(algo, task, budget, timeout) -> None:
     a finished run extended to a larger budget equals a run straight to it, on and off the
     evaluation grid (where ALGO says so). Each check runs in its own process: one whose algorithm
     hangs, exits or is killed fails with a line that says so."""
-    from harness import checks
+    from harness.running import checks
 
     if algo not in algos.names():
         fail(f"unknown algorithm {algo!r}; valid: {', '.join(algos.names())} (a plugin's module goes in HARNESS_PLUGINS)")
@@ -227,7 +229,7 @@ def _admit(grid: "plan.Plan", how, opts: dict, what: str = "", force_offered: bo
 def _execute(plans: list, how) -> list[str]:
     """Execute each plan (one output directory each); the failed runs' names. SIGTERM (kill, a
     scheduler's stop) is handled as Ctrl-C: runs marked interrupted, workers stopped."""
-    from harness import dask_cluster, executor
+    from harness.running import dask_cluster, executor
 
     signal.signal(signal.SIGTERM, _terminate)
     failed, busy = [], []
@@ -302,7 +304,7 @@ def _grid_file(ctx: click.Context, param, value):
 
 def _keep_grid_file(config: str, out: Path) -> None:
     """The grid's config file, kept beside its runs as OUT/grids/<digest>.toml (never overwritten)."""
-    from harness.identity import digest
+    from harness.record.identity import digest
 
     text = results.read_bytes(Path(config)).decode("utf-8")
     path = out / "grids" / f"{digest(text)}.toml"
@@ -429,7 +431,9 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
     """Run the missing runs of a paper figure (`harness run` with the figure's grid), then draw it:
     OUT/NAME/NAME.png and .pdf (OUT/NAME-BUDGET/ for a scaled-down budget), the aggregate figure,
     the compare tables and, for figure1, claims.md."""
-    from harness import analysis, assemble, figures
+    from harness.reading import analysis, assemble
+    from harness.record import figures
+    from harness.running import figure_runs
 
     how = execution(opts)
     spec, runs = _figure_runs(name, env_text, seeds, budget, eval_every, opts)
@@ -439,7 +443,7 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
         if not Path(d).is_dir():
             fail(f"--from {d}: not a directory (give a folder of runs, e.g. results/curated/figure1-100k/runs)")
         sources.append(Path(d))
-    folder = outputs.writable_dir(out, "--out") / figures.folder_name(spec, runs.budget)
+    folder = outputs.writable_dir(out, "--out") / figure_runs.folder_name(spec, runs.budget)
     outputs.refuse_linked_dirs([folder, folder / figures.DOTTED_DIR])
     reusable = plan.Reusable.below(sources)
     plans = [
@@ -481,13 +485,14 @@ def figure_cmd(name, budget, seeds, env_text, out, from_dirs, eval_every, band, 
 def _figure_runs(name: str, env_text, seeds, budget, eval_every, opts: dict):
     """(the figure, its runs): each curve a request of the figure's tasks (or those given), seeds,
     budget and evaluation, checked as `harness run` checks a grid (one line, exit 2)."""
-    from harness import figures
+    from harness.record import figures
+    from harness.running import figure_runs
 
     if name not in figures.FIGURES:
         fail(f"unknown figure {name!r}; valid: {', '.join(figures.FIGURES)}")
     spec = figures.FIGURES[name]
     try:
-        runs = figures.requests_for(
+        runs = figure_runs.requests_for(
             spec,
             csv_list(env_text) if env_text is not None else None,
             seeds,
@@ -558,8 +563,8 @@ def status_cmd(directory: str) -> None:
     runs = results.find_runs(Path(directory))
     if not runs:
         fail(f"no runs found in {directory} (a run directory holds {results.CONFIG})")
-    from harness import checkpoints
-    from harness.identity import misplaced
+    from harness.record.identity import misplaced
+    from harness.running import checkpoints
 
     rows = []
     for run in runs:

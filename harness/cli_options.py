@@ -1,16 +1,16 @@
 """The options `harness run` and `harness figure` share, one meaning and one set of checks, and
-what they become: the request (`harness.plan.Request`) and how it is executed
-(`harness.executor.Execution`)."""
+what they become: the request (`harness.running.plan.Request`) and how it is executed
+(`harness.running.executor.Execution`)."""
 
 from __future__ import annotations
 
 import click
 
-from harness import plan
 from harness.cli_common import fail
-from harness.dask_cluster import DEFAULT_ATTEMPTS
-from harness.grid import GridError
-from harness.stopping import STALL_TIMEOUT
+from harness.running import plan
+from harness.running.dask_cluster import DEFAULT_ATTEMPTS
+from harness.running.grid import GridError
+from harness.running.stopping import STALL_TIMEOUT
 
 # The options `harness run` and `harness figure` share: one meaning, one set of checks.
 GRID_OPTIONS = [
@@ -159,7 +159,7 @@ def parse_duration(text: str, option: str) -> float:
 
 def execution(opts: dict, force: bool = False):
     """The executor's options, checked (one line, exit 2)."""
-    from harness import dask_cluster, executor
+    from harness.running import dask_cluster, executor
 
     how = executor.Execution(
         opts["workers"],

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import click
 
-from harness import outputs, results, tasks
+from harness import tasks
 from harness.cli_common import csv_list, fail, output_failed, warn
-from harness.grid import MAX_SEED, GridError, parse_count
+from harness.record import outputs, results
+from harness.running.grid import MAX_SEED, GridError, parse_count
 
 
 @click.command("compare")
@@ -43,7 +44,8 @@ def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None
     """Compare algorithms across result directories: per-task returns, IQM, P(improvement).
     Runs are pooled only with runs of the same settings (result hash but the seed): others are
     labelled apart, and every run left out or unfinished is named."""
-    from harness import compare, identity
+    from harness.reading import compare
+    from harness.record import identity
 
     try:
         budgets = [parse_count(b, "--at") for b in csv_list(at_text)] or None
@@ -94,7 +96,8 @@ def compare_cmd(directories, at_text, mode, reference, reach_items, out) -> None
 @click.option("--dotted-label", default=None, help="The dotted line's legend (default: its runs' algorithm and budget).")
 def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode, dotted_dir, dotted_label) -> None:
     """Learning curves (one panel per task, in the paper's order) of whatever runs lie below DIRECTORIES."""
-    from harness import analysis, identity, plots
+    from harness.reading import analysis, plots
+    from harness.record import identity
 
     stem = outputs.writable_file(out_stem, "--out")
     outputs.refuse_unsafe([stem.with_suffix(".png"), stem.with_suffix(".pdf")])
@@ -142,7 +145,8 @@ def plot_cmd(directories, out_stem, env_text, algo_text, title, band, mode, dott
 )
 def collect_cmd(directory, output) -> None:
     """One tidy CSV of every evaluation row below DIRECTORY, with each run's state and result hash."""
-    from harness import analysis, identity
+    from harness.reading import analysis
+    from harness.record import identity
 
     path = outputs.writable_file(output, "--out")
     outputs.refuse_unsafe([path])
@@ -214,7 +218,7 @@ def evaluate_cmd(run_dirs, episodes, seed, deterministic, out_csv, video) -> Non
     through the harness's evaluation, printing each return beside the run's eval.csv value."""
 
     from harness import api
-    from harness import video as video_module
+    from harness.reading import video as video_module
 
     if episodes is not None and episodes <= 0:
         fail(f"--episodes must be positive, got {episodes}")

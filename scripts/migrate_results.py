@@ -45,8 +45,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from harness import results
-from harness.identity import RunSpec
+from harness.record import results
+from harness.record.identity import RunSpec
 
 COLUMNS = ["steps", "return_mean", "return_std", "det_return_mean", "det_return_std", "episodes"]
 
@@ -77,9 +77,9 @@ def first_evaluation(spec: RunSpec) -> float:
     import numpy as np
     import torch
 
-    from harness.runner import evaluate
+    from harness.record.threads import configure_process
+    from harness.running.runner import evaluate
     from harness.tasks import get_task
-    from harness.threads import configure_process
 
     configure_process(spec.threads)
     torch.manual_seed(spec.seed)

@@ -6,12 +6,14 @@ from pathlib import Path
 import pytest
 
 TESTS = Path(__file__).resolve().parent
+# The failure modes in one place: damaged files, hostile input, killed processes, clocks, resumes.
+FAILURES = TESTS / "failures"
 EXAMPLES = TESTS.parent / "examples"
 # Plugin algorithms that fail on purpose, and the README's example task plugin (so every
 # registry-wide task test checks a plugin task too); set before `algos` is imported, inherited by workers.
 os.environ["HARNESS_PLUGINS"] = "plugin_algos,pendulum_task,reinforce"
-os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(TESTS), str(EXAMPLES), os.environ.get("PYTHONPATH")]))
-sys.path[:0] = [str(TESTS), str(EXAMPLES)]
+os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(TESTS), str(FAILURES), str(EXAMPLES), os.environ.get("PYTHONPATH")]))
+sys.path[:0] = [str(TESTS), str(FAILURES), str(EXAMPLES)]
 
 import torch  # noqa: E402
 

@@ -13,9 +13,11 @@ import pytest
 import torch
 
 import algos
-from harness import agent as agent_file
-from harness import api, executor, results
-from harness.grid import build_grid
+from harness import api
+from harness.record import agent as agent_file
+from harness.record import results
+from harness.running import executor
+from harness.running.grid import build_grid
 
 # heavy (`make test-fast` skips them): tiny trained agents of every algorithm, loaded in fresh processes.
 pytestmark = pytest.mark.heavy
@@ -42,7 +44,7 @@ def every_algorithm(tmp_path_factory):
 FRESH = r"""
 import json, sys, torch
 import algos
-from harness import agent, results
+from harness.record import agent, results
 out = {}
 for run in sys.argv[1:]:
     raw = torch.load(run + "/agent.pt", weights_only=True)  # raises on anything that is not plain data

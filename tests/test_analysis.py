@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from harness import analysis, plots
 from harness.cli import main
-from harness.results import EVAL_COLUMNS, file_digest
+from harness.reading import analysis, plots
+from harness.record.results import EVAL_COLUMNS, file_digest
 
 
 def write_run(
@@ -55,7 +55,7 @@ def _record(
     pool by it), its state."""
     import json
 
-    from harness.identity import RunSpec
+    from harness.record.identity import RunSpec
 
     overrides = tuple(
         sorted((k, float(v) if "." in v else int(v)) for k, v in (kv.split("=") for kv in variant.split(",") if kv))
@@ -412,7 +412,7 @@ def test_bad_compare_plot_collect_input_is_one_line(synthetic, tmp_path, args, m
 
 
 def test_compare_says_why_when_the_reference_has_no_runs(synthetic):
-    from harness import compare
+    from harness.reading import compare
 
     tables = compare.compare([str(synthetic)], None, "stochastic", "mb-trpo", None)
     for name in ("aggregate", "samples_to_reach"):
@@ -432,7 +432,7 @@ def test_runs_of_an_older_task_version_are_labelled_superseded_not_pooled(tmp_pa
     import hashlib
     import json
 
-    from harness.identity import RunSpec, superseded
+    from harness.record.identity import RunSpec, superseded
 
     root = tmp_path / "r"
     for seed, version in ((0, 1), (1, 2)):
@@ -466,7 +466,7 @@ def test_runs_of_an_older_algorithm_code_version_are_labelled_superseded(tmp_pat
     import hashlib
     import json
 
-    from harness.identity import RunSpec, superseded
+    from harness.record.identity import RunSpec, superseded
 
     assert "algo_version" not in RunSpec("trpo", "halfcheetah", 0, 5000, (), 5000, 5).result_key()
     spec = RunSpec("trpo", "walker2d", 0, 5000, (), 5000, 5)
@@ -522,7 +522,7 @@ def test_a_long_title_line_wraps_between_curves_never_inside_one():
 
 
 def test_a_scaled_figures_title_counts_its_seeds_in_words():
-    from harness import figures
+    from harness.record import figures
 
     spec = figures.FIGURES["figure1"]
     assert figures.title(spec, spec.budget, spec.seeds, spec.tasks) == spec.title

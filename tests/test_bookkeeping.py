@@ -12,35 +12,20 @@ import json
 import re
 
 import pytest
+import tiny
 import torch
 from test_analysis import write_run
 from test_faults_data import GRID, RUN, _cli, _interrupted_run, _rows
 
-from harness import plan, results, runner
-from harness.grid import build_grid
-from harness.plan import decide
+from harness.record import results
+from harness.running import plan, runner
+from harness.running.grid import build_grid
+from harness.running.plan import decide
 
 TB = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator", reason="the tensorboard extra")
 
 # tiny TRPO on the toy point: an update every 250 samples, so diagnostics rows come between evaluations
-TRPO_GRID = [
-    "run",
-    "--algos",
-    "trpo",
-    "--envs",
-    "point",
-    "--preset",
-    "tiny",
-    "--steps",
-    "1000",
-    "--eval-every",
-    "250",
-    "--eval-episodes",
-    "2",
-    "--executor",
-    "serial",
-    "--tensorboard",
-]
+TRPO_GRID = tiny.grid("trpo", "--preset", "tiny", "--tensorboard", every=250)
 
 
 def _timeless(rows: list[dict[str, str]]) -> list[dict[str, str]]:

@@ -16,8 +16,8 @@ from click.testing import CliRunner
 from scipy import stats
 from test_analysis import write_run
 
-from harness import analysis, assemble, claims
 from harness.cli import main
+from harness.reading import analysis, assemble, claims
 
 
 def _plain_exact_test(x, y) -> tuple[float, float]:
@@ -363,7 +363,7 @@ def test_normalised_scores_anchor_at_random_s_mean_and_improvement_points_the_ri
     the improvement table's P(X > Y) written as P(Y > X)."""
     import pandas as pd
 
-    from harness import compare
+    from harness.reading import compare
 
     rows = [("t", "random", v) for v in (0.0, 0.0, 9.0)] + [("t", "trpo", v) for v in (13.0, 13.0, 13.0)]
     rows += [("t", "slbo", v) for v in (8.0, 8.0, 8.0)]
@@ -381,7 +381,7 @@ def test_a_reference_as_good_as_random_to_rounding_has_no_normalised_scores():
     (0.1 and 0.2 average to 0.15000000000000002): scores of 1e16 instead of a refusal."""
     import pandas as pd
 
-    from harness import compare
+    from harness.reading import compare
 
     at = pd.DataFrame([("t", "random", 0.1), ("t", "random", 0.2), ("t", "trpo", 0.15)], columns=["task", "label", "value"])
     assert "scores the same as random" in compare.normalised_scores(at, "trpo")
@@ -391,7 +391,7 @@ def test_the_sampled_exact_test_never_gives_p_zero():
     """Planted bug that fails it: the sampled branch (above EXACT_SPLITS splits) without the
     observed split counted in (`extra` 0): 12 runs all above 12 others give p = 0, a certainty no
     sample of splits can give. Its smallest p is 1 / (SAMPLED_SPLITS + 1)."""
-    from harness import analysis
+    from harness.reading import analysis
 
     x, y = np.arange(12.0) + 100, np.arange(12.0)
     assert math.comb(24, 12) > analysis.EXACT_SPLITS  # the sampled branch

@@ -365,7 +365,7 @@ def test_slurm_job_script_runs_single_threaded_workers_on_our_python(monkeypatch
     import dask
     import dask_jobqueue  # noqa: F401 - its configuration's defaults, before ours is set
 
-    from harness import dask_cluster
+    from harness.running import dask_cluster
 
     opts = dask_cluster.ClusterOptions(slurm_partition="short", slurm_account="rl-lab", slurm_walltime="04:00:00", slurm_cores=4)
     with dask.config.set({"jobqueue.slurm.scheduler-options": {"host": "127.0.0.1"}}):

@@ -74,6 +74,6 @@ def test_harness_check_fails_an_algorithm_that_hangs_with_a_line_and_ends(harnes
 def test_a_check_whose_algorithm_exits_fails_with_a_line(algo, said):
     """Planted bugs that fail it: the check run in this process (sys.exit or os._exit ends it in
     silence with the algorithm's code); the child's end without a word read as a hang."""
-    from harness import checks
+    from harness.running import checks
 
     assert checks._in_own_process("learn takes exactly n samples", algo, "point", 600, 60.0) == said

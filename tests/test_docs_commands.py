@@ -145,14 +145,14 @@ def test_the_checks_refuse_what_the_cli_refuses(tmp_path):
 
 def test_the_defaults_in_help_and_docs_are_the_plan_s():
     """One source for defaults: `harness run --help` and docs/harness.md's option table show the
-    plan's own (`harness.plan.DEFAULT_*`, the stall timeout, the attempts). Planted bug that fails
+    plan's own (`harness.running.plan.DEFAULT_*`, the stall timeout, the attempts). Planted bug that fails
     it: a default restated as a literal in the CLI or the docs and changed in one place only."""
     from click.testing import CliRunner
 
-    from harness import plan
     from harness.cli import main
-    from harness.dask_cluster import DEFAULT_ATTEMPTS
-    from harness.stopping import STALL_TIMEOUT
+    from harness.running import plan
+    from harness.running.dask_cluster import DEFAULT_ATTEMPTS
+    from harness.running.stopping import STALL_TIMEOUT
 
     wanted = {
         "--steps": plan.count_text(plan.DEFAULT_BUDGET),

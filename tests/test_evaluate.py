@@ -15,9 +15,11 @@ from click.testing import CliRunner
 
 import algos
 import harness
-from harness import api, executor, video
+from harness import api
 from harness.cli import main
-from harness.grid import build_grid
+from harness.reading import video
+from harness.running import executor
+from harness.running.grid import build_grid
 
 # heavy (`make test-fast` skips them): a shared grid of trained runs, evaluated in subprocesses; videos.
 pytestmark = pytest.mark.heavy

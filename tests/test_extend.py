@@ -12,8 +12,8 @@ import pytest
 from click.testing import CliRunner
 
 import algos
-from harness import checks
 from harness.cli import main
+from harness.running import checks
 
 BUILT_IN = ["random", "trpo", "sac", "sac-v1", "slbo", "slbo-mse", "mb-trpo"]
 
@@ -112,7 +112,7 @@ def test_an_extended_run_is_a_straight_run_for_any_budgets_and_interval(algo, ca
 def test_the_plan_refuses_to_grow_a_run_off_its_evaluation_grid_and_says_why(tmp_path):
     """The example of a run finished at 2,500 samples evaluating every 1k, asked to reach 4k: a
     conflict that names the reason, no extension. Planted bug that fails it: the on-grid check
-    dropped from `identity.growth`."""
+    dropped from `growth.growth`."""
     base = ["run", "--algos", "trpo", "--envs", "point", "--preset", "tiny", "--executor", "serial", "--out", str(tmp_path)]
     assert CliRunner().invoke(main, [*base, "--steps", "2500", "--eval-every", "1k"]).exit_code == 0
     r = CliRunner().invoke(main, [*base, "--steps", "4k", "--eval-every", "1k", "--dry-run"])
@@ -125,8 +125,8 @@ def test_a_run_changed_since_the_plan_is_rechecked_under_its_lock_and_said(tmp_p
     """The worker decides again with the plan's own function: a run another process finished
     after the plan is skipped, with a note that the answer changed. Planted bug that fails it:
     the worker acting on the stale entry (the finished run run again)."""
-    from harness import plan, runner
-    from harness.grid import build_grid
+    from harness.running import plan, runner
+    from harness.running.grid import build_grid
 
     (spec,) = build_grid(["random"], ["point"], [0], 1000, {}, 500, 2)
     stale = plan.decide(spec, tmp_path)

@@ -16,9 +16,9 @@ import pytest
 from click.testing import CliRunner
 from test_analysis import _band_at, _record
 
-from harness import analysis, plots
 from harness.cli import main
-from harness.results import EVAL_COLUMNS
+from harness.reading import analysis, plots
+from harness.record.results import EVAL_COLUMNS
 
 
 def _run(root, task, algo, seed, steps, returns, walls=None, budget=None, eval_every=1000, eval_episodes=5, state="finished"):

@@ -11,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from harness.cli import main
-from harness.grid import GridError, parse_count, parse_overrides
+from harness.running.grid import GridError, parse_count, parse_overrides
 
 TOY = ["--envs", "point", "--steps", "1000", "--eval-every", "500", "--eval-episodes", "2"]
 
@@ -63,7 +63,7 @@ def test_evaluate_sums_each_episode_to_its_own_end(deterministic):
     """Episodes stepped together end each at its own terminal, from its own reset seed. Planted
     bugs that fail it: all episodes stopped at the first one's end; one reset seed for all; a
     reward counted past the end; the `deterministic` flag not passed on."""
-    from harness.evaluation import EVAL_SEED_OFFSET, evaluate
+    from harness.record.evaluation import EVAL_SEED_OFFSET, evaluate
     from harness.tasks import get_task
 
     task = get_task("hopper")  # terminates early, at different steps per start state

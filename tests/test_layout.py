@@ -1,6 +1,8 @@
 """The house's layout: the harness's modules import one another without a circle (counting the
-imports inside functions too), and `algos/` imports nothing from `harness/` (an algorithm owns
-learning; the harness owns budgets, evaluation, files and parallelism)."""
+imports inside functions too), its folders in one direction (the doors, at the package's top,
+over running/ and reading/, both over record/ and tasks/), and `algos/` imports nothing from
+`harness/` (an algorithm owns learning; the harness owns budgets, evaluation, files and
+parallelism)."""
 
 from __future__ import annotations
 
@@ -74,3 +76,48 @@ def test_algos_import_nothing_from_the_harness():
 def test_a_planted_circle_is_found():
     assert cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert cycle({"a": {"b"}, "b": set()}) is None
+
+
+# What each folder of the harness may import of the others: the doors (the command line and the API,
+# at the package's top) anything; running/ and reading/ only record/ and tasks/ (reading finished
+# runs never needs the code that runs them, nor the other way round); record/ and tasks/ only each other.
+MAY_IMPORT = {
+    "doors": {"doors", "running", "reading", "record", "tasks"},
+    "running": {"running", "record", "tasks"},
+    "reading": {"reading", "record", "tasks"},
+    "record": {"record", "tasks"},
+    "tasks": {"record", "tasks"},
+}
+
+
+def folder(module: str) -> str:
+    """harness.running.plan -> running; harness.cli (the package's top) -> doors."""
+    parts = module.split(".")
+    if len(parts) > 2 and parts[1] in MAY_IMPORT:
+        return parts[1]
+    return parts[1] if len(parts) > 1 and parts[1] in MAY_IMPORT else "doors"
+
+
+def wrong_way(graph: dict[str, set[str]]) -> list[str]:
+    """Every import against the folders' direction, as `importer -> imported`."""
+    return sorted(
+        f"{m} -> {n}"
+        for m, deps in graph.items()
+        for n in deps
+        if n.startswith("harness.") and folder(n) not in MAY_IMPORT[folder(m)]
+    )
+
+
+def test_the_harness_folders_import_in_one_direction():
+    graph = import_graph("harness")
+    assert {folder(m) for m in graph} == set(MAY_IMPORT), sorted(graph)  # every folder has its modules
+    assert wrong_way(graph) == []
+
+
+def test_a_planted_import_against_the_direction_is_found():
+    graph = {
+        "harness.reading.compare": {"harness.running.plan", "harness.record.results"},
+        "harness.record.results": {"harness.cli"},
+        "harness.running.plan": {"harness.record.identity", "harness.tasks"},
+    }
+    assert wrong_way(graph) == ["harness.reading.compare -> harness.running.plan", "harness.record.results -> harness.cli"]

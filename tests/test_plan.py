@@ -8,13 +8,16 @@ import json
 
 import pandas as pd
 import pytest
+import tiny
 from click.testing import CliRunner
 from test_analysis import write_run
 
-from harness import api, figures, plan, results
+from harness import api
 from harness.cli import main
-from harness.grid import GridError
-from harness.identity import RunSpec
+from harness.record import figures, results
+from harness.record.identity import RunSpec
+from harness.running import plan
+from harness.running.grid import GridError
 
 
 def invoke(*args: str):
@@ -146,7 +149,7 @@ def test_each_run_gets_one_action_from_its_state_read_once(tmp_path, monkeypatch
     _status(out / specs[2].run_name, state="finished", hash=other)
     _status(out / specs[3].run_name, state="interrupted", hash=other)
     _status(out / specs[4].run_name, state="interrupted", hash=specs[4].result_hash(), checkpoint_steps=500)
-    (out / specs[4].run_name / "checkpoint.pt").write_bytes(b"")
+    tiny.checkpoint(out / specs[4].run_name, specs[4].result_hash())
     _status(out / specs[5].run_name, state="failed", hash=specs[5].result_hash(), checkpoint_steps=500)
     reads = []
     real = results.load_status

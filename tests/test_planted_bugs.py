@@ -25,7 +25,8 @@ import test_trpo_parts
 
 from algos import dynamics, sac, trpo
 from algos.common import gae, trpo_step
-from harness import analysis, evaluation, results
+from harness.reading import analysis
+from harness.record import evaluation, results
 
 
 def plant(monkeypatch, owner, name: str, old: str, new: str) -> None:
@@ -114,11 +115,11 @@ def test_bootstrap(monkeypatch, bug):
     caught(test_analysis.test_iqm_and_bootstrap_by_hand)
 
 
-@pytest.mark.parametrize("bug", ["se without the root of n", "std with ddof 1"])
+@pytest.mark.parametrize("bug", ["se without the root of n", "std with ddof 0"])
 def test_band(monkeypatch, bug):
     old, new = {
         "se without the root of n": ("values.std(ddof=1) / np.sqrt(len(values))", "values.std(ddof=1)"),
-        "std with ddof 1": ("half = values.std()\n", "half = values.std(ddof=1)\n"),
+        "std with ddof 0": ("half = values.std(ddof=1) if len(values) > 1 else 0.0\n", "half = values.std()\n"),
     }[bug]
     plant(monkeypatch, analysis, "band", old, new)
     caught(test_analysis.test_band_by_hand)

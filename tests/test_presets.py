@@ -7,7 +7,7 @@ import json
 import pytest
 
 import algos
-from harness import figures
+from harness.record import figures
 
 
 @pytest.mark.heavy

@@ -3,7 +3,7 @@
 A user's process (a notebook, a script training stable-baselines3 on the tasks) imports the harness
 beside its own libraries: no import may change its environment variables, its torch or BLAS
 threads, its matplotlib backend or style, its signal handlers, or the OpenGL platform that its
-MuJoCo renderer picks. What the harness's workers need, `harness.threads.configure_process` sets
+MuJoCo renderer picks. What the harness's workers need, `harness.record.threads.configure_process` sets
 in the workers (and in the `harness` command's own process).
 """
 
@@ -115,7 +115,7 @@ def test_importing_every_module_changes_no_process_setting():
     """Catches a module that sets a process-wide setting when imported. Planted bugs that fail it,
     each alone: `import harness` setting OMP_NUM_THREADS, MKL_NUM_THREADS and OPENBLAS_NUM_THREADS
     to 1 (as it did); harness.tasks.dmc setting MUJOCO_GL=disable (as it did: gymnasium's renderer
-    then refuses to render); harness.plots calling matplotlib.use("Agg") (as it did: a notebook's
+    then refuses to render); harness.reading.plots calling matplotlib.use("Agg") (as it did: a notebook's
     figures stop showing); a module calling torch.set_num_threads(1)."""
     env = _clean_env()
     others = _python(LIST_IMPORTS, env=env)
@@ -184,7 +184,8 @@ def test_a_task_renders_a_frame_in_a_process_that_imported_the_tasks():
 
 WORKER = textwrap.dedent("""
     import concurrent.futures as cf, json, multiprocessing, sys
-    from harness import executor, threads
+    from harness.running import executor
+    from harness.record import threads
 
     def settings():
         import os, threadpoolctl, torch

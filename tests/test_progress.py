@@ -1,6 +1,6 @@
 """The grid's progress report: a live line on a terminal, a line a minute in a log.
 
-The report reads the clock through `harness.progress.time`; the tests replace it with a clock they
+The report reads the clock through `harness.running.progress.time`; the tests replace it with a clock they
 move by hand, so what they check does not depend on how fast a loaded machine runs them."""
 
 from __future__ import annotations
@@ -9,9 +9,10 @@ import types
 
 import pytest
 
-from harness import progress, results
-from harness.identity import RunSpec
-from harness.progress import Progress
+from harness.record import results
+from harness.record.identity import RunSpec
+from harness.running import progress
+from harness.running.progress import Progress
 
 
 def _specs(n: int) -> list[RunSpec]:

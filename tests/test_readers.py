@@ -13,8 +13,8 @@ import pytest
 from click.testing import CliRunner
 from test_analysis import write_run
 
-from harness import analysis, plots
 from harness.cli import main
+from harness.reading import analysis, plots
 
 
 def invoke(*args: str):
@@ -46,7 +46,7 @@ def test_a_run_found_twice_is_one_run(tmp_path):
 
 
 def _judge():
-    from harness.identity import judge
+    from harness.record.identity import judge
 
     return judge
 

@@ -7,9 +7,9 @@ import json
 
 import algos
 from algos.base import field
-from harness import results
-from harness.identity import SETTINGS_SCHEMA, RunSpec
-from harness.plan import Plan
+from harness.record import results
+from harness.record.identity import SETTINGS_SCHEMA, RunSpec
+from harness.running.plan import Plan
 
 
 def _spec(**overrides) -> RunSpec:

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from algos.sac import SAC, SACSettings
-from harness.evaluation import evaluate
+from harness.record.evaluation import evaluate
 from harness.tasks import get_task
 
 # heavy (`make test-fast` skips them): learning checks (tens of seconds).

@@ -341,7 +341,7 @@ def test_slbo_learns_point():
     )
     algo = cls(task, s, seed=0)
     algo.learn(5000)
-    from harness.evaluation import evaluate
+    from harness.record.evaluation import evaluate
 
     returns = evaluate(algo, task, seed=0, episodes=10, deterministic=True)
     # Today's code, seeds 0, 1: -2.7, -3.2 after 5 stages; seed 1 after 4: -4.6; random play -40.

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import algos
-from harness.evaluation import evaluate
+from harness.record.evaluation import evaluate
 from harness.tasks import get_task
 
 

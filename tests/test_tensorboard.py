@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import algos
-from harness import executor, results
-from harness.grid import build_grid
+from harness.record import results
+from harness.running import executor
+from harness.running.grid import build_grid
 
 pytest.importorskip("tensorboard", reason="the tensorboard extra is not installed (pip install -e '.[tensorboard]')")
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
@@ -43,7 +44,7 @@ def test_a_run_with_tensorboard_writes_its_evaluations_and_diagnostics_as_scalar
 def test_scalars_are_on_disk_as_they_are_written(tmp_path):
     """Catches: evaluation scalars left in the writer's queue (flushed every 2 minutes or at close), so that
     `tensorboard --logdir` would not show a run as it learns."""
-    from harness.tensorboard import ScalarLog
+    from harness.running.tensorboard import ScalarLog
 
     log = ScalarLog(tmp_path)
     log.evaluation(1000, np.array([1.0, 3.0]), np.array([5.0]))

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from harness.reading.video import longer_floor
 from harness.tasks import get_task
-from harness.video import longer_floor
 
 
 @pytest.mark.parametrize("name", ["halfcheetah", "walker2d"])

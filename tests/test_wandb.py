@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import algos
-from harness import executor, results
-from harness.grid import build_grid
+from harness.record import results
+from harness.running import executor
+from harness.running.grid import build_grid
 
 pytest.importorskip("wandb", reason="the wandb extra is not installed (pip install -e '.[wandb]')")
 from wandb.proto import wandb_internal_pb2  # noqa: E402
@@ -80,7 +81,7 @@ def test_a_run_with_wandb_logs_its_name_group_config_and_the_csvs_numbers(tmp_pa
 
 def test_wandb_into_a_link_planted_in_a_run_is_refused(tmp_path, monkeypatch):
     """Catches: W&B's folder created through a link planted at `<run>/wandb`, writing elsewhere."""
-    from harness.wandb_log import WandbLog
+    from harness.running.wandb_log import WandbLog
 
     monkeypatch.setenv("WANDB_MODE", "offline")
     elsewhere = tmp_path / "elsewhere"

@@ -135,6 +135,6 @@ def get_task(name: str) -> TaskSpec:
 
 
 # Plugin modules ($HARNESS_PLUGINS) may register tasks: load them before any task is looked up.
-from harness import plugins  # noqa: E402
+from harness.record import plugins  # noqa: E402
 
 plugins.load()
