@@ -42,8 +42,11 @@ from harness.record import results
 from harness.record.identity import RunSpec
 from harness.record.results import disk_full
 from harness.record.threads import thread_variables
-from harness.running.stopping import STALL_TIMEOUT, DiskFull
-from harness.running.supervision import StallWatch, interruption, mark_interrupted, record_failure, record_stall
+from harness.running.stopping import (
+    STALL_TIMEOUT,
+    SchedulerLost,  # noqa: F401 - the CLI's name for it
+)
+from harness.running.supervision import Supervisor, failure
 
 BACKENDS = ("dask", "slurm")
 # Starts a run gets before the deaths of its workers fail it: enough for a node preempted twice in a
@@ -61,10 +64,6 @@ TOPIC = "slbo-bench-runs"  # the workers' events: a run began, a run was handed 
 
 class DaskUnavailable(ValueError):
     """The Dask scheduler named by --address cannot be reached or refuses us (CLI: one line, exit 2)."""
-
-
-class SchedulerLost(RuntimeError):
-    """The scheduler went away mid-grid (CLI: one line, exit 1; the same command resumes)."""
 
 
 ADDRESS = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
@@ -430,23 +429,26 @@ def run(
 ) -> None:
     """Run the plan's entries on the cluster until each is finished, failed or stalled; raises DiskFull,
     SchedulerLost, or KeyboardInterrupt (the runs in flight interrupted) like the process pool."""
-    _ClusterRun(cluster, entries, out, progress, options or {}, STALL_TIMEOUT if stall_timeout is None else stall_timeout).run()
+    timeout = STALL_TIMEOUT if stall_timeout is None else stall_timeout
+    Supervisor(_ClusterRun(cluster, entries, out, progress, options or {}), progress, timeout).run()
 
 
 class _ClusterRun:
-    """The driver's side of a grid on a Dask cluster: submit each run, hear from the workers when
-    a run starts or is handed back, count the starts lost with their workers against the run's
-    attempts, and collect the summaries. Every timeout is on this process's monotonic clock."""
+    """A grid on a Dask cluster as a supervised backend (`harness.running.supervision.Backend`):
+    submit each run, hear from the workers when a run starts or is handed back, count the starts
+    lost with their workers against the run's attempts, and collect the summaries. Every timeout
+    is on this process's monotonic clock."""
 
-    def __init__(self, cluster: Cluster, entries: list, out: Path, progress, options: dict[str, Any], timeout: float) -> None:
+    def __init__(self, cluster: Cluster, entries: list, out: Path, progress, options: dict[str, Any]) -> None:
         self.cluster, self.client, self.progress, self.options = cluster, cluster.client, progress, options
         self.out = Path(out).absolute()  # a worker's working directory is its own
-        self.attempts, self.timeout = cluster.attempts, timeout
+        self.attempts = cluster.attempts
         self.events: queue.Queue = queue.Queue()
         self.ended: set[str] = set()  # keys whose worker is done with them
         self.runs = {e.name: _Run(dataclasses.replace(e, out=self.out)) for e in entries}
         self.by_key: dict[str, _Run] = {}
-        self.stalls = StallWatch(timeout)
+        self.settled: list[dict[str, Any]] = []  # summaries since the last poll
+        self.lost_since: float | None = None
 
     def on_event(self, event) -> None:
         self.ended.add(event[1].get("key")) if event[1].get("event") == "end" else self.events.put(event[1])
@@ -481,7 +483,7 @@ class _ClusterRun:
         del self.runs[r.spec.run_name]
         if r.future is not None and not r.future.done():
             self.settle(r)
-        record_failure(self.out / r.spec.run_name, r.spec.run_name, error, self.progress)
+        self.settled.append(failure(self.out / r.spec.run_name, r.spec.run_name, error))
 
     def died(self, r: _Run, how: str, resumes_at: int | None = None) -> bool:
         """A start of `r` was lost with its worker; whether it has attempts left."""
@@ -501,42 +503,56 @@ class _ClusterRun:
         )
         return True
 
-    def run(self) -> None:
-        from distributed import TimeoutError as DaskTimeout
-        from distributed import wait
-
+    def begin(self) -> None:
         self.client.subscribe_topic(TOPIC, self.on_event)
         for r in self.runs.values():
             self.submit(r)
-        lost_since = None
-        last_check = time.monotonic()
+
+    def pending(self) -> bool:
+        return bool(self.runs)
+
+    def poll(self, seconds: float) -> list[dict[str, Any]]:
+        """Wait for a run's task; hear the workers; collect. A scheduler that does not answer for
+        SCHEDULER_GRACE seconds is lost (SchedulerLost)."""
+        from distributed import TimeoutError as DaskTimeout
+        from distributed import wait
+
         try:
-            while self.runs:
-                try:
-                    wait([r.future for r in self.runs.values()], timeout=1.0, return_when="FIRST_COMPLETED")
-                except (DaskTimeout, TimeoutError):
-                    pass
-                except Exception:  # noqa: BLE001 - a client whose scheduler is gone: judged below
-                    time.sleep(1.0)
-                self.hear_workers()
-                if self.client.status != "running":
-                    lost_since = lost_since or time.monotonic()
-                    if time.monotonic() - lost_since >= SCHEDULER_GRACE:
-                        raise SchedulerLost(f"lost {self.cluster.where} (no connection for {SCHEDULER_GRACE:.0f} s)")
-                    continue
-                lost_since = None
-                self.collect()
-                self.progress.poll_notes([r.spec for r in self.runs.values()])
-                if self.stalls.check_due(last_check):
-                    last_check = time.monotonic()
-                    self.leave_stalled()
-                self.progress.tick(sum(1 for r in self.runs.values() if r.starts and not r.handed_back))
-        except (KeyboardInterrupt, DiskFull, SchedulerLost) as e:
-            self.interrupted(e)
-            raise
-        finally:
-            with contextlib.suppress(Exception):
-                self.client.unsubscribe_topic(TOPIC)
+            wait([r.future for r in self.runs.values()], timeout=seconds, return_when="FIRST_COMPLETED")
+        except (DaskTimeout, TimeoutError):
+            pass
+        except Exception:  # noqa: BLE001 - a client whose scheduler is gone: judged below
+            time.sleep(seconds)
+        self.hear_workers()
+        if self.client.status != "running":
+            self.lost_since = self.lost_since or time.monotonic()
+            if time.monotonic() - self.lost_since >= SCHEDULER_GRACE:
+                raise SchedulerLost(f"lost {self.cluster.where} (no connection for {SCHEDULER_GRACE:.0f} s)")
+        else:
+            self.lost_since = None
+            self.collect()
+        settled, self.settled = self.settled, []
+        return settled
+
+    def in_flight(self) -> list:
+        return [r.entry for r in self.runs.values()]
+
+    def began(self, entry, status: dict[str, Any]) -> bool:
+        r = self.runs.get(entry.name)
+        return bool(r and r.starts)
+
+    def running(self) -> int:
+        return sum(1 for r in self.runs.values() if r.starts and not r.handed_back)
+
+    def leave(self, entry, status: dict[str, Any]) -> str | None:
+        """A stalled run's task is cancelled: its worker is told to let go; a stopped one is left to the cluster."""
+        r = self.runs.pop(entry.name)
+        r.future.cancel()
+        return "left to the Dask cluster"
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.client.unsubscribe_topic(TOPIC)
 
     def hear_workers(self) -> None:
         """The workers' events: a run began (again, after its worker died or handed it back)."""
@@ -584,9 +600,7 @@ class _ClusterRun:
                     continue
                 error = "no space left on device" if disk_full(e) else f"{type(e).__name__}: {e}"
                 del self.runs[name]
-                summary = record_failure(self.out / name, name, error, self.progress, disk_full(e))
-                if summary["disk_full"]:
-                    raise DiskFull(error)
+                self.settled.append(failure(self.out / name, name, error, disk_full(e)))
                 continue
             else:  # cancelled, not by us: the scheduler forgot it (restarted): submit it again
                 r.resubmits += 1
@@ -597,9 +611,7 @@ class _ClusterRun:
                 self.submit(r)
                 continue
             del self.runs[name]
-            self.progress.record(summary)
-            if summary.get("disk_full"):
-                raise DiskFull(summary["error"])
+            self.settled.append(summary)
 
     def killed(self, r: _Run) -> None:
         """Dask gave up on the task (its workers died): a death if it had begun; submitted again."""
@@ -612,27 +624,16 @@ class _ClusterRun:
             return
         self.submit(r)
 
-    def leave_stalled(self) -> None:
-        """Runs with no progress for `timeout` seconds of this clock are reported stalled; their
-        workers are the cluster's, told to let go."""
-        for r in [r for r in self.runs.values() if r.starts]:
-            run_dir = self.out / r.spec.run_name
-            if not self.stalls.stalled(r.spec.run_name, run_dir, results.read_status(run_dir)):
-                continue
-            del self.runs[r.spec.run_name]
-            r.future.cancel()  # its worker is told to let go; a stopped one is left to the cluster
-            record_stall(run_dir, r.spec.run_name, self.timeout, "left to the Dask cluster", self.progress)
-
-    def interrupted(self, e: BaseException) -> None:
-        """Ctrl-C, SIGTERM, a full disk or the scheduler lost: the runs in flight interrupted."""
+    def stop(self) -> tuple[list[Path], bool]:
+        """Cancel every run in flight. Their workers interrupt them (status "interrupted"); one that
+        cannot (stopped, or cut off from the scheduler and not yet closing) is marked by the
+        supervisor once its lock is free."""
         for r in self.runs.values():
             with contextlib.suppress(Exception):
                 r.future.cancel()
-        # Their workers interrupt them (status "interrupted"); one that cannot (stopped, or cut off
-        # from the scheduler and not yet closing) is marked here once its lock is free.
         dirs = [self.out / name for name in self.runs]
         _wait_let_go(dirs, HAND_BACK_WAIT)
-        mark_interrupted(dirs, interruption(e), unlocked_only=True)
+        return dirs, True
 
 
 def _wait_let_go(run_dirs: list[Path], seconds: float) -> None:

@@ -40,7 +40,7 @@ from harness.running.dask_cluster import DaskUnavailable, check_address  # noqa:
 from harness.running.plan import Entry, Plan, machine_cores, spec_seconds
 from harness.running.progress import Progress
 from harness.running.stopping import STALL_TIMEOUT, DiskFull
-from harness.running.supervision import StallWatch, interruption, mark_interrupted, record_failure, record_stall
+from harness.running.supervision import Supervisor, failure
 
 
 def _die_with_parent(parent: int) -> None:
@@ -109,19 +109,21 @@ def run_pool(
     """Run the plan's entries on a spawned process pool of `workers`, round after round: a round ends when
     its runs are done or a worker died hard, which breaks the pool; the runs it lost are
     resubmitted on a fresh pool (a Dask cluster's runs go through `harness.running.dask_cluster.run`)."""
-    _PoolRun(out, workers, threads, progress, options or {}, STALL_TIMEOUT if stall_timeout is None else stall_timeout).run(
-        list(entries)
-    )
+    timeout = STALL_TIMEOUT if stall_timeout is None else stall_timeout
+    Supervisor(_Pool(list(entries), workers, threads, progress, options or {}), progress, timeout).run()
 
 
-class _PoolRun:
-    def __init__(
-        self, out: Path, workers: int, threads: int, progress: Progress, options: dict[str, Any], timeout: float
-    ) -> None:
-        self.out, self.workers, self.threads, self.progress = out, workers, threads, progress
-        self.options, self.timeout = options, timeout
+class _Pool:
+    """The process pool as a supervised backend (`harness.running.supervision.Backend`): rounds of
+    runs on a fresh pool each, a round ending when its runs are done or a hard crash broke it."""
+
+    def __init__(self, entries: list[Entry], workers: int, threads: int, progress: Progress, options: dict[str, Any]) -> None:
+        self.queue, self.workers, self.threads, self.progress, self.options = entries, workers, threads, progress, options
         self.crashes: dict[str, int] = {}
         self.stalled: set[str] = set()
+        self.futures: dict[cf.Future, Entry] = {}
+        self.lost: list[Entry] = []
+        self.pool: cf.Executor | None = None
 
     def new_pool(self) -> cf.Executor:
         return cf.ProcessPoolExecutor(
@@ -131,131 +133,115 @@ class _PoolRun:
             initargs=(self.threads, os.getpid()),
         )
 
-    def run(self, pending: list[Entry]) -> None:
-        while pending:
-            # A run that was in flight when a worker died is a suspect; it reruns alone, so that a
-            # second death is its own and an innocent run beside the culprit is not failed with it.
-            suspects = [s for s in pending if self.crashes.get(s.name)]
-            batch = suspects[:1] or pending
-            deferred = [s for s in pending if s not in batch]
-            pending = self.round(batch) + deferred
+    def begin(self) -> None:
+        self.next_round()
 
-    def round(self, batch: list[Entry]) -> list[Entry]:
-        """Run `batch` on a fresh pool; the runs to run again (lost to a worker's hard death)."""
+    def next_round(self) -> None:
+        """The queued runs on a fresh pool. A run that was in flight when a worker died is a
+        suspect; it reruns alone, so that a second death is its own and an innocent run beside
+        the culprit is not failed with it."""
         from harness.running.runner import execute_run
 
+        suspects = [s for s in self.queue if self.crashes.get(s.name)]
+        batch = suspects[:1] or self.queue
+        self.queue = [s for s in self.queue if s not in batch]
         # Which runs began on this pool: a start writes a new `started` into the run's status. Judged
-        # by that change, and stalls timed on this process's monotonic clock, so that a jump of the
+        # by that change, and stalls timed on the driver's monotonic clock, so that a jump of the
         # wall clock neither kills healthy runs nor hides a hung one.
         self.started_before = {s.name: (results.read_status(s.run_dir) or {}).get("started") for s in batch}
-        self.stalls = StallWatch(self.timeout)
         self.stopped_by_us = False  # a stalled run's worker, killed here: not a crash of the others'
-        self.pool = pool = self.new_pool()
-        futures = {pool.submit(execute_run, s.to_dict(), True, **self.options): s for s in batch}
-        lost: list[Entry] = []
-        try:
-            self.watch(futures, lost)
-        except (KeyboardInterrupt, DiskFull) as e:
-            self.interrupted(futures, e)
-            raise
-        pool.shutdown(wait=True, cancel_futures=True)
-        return self.after_crash(lost)
+        self.pool = self.new_pool()
+        self.futures = {self.pool.submit(execute_run, s.to_dict(), True, **self.options): s for s in batch}
 
-    def watch(self, futures: dict, lost: list[Entry]) -> None:
-        """Collect results as they come, say notes, report stalled runs, tick the progress."""
-        not_done = set(futures)
-        last_check = time.monotonic()
-        while not_done:
-            done, not_done = cf.wait(not_done, timeout=1.0, return_when=cf.FIRST_COMPLETED)
-            for f in done:
-                spec = futures.pop(f)
-                if spec.name not in self.stalled:  # a stalled run was reported when it stalled
-                    self.collect(f, spec, lost)
-            in_flight = [futures[f] for f in not_done if f in futures]
-            self.progress.poll_notes([e.spec for e in in_flight])
-            if self.stalls.check_due(last_check):
-                last_check = time.monotonic()
-                self.stop_stalled(in_flight, futures, not_done)
-            # A pool queues one call ahead, so futures "running" can exceed its workers.
-            self.progress.tick(min(sum(1 for f in not_done if f.running()), self.workers))
+    def pending(self) -> bool:
+        return bool(self.futures or self.queue)
 
-    def collect(self, f: cf.Future, spec: Entry, lost: list[Entry]) -> None:
+    def poll(self, seconds: float) -> list[dict[str, Any]]:
+        done, _ = cf.wait(set(self.futures), timeout=seconds, return_when=cf.FIRST_COMPLETED)
+        settled = []
+        for f in done:
+            spec = self.futures.pop(f)
+            if spec.name in self.stalled:  # reported when it stalled
+                continue
+            summary = self.collect(f, spec)
+            if summary is not None:
+                settled.append(summary)
+        if not self.futures:  # the round is over: its lost runs go round again on a fresh pool
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            retry, failed = self.after_crash(self.lost)
+            self.lost, self.queue = [], retry + self.queue
+            settled += failed
+            if self.queue:
+                self.next_round()
+        return settled
+
+    def collect(self, f: cf.Future, spec: Entry) -> dict[str, Any] | None:
+        """A finished future's summary, or None for a run lost with the broken pool."""
         try:
-            summary = f.result()
+            return f.result()
         except cf.process.BrokenProcessPool:
-            lost.append(spec)
-            return
+            self.lost.append(spec)
+            return None
         except Exception as e:  # noqa: BLE001 - e.g. a result that did not unpickle
             error = "no space left on device" if disk_full(e) else f"{type(e).__name__}: {e}"
-            summary = record_failure(spec.run_dir, spec.name, error, self.progress, disk_full(e))
-        else:
-            self.progress.record(summary)
-        if summary.get("disk_full"):
-            raise DiskFull(summary["error"])
+            return failure(spec.run_dir, spec.name, error, disk_full(e))
 
-    def stop_stalled(self, in_flight: list[Entry], futures: dict, not_done: set) -> None:
-        for spec in self.stalled_runs(in_flight):
-            self.stalled.add(spec.name)
-            self.stopped_by_us = True
-            for f in [f for f, s in futures.items() if s is spec]:
-                f.cancel()
-            record_stall(spec.run_dir, spec.name, self.timeout, "its worker was stopped", self.progress)
+    def in_flight(self) -> list[Entry]:
+        return [e for f, e in self.futures.items() if not f.done()]
 
-    def began_here(self, spec: Entry, status: dict[str, Any]) -> bool:
-        return status.get("started") != self.started_before.get(spec.name)
+    def running(self) -> int:
+        # A pool queues one call ahead, so futures "running" can exceed its workers.
+        return min(sum(1 for f in self.futures if f.running()), self.workers)
 
-    def stalled_runs(self, in_flight: list[Entry]) -> list[Entry]:
-        """The runs in flight that have made no progress for `timeout` seconds of this process's
-        monotonic clock; on the process pool their workers are killed (SIGKILL also ends a stopped
-        one), which breaks the pool: the other runs in flight are resubmitted (they resume from
-        their checkpoints)."""
-        found = []
+    def began(self, entry: Entry, status: dict[str, Any]) -> bool:
+        return status.get("started") != self.started_before.get(entry.name)
+
+    def leave(self, entry: Entry, status: dict[str, Any]) -> str | None:
+        """A stalled run's worker is killed (SIGKILL also ends a stopped one), which breaks the
+        pool: the other runs in flight are resubmitted (they resume from their checkpoints)."""
         processes = getattr(self.pool, "_processes", None) or {}
-        for spec in in_flight:
-            status = results.read_status(spec.run_dir)
-            if not status or not self.began_here(spec, status):
-                continue  # not begun on this pool (queued ahead)
-            if not self.stalls.stalled(spec.name, spec.run_dir, status):
-                continue
-            pid = status.get("pid")
-            if pid not in processes:
-                continue  # not one of our workers: never signalled
-            with contextlib.suppress(OSError):
-                os.kill(pid, signal.SIGKILL)
-                processes[pid].join(5)
-            found.append(spec)
-        return found
+        pid = status.get("pid")
+        if pid not in processes:
+            return None  # not one of our workers: never signalled
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+            processes[pid].join(5)
+        self.stalled.add(entry.name)
+        self.stopped_by_us = True
+        for f in [f for f, s in self.futures.items() if s is entry]:
+            f.cancel()
+        return "its worker was stopped"
 
-    def interrupted(self, futures: dict, e: BaseException) -> None:
-        """Ctrl-C, SIGTERM or a full disk: stop the workers, mark their runs interrupted."""
+    def stop(self) -> tuple[list[Path], bool]:
+        """Stop the workers; their runs are marked interrupted."""
         # Before stopping: once its workers are gone the pool marks every future done (broken).
-        in_flight = [spec for f, spec in futures.items() if not f.done()]
-        _stop(self.pool)
-        mark_interrupted([spec.run_dir for spec in in_flight], interruption(e))
+        in_flight = [spec.run_dir for f, spec in self.futures.items() if not f.done()]
+        if self.pool is not None:
+            _stop(self.pool)
+        return in_flight, False
 
-    def after_crash(self, lost: list[Entry]) -> list[Entry]:
+    def close(self) -> None:
+        pass
+
+    def after_crash(self, lost: list[Entry]) -> tuple[list[Entry], list[dict[str, Any]]]:
         """After a hard crash every run in flight was lost; only those that had started are
-        suspects (the others were merely pending). A suspect that dies twice is failed."""
-        retry = []
+        suspects (the others were merely pending). A suspect that dies twice is failed. The runs
+        to run again, and the summaries of those failed."""
+        retry, failed = [], []
         for spec in (s for s in lost if s.name not in self.stalled):
             status = results.read_status(spec.run_dir)
-            if (
-                self.stopped_by_us
-                or not status
-                or status.get("state") != results.State.RUNNING
-                or not self.began_here(spec, status)
-            ):
+            if self.stopped_by_us or not status or status.get("state") != results.State.RUNNING or not self.began(spec, status):
                 retry.append(spec)
                 continue
             self.crashes[spec.name] = self.crashes.get(spec.name, 0) + 1
             if self.crashes[spec.name] >= 2:
                 error = "worker process died hard (segfault, os._exit or kill) twice while running this run"
-                record_failure(spec.run_dir, spec.name, error, self.progress)
+                failed.append(failure(spec.run_dir, spec.name, error))
             else:
                 retry.append(spec)
         if retry:
             self.progress.say(f"a worker died; rebuilding the pool for {len(retry)} run(s)")
-        return retry
+        return retry, failed
 
 
 def _stop(pool: cf.Executor) -> None:

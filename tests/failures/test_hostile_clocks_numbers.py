@@ -44,11 +44,20 @@ def _watch(tmp_path, monkeypatch, worker, timeout=100.0):
     monkeypatch.setattr(executor, "time", clock)
     monkeypatch.setattr(supervision, "time", clock)
     spec = decide(RunSpec("random", "point", 0, 1000, (), 500, 2), tmp_path)  # the plan's entry, as the pool has it
-    run = executor._PoolRun(tmp_path, 1, 1, None, {}, timeout)
-    run.started_before, run.stalls = {spec.name: None}, supervision.StallWatch(timeout)
-    run.pool = types.SimpleNamespace(_processes={worker.pid: types.SimpleNamespace(join=worker.wait)})
+    pool = executor._Pool([], 1, 1, None, {})
+    pool.started_before = {spec.name: None}
+    pool.pool = types.SimpleNamespace(_processes={worker.pid: types.SimpleNamespace(join=worker.wait)})
+    stalls = []
+    progress = types.SimpleNamespace(record=lambda summary: stalls.append(summary["run"]))
+    watch = supervision.Supervisor(pool, progress, timeout)
     spec.run_dir.mkdir(parents=True)
-    return clock, spec, run
+
+    def stalled_runs(in_flight):  # the runs the supervisor left as stalled at this look
+        before = len(stalls)
+        watch.leave_stalled(in_flight)
+        return [e for e in in_flight if e.name in stalls[before:]]
+
+    return clock, spec, types.SimpleNamespace(stalled_runs=stalled_runs)
 
 
 def _status(tmp_path, spec, updated, pid):
