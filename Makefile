@@ -24,10 +24,10 @@ setup: $(STAMP)  ## virtual environment with the package and test extras
 test: $(STAMP)  ## the test suite CI runs: lint and format, then every test but the long learning checks
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -m "not slow" -q
+	$(BIN)/python -m pytest -m "not slow" -q -n auto --maxprocesses 4
 
 test-fast: $(STAMP)  ## the quick tests for the edit-run loop (under a minute; `heavy` and `slow` skipped)
-	$(BIN)/python -m pytest -m "not slow and not heavy" -q
+	$(BIN)/python -m pytest -m "not slow and not heavy" -q -n auto --maxprocesses 4
 
 test-slow: $(STAMP)  ## the long learning checks too
 	$(BIN)/python -m pytest -q
