@@ -384,3 +384,16 @@ def test_restating_a_page_s_std_keeps_its_text_and_leaves_what_no_run_gives():
     # sample std = population std · √(3 / 2): 35 -> 42.9, 90 -> 110.2, 577.5 -> 707.3
     assert text == "ant 71 ± 43, walker2d 450 ± 110, cheetah 1,609 ± 707; MBBL 2041 ± 933."
     assert len(changed) == 3 and left == ["2041 ± 933"]
+
+
+def test_a_figure_s_pdf_holds_no_creation_date(tmp_path):
+    """The same runs draw the same bytes, PDF included, so a redrawn curated figure shows no change.
+    Planted bug that fails it: the PDF saved with matplotlib's default metadata (a CreationDate)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2, 2))
+    fig.add_subplot().plot([0, 1], [0, 1])
+    png, pdf = plots._save(fig, tmp_path / "f")
+    assert b"/CreationDate" not in pdf.read_bytes() and png.stat().st_size > 0
+    again = plots._save(fig, tmp_path / "g")[1]
+    assert again.read_bytes() == pdf.read_bytes()

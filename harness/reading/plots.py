@@ -253,7 +253,9 @@ def _save(fig, out_stem: Path) -> list[Path]:
     paths = [out_stem.with_suffix(".png"), out_stem.with_suffix(".pdf")]
     for p in paths:  # through a temp file renamed over it: a full disk leaves no partial figure
         with results.atomic_file(p, "wb") as f:
-            fig.savefig(f, format=p.suffix[1:], dpi=130, bbox_inches="tight")
+            # no creation date in a PDF: the same runs draw the same bytes
+            metadata = {"CreationDate": None} if p.suffix == ".pdf" else None
+            fig.savefig(f, format=p.suffix[1:], dpi=130, bbox_inches="tight", metadata=metadata)
     return paths
 
 
