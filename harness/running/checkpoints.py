@@ -82,12 +82,6 @@ def _is_zip(path: Path) -> bool:
         return False
 
 
-def _of_another_run(ckpt: dict[str, Any], hashes: tuple[str, ...]) -> str | None:
-    if ckpt.get("hash") in hashes:
-        return None
-    return f"is of another run (result hash {ckpt.get('hash')!r:.40}, this run's is {hashes[0]})"
-
-
 def check_structure(ckpt: dict[str, Any]) -> None:
     """Raises ValueError when a checkpoint lacks one of `CHECKPOINT_KEYS` or holds another type there."""
     for key, types_ in CHECKPOINT_KEYS.items():
@@ -95,6 +89,18 @@ def check_structure(ckpt: dict[str, Any]) -> None:
             raise ValueError(f"it has no {key!r}")
         if not isinstance(ckpt[key], types_) or isinstance(ckpt[key], bool):
             raise ValueError(f"its {key!r} is {type(ckpt[key]).__name__}")
+
+
+def _unusable(ckpt: dict[str, Any], hashes: tuple[str, ...]) -> str | None:
+    """What makes a checkpoint that torch read unusable to a run of `hashes[0]` (or extending the
+    finished run of another of `hashes`): another run's, or the wrong structure; None when usable."""
+    if ckpt.get("hash") not in hashes:
+        return f"is of another run (result hash {ckpt.get('hash')!r:.40}, this run's is {hashes[0]})"
+    try:
+        check_structure(ckpt)
+    except ValueError as e:
+        return f"has the wrong structure ({e})"
+    return None
 
 
 def problem(run_dir: Path, *hashes: str) -> str | None:
@@ -105,16 +111,7 @@ def problem(run_dir: Path, *hashes: str) -> str | None:
     if not os.path.lexists(path):
         return None
     ckpt, why = _read(path, lazy=True)
-    if why:
-        return why
-    why = _of_another_run(ckpt, hashes)
-    if why:
-        return why
-    try:
-        check_structure(ckpt)
-    except ValueError as e:
-        return f"has the wrong structure ({e})"
-    return None
+    return why or _unusable(ckpt, hashes)
 
 
 def told(run_dir: Path, why: str, finished: bool) -> str:
@@ -143,16 +140,11 @@ def load(run_dir: Path, result_hash: str, extends: str | None = None) -> tuple[d
     if not os.path.lexists(path):
         return None, None
     ckpt, why = _read(path, lazy=False)
+    hashes = (result_hash,) if extends is None else (result_hash, extends)
+    why = why or _unusable(ckpt, hashes)
     tag = "bad"
-    if ckpt is not None:
-        why = _of_another_run(ckpt, (result_hash,) if extends is None else (result_hash, extends))
-        if why:  # another run's (copied here): kept under its own hash, never overwritten
-            tag = "hash-" + "".join(c for c in str(ckpt.get("hash")) if c.isalnum())[:40]
-        else:
-            try:
-                check_structure(ckpt)
-            except ValueError as e:
-                why = f"has the wrong structure ({e})"
+    if ckpt is not None and ckpt.get("hash") not in hashes:  # another run's (copied here): kept under its hash
+        tag = "hash-" + "".join(c for c in str(ckpt.get("hash")) if c.isalnum())[:40]
     if why:
         aside = results.set_aside(path, tag)
         return None, f"{results.CHECKPOINT} {why}; kept as {aside.name}; the run starts over"

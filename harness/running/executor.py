@@ -134,7 +134,8 @@ class _Pool:
         )
 
     def begin(self) -> None:
-        self.next_round()
+        if self.queue:
+            self.next_round()
 
     def next_round(self) -> None:
         """The queued runs on a fresh pool. A run that was in flight when a worker died is a
