@@ -54,7 +54,7 @@ def _directory_identity(run_dir: Path) -> tuple[int, int] | None:
 
 
 def code_revision() -> str:
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]  # the checkout: harness/running/runner.py
     try:
         rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
         dirty = subprocess.run(
