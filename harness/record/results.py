@@ -3,7 +3,7 @@
     <out>/<task>/<algo>[@<variant>]/seed<N>/
         config.json       resolved settings, versions, code revision, result hash
         status.json       state (running | finished | failed | interrupted), steps, last return
-        checkpoint.pt     while unfinished: everything needed to continue (removed when finished)
+        checkpoint.pt     everything needed to continue (a finished run keeps it to grow from; --drop-checkpoint)
         eval.csv          one tidy row per evaluation
         diagnostics.csv   one row per algorithm iteration (losses, KL, model error, ...)
         run.log           the worker's output
